@@ -10,7 +10,8 @@ __version__ = "0.1.0"
 from .plant import HeatPlant2D, celsius_to_scaled, scaled_to_celsius
 from .signals import (REFERENCE_FIELDS, constant_field, gaussian_field,
                       random_steps, reference_field, sliced_gaussian_field)
-from .dmd import DEFAULT_ENERGY, DMDcModel, UnstableModelWarning, fit_dmdc
+from .dmd import (DEFAULT_ENERGY, DMDcFactors, DMDcModel, UnstableModelWarning,
+                  dmdc_factors, fit_dmdc)
 from .analysis import (BalancedTruncation, ControllabilityComparison,
                        ControllabilityReport, MinimumEnergyResult,
                        SteadyStateLimit, SymmetricModalSystem,
@@ -38,6 +39,7 @@ __all__ = [
     "random_steps", "gaussian_field", "constant_field", "sliced_gaussian_field",
     "reference_field", "REFERENCE_FIELDS",
     "fit_dmdc", "DMDcModel", "UnstableModelWarning", "DEFAULT_ENERGY",
+    "dmdc_factors", "DMDcFactors",
     # analysis
     "SymmetricModalSystem", "symmetric_modal_form", "controllability_gramian",
     "controllability_gramian_factor",

@@ -62,7 +62,7 @@ import scipy.signal
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .dmd import _exact_svd, _trajectory_data
+from .dmd import dmdc_factors
 from .plant import HeatPlant2D
 
 __all__ = ["ErrorBoundTerms", "error_bound_terms"]
@@ -478,16 +478,25 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
     """
     system = _true_system(A, B)
     n, q = system.n_states, system.input_matrix.shape[1]
-    states, successors, inputs, _ = _trajectory_data(X, U)
+    if getattr(model, "s", None) is None:
+        raise ValueError("model.s is unknown (a model built from parts): the "
+                         "bound needs the Omega truncation rank s of the fit")
+    try:
+        factors = dmdc_factors(X, U, s=model.s)
+    except ValueError as error:
+        if "rank" not in str(error) and "s must" not in str(error):
+            raise
+        raise ValueError(f"model.s = {model.s} is not a valid rank for the "
+                         "data") from error
     basis = np.asarray(model.basis, dtype=float)
-    if states.shape[0] != n or basis.shape[0] != n:
+    if factors.n_states != n or basis.shape[0] != n:
         raise ValueError(
-            f"A has {n} states but the snapshots have {states.shape[0]} and the "
+            f"A has {n} states but the snapshots have {factors.n_states} and the "
             f"model basis {basis.shape[0]} rows: the bound needs the true system"
             " on the snapshot space (a window of a larger plant is not a closed"
             " LTI system)")
-    if inputs.shape[0] != q or model.n_inputs != q:
-        raise ValueError(f"B has {q} inputs but U has {inputs.shape[0]} and the "
+    if factors.n_inputs != q or model.n_inputs != q:
+        raise ValueError(f"B has {q} inputs but U has {factors.n_inputs} and the "
                          f"model {model.n_inputs}")
     if system.spectral_radius >= 1:
         raise ValueError(f"A is not stable (spectral radius "
@@ -509,20 +518,12 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
                          f"({floor:.6g}, 1), got {rho_bar!r}")
 
     # Full-order DMDc estimates, factored: A_hat = G U1', B_hat = G U2'.
-    if getattr(model, "s", None) is None:
-        raise ValueError("model.s is unknown (a model built from parts): the "
-                         "bound needs the Omega truncation rank s of the fit")
-    s = int(model.s)
-    omega = _exact_svd(np.vstack([states, inputs]))
-    if not 1 <= s <= omega.s.size:
-        raise ValueError(f"model.s = {s} is not a valid rank for the data")
-    lifted = (successors @ omega.Vt[:s].T) / omega.s[:s]
-    u1, u2 = omega.U[:n, :s], omega.U[n:, :s]
+    s, lifted, u1 = factors.s, factors.G, factors.U1
     check = basis.T @ lifted @ (u1.T @ basis)
     if np.linalg.norm(check - reduced) > consistency_tol * max(np.linalg.norm(reduced), 1e-300):
         raise ValueError("model.A differs from U_r' A_hat U_r rebuilt from X, U "
                          "and model.s: pass the data the model was fitted on")
-    b_hat = lifted @ u2.T
+    b_hat = factors.B_hat
 
     # ||A^l||: exact for symmetric A, else a norm of the l-th power.
     if system.symmetric:
@@ -594,6 +595,6 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
         eps_B_s=float(np.linalg.norm(system.input_matrix - b_hat, 2)),
         eps_B_r=float(np.linalg.norm(b_hat - basis @ (basis.T @ b_hat), 2)),
         input_matrix_norm=float(np.linalg.norm(system.input_matrix, 2)),
-        r=basis.shape[1], s=s, m=states.shape[1],
+        r=basis.shape[1], s=s, m=factors.n_pairs,
         powers_checked={"M": p_m, "M_s": p_s, "M_r": p_r},
         _system=system, _model=model)

@@ -1079,3 +1079,142 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
                       "assumes a stable plant)", UnstableModelWarning,
                       stacklevel=2)
     return model
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DMDcFactors:
+    """The full-order DMDc estimates of a fit, as their rank-``s`` factors.
+
+    With the thin SVD ``Omega = [X; U] ~ U_s Sigma_s V_s'`` truncated at
+    rank ``s`` and ``U_s = [U1; U2]`` split after the ``n`` state rows,
+    ``A_hat = G U1'`` and ``B_hat = G U2'`` where ``G = Y V_s Sigma_s^-1``
+    (the paper, Section 2).  ``A_hat`` is ``n x n`` and never formed.
+
+    Attributes
+    ----------
+    G : ndarray, shape (n, s)
+        ``Y V_s Sigma_s^-1``.
+    U1 : ndarray, shape (n, s)
+        State rows of the left singular vectors of ``Omega``.
+    U2 : ndarray, shape (q, s)
+        Input rows of the left singular vectors of ``Omega``.
+    singular_values : ndarray, shape (s,)
+        The retained singular values of ``Omega``.
+    n_pairs : int
+        Number of snapshot pairs ``m`` in the data.
+    image_shape : tuple of int or None
+        ``(H, W)`` when the data were an image stack.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> X, U = np.array([[1.0, 0.5, 0.25, 0.125]]), np.zeros((1, 3))
+    >>> factors = dc.dmdc_factors(X, U, s=1)    # x+ = 0.5 x, no input effect
+    >>> round(float(factors.apply_A_hat(np.ones(1))[0]), 12)
+    0.5
+    """
+
+    G: np.ndarray
+    U1: np.ndarray
+    U2: np.ndarray
+    singular_values: np.ndarray
+    n_pairs: int
+    image_shape: tuple = None
+
+    @property
+    def s(self):
+        """Truncation rank of ``Omega``."""
+        return self.G.shape[1]
+
+    @property
+    def n_states(self):
+        """Rows of the snapshots ``n``."""
+        return self.G.shape[0]
+
+    @property
+    def n_inputs(self):
+        """Number of inputs ``q``."""
+        return self.U2.shape[0]
+
+    @property
+    def B_hat(self):
+        """The ``(n, q)`` input matrix estimate ``G U2'``."""
+        return self.G @ self.U2.T
+
+    def apply_A_hat(self, x):
+        """``A_hat @ x`` through the factors, never forming ``A_hat``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (n, k)
+            Vector(s) to multiply.
+
+        Returns
+        -------
+        ndarray
+            ``G (U1' x)``, same shape as `x`.
+        """
+        return self.G @ (self.U1.T @ x)
+
+
+def dmdc_factors(X, U=None, s=None):
+    """Rank-``s`` factors of the full-order DMDc estimates ``A_hat``, ``B_hat``.
+
+    The exact (LAPACK) thin SVD of ``Omega = [X; U]``, truncated at `s`:
+    what :func:`fit_dmdc` projects onto its basis, kept at full order for
+    analyses that need it (the error bound of :mod:`dmdctrl.bounds`).
+
+    Parameters
+    ----------
+    X : array_like or list of (X_i, U_i)
+        Snapshots, in any layout :func:`fit_dmdc` accepts.
+    U : array_like, shape (q, m) or None
+        Inputs (None when `X` is a list of trajectories).
+    s : int
+        Truncation rank of ``Omega``, ``1 <= s <= min(n + q, m)`` and at most
+        its numerical rank.
+
+    Returns
+    -------
+    DMDcFactors
+
+    Raises
+    ------
+    ValueError
+        Bad data (as :func:`fit_dmdc`) or `s` outside the valid range.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> rng = np.random.default_rng(0)
+    >>> A, B = np.diag([0.9, 0.5, 0.2]), rng.standard_normal((3, 2))
+    >>> U = rng.standard_normal((2, 40))
+    >>> X = np.zeros((3, 41))
+    >>> for k in range(40):
+    ...     X[:, k + 1] = A @ X[:, k] + B @ U[:, k]
+    >>> factors = dc.dmdc_factors(X, U, s=5)     # s = n + q: the data are exact
+    >>> bool(np.allclose(factors.apply_A_hat(np.eye(3)), A))
+    True
+    >>> bool(np.allclose(factors.B_hat, B))
+    True
+    """
+    D, x_columns, y_columns, inputs, image_shape = _trajectory_snapshots(X, U)
+    n_states, pairs = D.shape[0], inputs.shape[1]
+    rows = n_states + inputs.shape[0]
+    s = integer_argument(s, "s", why=f" (the Omega rank, at most "
+                         f"min(n + q, m) = {min(rows, pairs)})")
+    if s > min(rows, pairs):
+        raise ValueError(f"s must be at most min(n + q, m) = {min(rows, pairs)},"
+                         f" got {s}")
+    omega = _exact_svd(np.vstack([D[:, x_columns], inputs]))
+    tol = _numerical_rank_tolerance(omega.s, (rows, pairs))
+    if omega.s[s - 1] <= tol:
+        raise ValueError(f"s = {s} exceeds the numerical rank of Omega "
+                         f"({int(np.count_nonzero(omega.s > tol))})")
+    G = (D[:, y_columns] @ omega.Vt[:s].T) / omega.s[:s]
+    return DMDcFactors(G=G, U1=omega.U[:n_states, :s],
+                       U2=omega.U[n_states:, :s],
+                       singular_values=omega.s[:s].copy(), n_pairs=pairs,
+                       image_shape=image_shape)

@@ -468,3 +468,21 @@ def test_auto_falls_back_to_exact_svd_when_the_check_fails(small_experiment):
     # small problems go straight to the exact SVD
     assert dc.fit_dmdc(images[:100], u[:, :99], r=5, s=7).svd_methods == (
         "exact", "exact")
+
+
+def test_dmdc_factors_match_truncated_pseudoinverse(rng):
+    # A_hat, B_hat = Y pinv_s(Omega), the rank-s pseudo-inverse formed densely
+    X = rng.standard_normal((6, 31))
+    U = rng.standard_normal((2, 30))
+    omega = np.vstack([X[:, :-1], U])
+    u, sv, vt = np.linalg.svd(omega, full_matrices=False)
+    s = 5
+    dense = X[:, 1:] @ (vt[:s].T / sv[:s]) @ u[:, :s].T
+    factors = dc.dmdc_factors(X, U, s=s)
+    np.testing.assert_allclose(factors.apply_A_hat(np.eye(6)), dense[:, :6], atol=1e-12)
+    np.testing.assert_allclose(factors.B_hat, dense[:, 6:], atol=1e-12)
+    assert (factors.s, factors.n_states, factors.n_inputs, factors.n_pairs) == (5, 6, 2, 30)
+    with pytest.raises(ValueError, match="s must be at most"):
+        dc.dmdc_factors(X, U, s=9)
+    with pytest.raises(ValueError, match="s must be"):
+        dc.dmdc_factors(X, U, s=0)
