@@ -1,0 +1,308 @@
+"""Fitting: :func:`fit_dmdc` (the reduced model) and :func:`dmdc_factors`.
+
+Both read the data through ``_snapshots``; :func:`fit_dmdc` validates, asks
+``_svd`` for the two truncated SVDs and projects (equations on the theory
+page of the documentation, "DMD with control").
+"""
+
+import dataclasses
+import numbers
+import warnings
+
+import numpy as np
+import scipy.linalg
+
+from .._validation import integer_argument
+from ._model import DMDcModel, UnstableModelWarning
+from ._snapshots import _trajectory_snapshots
+from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
+                   _rank_request, truncated_svds)
+
+
+def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
+             svd_method="auto", svd_tolerance=1e-6, oversampling=20,
+             max_iterations=30, full_spectrum=False, seed=0,
+             warn_unstable=True):
+    """Identify a reduced linear model from snapshots by projected DMDc.
+
+    Parameters
+    ----------
+    X : array_like or list of (X_i, U_i)
+        Snapshots ``(n, m)`` (time along the last axis) or an image stack
+        ``(m, H, W)`` (pixels flattened row-major; the model remembers
+        ``(H, W)``).  Or a list of trajectories ``[(X_1, U_1), ...]`` (then
+        `U` is None): snapshot pairs are formed inside each trajectory only.
+    U : array_like, shape (q, m - 1)
+        Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1``.
+    r : int, float or None
+        Order of the model = rank of the ``Y`` truncation.  An int is the
+        rank, a float in (0, 1] the smallest rank whose cumulative energy
+        ``p_v`` reaches it (1.0 = the numerical rank), None means the
+        threshold :data:`DEFAULT_ENERGY` (0.9999) in the convention `energy`.
+    s : int, float or None
+        Truncation rank of ``Omega = [X; U]``, same conventions as `r`.
+    dt : float, keyword-only
+        Sampling time of the returned systems.
+    energy : {'squared', 'plain'}
+        Convention for energy thresholds: ``p_v = sum_{i<=v} sigma_i^2 /
+        sum sigma_i^2`` (the paper's) or the same with plain ``sigma_i``.
+    svd_method : {'auto', 'exact', 'randomized'}
+        How the leading singular triplets are found: LAPACK's thin SVD
+        ('exact'), a checked block Krylov approximation ('randomized'), or
+        the latter on large problems with the former as fallback ('auto',
+        default); see Notes.
+    svd_tolerance : float
+        Accuracy required by the acceptance check of the randomized SVD
+        (default 1e-6; see Notes).
+    oversampling : int
+        Extra columns in the Krylov block (default 20); also how many
+        trailing Ritz values are not trusted for rank selection.
+    max_iterations : int
+        Krylov steps before giving up on the randomized SVD (default 30).
+    full_spectrum : bool
+        Also compute every singular value of ``Omega`` and ``Y`` (values only,
+        costs about a thin SVD each) so that :meth:`DMDcModel.cumulative_energy`
+        works in the plain convention after a randomized fit.
+    seed : int or numpy.random.Generator
+        Randomness of the randomized SVD (default 0: deterministic).
+    warn_unstable : bool
+        Emit :class:`UnstableModelWarning` when the spectral radius exceeds 1.
+
+    Returns
+    -------
+    DMDcModel
+
+    Raises
+    ------
+    ValueError
+        NaN/inf or complex data, 1-D arrays, mismatched lengths, ranks beyond
+        ``min(rows, columns)`` or beyond the numerical rank of ``Omega`` /
+        ``Y``, thresholds outside (0, 1], unknown options; with
+        ``svd_method='randomized'``, a failed accuracy check.
+    TypeError
+        `r` or `s` neither an int, a float nor None.
+
+    Notes
+    -----
+    The two truncated SVDs dominate the cost; no ``n x n`` (or ``m x m``)
+    matrix is formed.  How 'randomized' works, what its acceptance check
+    tests and when 'auto' falls back to 'exact' is explained on the theory
+    page, :ref:`the two truncated SVDs <theory-truncated-svds>`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> plant = dc.HeatPlant2D(grid_shape=12, heater_positions=[[3, 3], [7, 8]],
+    ...                        window=((1, 11), (1, 11)))
+    >>> u = dc.random_steps(2, 300, hold=10, seed=0)
+    >>> images = plant.observe(plant.simulate(u))
+    >>> model = dc.fit_dmdc(images, u, r=6, s=8)
+    >>> model.A.shape, model.B.shape, model.basis.shape, model.image_shape
+    ((6, 6), (6, 2), (100, 6), (10, 10))
+    >>> bool(model.spectral_radius < 1)
+    True
+    """
+    options = SVDOptions(method=svd_method, energy=energy,
+                         tolerance=svd_tolerance, oversampling=oversampling,
+                         max_iterations=max_iterations, seed=seed)
+    if not (isinstance(dt, numbers.Real) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+    data = _trajectory_snapshots(X, U)
+    requests = (_rank_request(s, "s", min(data.n_states + data.n_inputs,
+                                          data.n_pairs)),
+                _rank_request(r, "r", min(data.n_states, data.n_pairs)))
+    model = _model_from_svds(data, truncated_svds(data, requests, options),
+                             dt, full_spectrum)
+    if warn_unstable and model.spectral_radius > 1.0:
+        warnings.warn(f"identified model is unstable: spectral radius "
+                      f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
+                      "assumes a stable plant)", UnstableModelWarning,
+                      stacklevel=2)
+    return model
+
+
+def _model_from_svds(data, svds, dt, full_spectrum):
+    """The :class:`DMDcModel` of `data` from its :class:`~._svd.SVDResult`."""
+    shapes = ((data.n_states + data.n_inputs, data.n_pairs),
+              (data.n_states, data.n_pairs))
+    for name, svd, rank, label, shape in (("s", svds.omega, svds.s, "Omega",
+                                           shapes[0]),
+                                          ("r", svds.y, svds.r, "Y", shapes[1])):
+        _check_numerical_rank(svd.s, rank, name, label, shape, hint=(
+            f"; choose a smaller {name} or an energy threshold"))
+    omega_values, omega_energy = _spectrum(
+        svds.omega, data.omega, full_spectrum, data.squared_norms[0])
+    y_values, y_energy = _spectrum(
+        svds.y, lambda: data.Y, full_spectrum, data.squared_norms[1])
+    basis = np.ascontiguousarray(svds.y.U)
+    A, B, exact_mode_basis = _projected_operators(
+        data.n_states, svds.omega.U, svds.omega.s[:svds.s], svds.Y_V, basis)
+    return DMDcModel(
+        A=A, B=B, basis=basis, dt=dt, s=svds.s, image_shape=data.image_shape,
+        exact_mode_basis=exact_mode_basis,
+        singular_values_omega=omega_values, singular_values_y=y_values,
+        total_energy_omega=omega_energy, total_energy_y=y_energy,
+        svd_methods=(svds.omega.method, svds.y.method))
+
+
+def _spectrum(svd, matrix, full_spectrum, squared_norm):
+    """Singular values a model keeps and ``(sum sigma^2, sum sigma)`` of all.
+
+    With `full_spectrum`, every singular value of ``matrix()`` (values only)
+    when `svd` holds only leading ones; the plain sum is NaN when unknown.
+    """
+    values = svd.s
+    if full_spectrum and not svd.complete:
+        values = scipy.linalg.svd(matrix(), compute_uv=False, check_finite=False)
+    complete = full_spectrum or svd.complete
+    return values, (squared_norm, float(values.sum()) if complete else np.nan)
+
+
+def _projected_operators(n_states, omega_U, omega_s, Y_V, basis):
+    """``(A~, B~, Y V_s S_s^-1 U_1s' U_r)`` of projected DMDc, from thin factors.
+
+    `omega_U`, `omega_s` are the leading ``s`` left singular vectors and values
+    of ``Omega = [X; U]``, `Y_V` is ``Y V_s`` and `basis` the ``n x r``
+    matrix ``U_r``.
+    """
+    lifted = Y_V / omega_s                      # Y V_s S_s^-1, (n, s)
+    exact_mode_basis = lifted @ (omega_U[:n_states].T @ basis)
+    A = basis.T @ exact_mode_basis
+    B = (basis.T @ lifted) @ omega_U[n_states:].T
+    return A, B, exact_mode_basis
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DMDcFactors:
+    """The full-order DMDc estimates of a fit, as their rank-``s`` factors.
+
+    With the thin SVD ``Omega = [X; U] ~ U_s Sigma_s V_s'`` truncated at
+    rank ``s`` and ``U_s = [U1; U2]`` split after the ``n`` state rows,
+    ``A_hat = G U1'`` and ``B_hat = G U2'`` where ``G = Y V_s Sigma_s^-1``
+    (the paper, Section 2).  ``A_hat`` is ``n x n`` and never formed.
+
+    Attributes
+    ----------
+    G : ndarray, shape (n, s)
+        ``Y V_s Sigma_s^-1``.
+    U1 : ndarray, shape (n, s)
+        State rows of the left singular vectors of ``Omega``.
+    U2 : ndarray, shape (q, s)
+        Input rows of the left singular vectors of ``Omega``.
+    singular_values : ndarray, shape (s,)
+        The retained singular values of ``Omega``.
+    n_pairs : int
+        Number of snapshot pairs ``m`` in the data.
+    image_shape : tuple of int or None
+        ``(H, W)`` when the data were an image stack.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> X, U = np.array([[1.0, 0.5, 0.25, 0.125]]), np.zeros((1, 3))
+    >>> factors = dc.dmdc_factors(X, U, s=1)    # x+ = 0.5 x, no input effect
+    >>> round(float(factors.apply_A_hat(np.ones(1))[0]), 12)
+    0.5
+    """
+
+    G: np.ndarray
+    U1: np.ndarray
+    U2: np.ndarray
+    singular_values: np.ndarray
+    n_pairs: int
+    image_shape: tuple = None
+
+    @property
+    def s(self):
+        """Truncation rank of ``Omega``."""
+        return self.G.shape[1]
+
+    @property
+    def n_states(self):
+        """Rows of the snapshots ``n``."""
+        return self.G.shape[0]
+
+    @property
+    def n_inputs(self):
+        """Number of inputs ``q``."""
+        return self.U2.shape[0]
+
+    @property
+    def B_hat(self):
+        """The ``(n, q)`` input matrix estimate ``G U2'``."""
+        return self.G @ self.U2.T
+
+    def apply_A_hat(self, x):
+        """``A_hat @ x`` through the factors, never forming ``A_hat``.
+
+        Parameters
+        ----------
+        x : ndarray, shape (n,) or (n, k)
+            Vector(s) to multiply.
+
+        Returns
+        -------
+        ndarray
+            ``G (U1' x)``, same shape as `x`.
+        """
+        return self.G @ (self.U1.T @ x)
+
+
+def dmdc_factors(X, U=None, s=None):
+    """Rank-``s`` factors of the full-order DMDc estimates ``A_hat``, ``B_hat``.
+
+    The exact (LAPACK) thin SVD of ``Omega = [X; U]``, truncated at `s`:
+    what :func:`fit_dmdc` projects onto its basis, kept at full order for
+    analyses that need it (the error bound of :mod:`dmdctrl.bounds`).
+
+    Parameters
+    ----------
+    X : array_like or list of (X_i, U_i)
+        Snapshots, in any layout :func:`fit_dmdc` accepts.
+    U : array_like, shape (q, m) or None
+        Inputs (None when `X` is a list of trajectories).
+    s : int
+        Truncation rank of ``Omega``, ``1 <= s <= min(n + q, m)`` and at most
+        its numerical rank.
+
+    Returns
+    -------
+    DMDcFactors
+
+    Raises
+    ------
+    ValueError
+        Bad data (as :func:`fit_dmdc`) or `s` outside the valid range.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> rng = np.random.default_rng(0)
+    >>> A, B = np.diag([0.9, 0.5, 0.2]), rng.standard_normal((3, 2))
+    >>> U = rng.standard_normal((2, 40))
+    >>> X = np.zeros((3, 41))
+    >>> for k in range(40):
+    ...     X[:, k + 1] = A @ X[:, k] + B @ U[:, k]
+    >>> factors = dc.dmdc_factors(X, U, s=5)     # s = n + q: the data are exact
+    >>> bool(np.allclose(factors.apply_A_hat(np.eye(3)), A))
+    True
+    >>> bool(np.allclose(factors.B_hat, B))
+    True
+    """
+    data = _trajectory_snapshots(X, U)
+    rows, pairs = data.n_states + data.n_inputs, data.n_pairs
+    s = integer_argument(s, "s", why=f" (the Omega rank, at most "
+                         f"min(n + q, m) = {min(rows, pairs)})")
+    if s > min(rows, pairs):
+        raise ValueError(f"s must be at most min(n + q, m) = {min(rows, pairs)},"
+                         f" got {s}")
+    omega = _exact_svd(data.omega())
+    _check_numerical_rank(omega.s, s, "s", "Omega", (rows, pairs))
+    G = (data.Y @ omega.Vt[:s].T) / omega.s[:s]
+    return DMDcFactors(G=G, U1=omega.U[:data.n_states, :s],
+                       U2=omega.U[data.n_states:, :s],
+                       singular_values=omega.s[:s].copy(), n_pairs=pairs,
+                       image_shape=data.image_shape)

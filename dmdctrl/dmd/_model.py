@@ -1,0 +1,504 @@
+"""The identified model: :class:`DMDcModel` (and its ``.npz`` storage).
+
+A model is plain arrays (``A~``, ``B~``, the POD basis ``U_r`` and what the
+fit learnt about the spectra), so it can be saved, loaded and rebuilt from
+its parts; :func:`~dmdctrl.fit_dmdc` builds one.
+"""
+
+import dataclasses
+import functools
+
+import numpy as np
+
+from .._validation import integer_argument
+from ._snapshots import _as_image_shape, _real_finite_array
+from ._svd import _ENERGY_CONVENTIONS, _cumulative_energy
+
+_FORMAT_VERSION = 1
+
+
+class UnstableModelWarning(RuntimeWarning):
+    """The identified reduced model has spectral radius above one.
+
+    Emitted (not raised) by :func:`fit_dmdc`: the model is still returned,
+    but the paper's prediction-error analysis assumes a stable plant.
+
+    Examples
+    --------
+    >>> import warnings
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> growing = np.array([[1.0, 1.1, 1.21, 1.331]])      # x+ = 1.1 x
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always")
+    ...     model = dc.fit_dmdc(growing, np.zeros((1, 3)), r=1, s=1)
+    >>> caught[0].category.__name__, round(model.spectral_radius, 6)
+    ('UnstableModelWarning', 1.1)
+    """
+
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DMDcModel:
+    """A reduced linear model ``z+ = A z + B u``, ``x ~ basis z``, from DMDc.
+
+    Built by :func:`fit_dmdc`; the fields are plain arrays so a model can be
+    saved, loaded and rebuilt from its parts.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (r, r)
+        Reduced state matrix ``A~ = U_r' Y V_s S_s^-1 U_1s' U_r``.
+    B : numpy.ndarray, shape (r, q)
+        Reduced input matrix ``B~ = U_r' Y V_s S_s^-1 U_2s'``.
+    basis : numpy.ndarray, shape (n, r)
+        Orthonormal POD basis ``U_r`` (leading left singular vectors of ``Y``).
+    dt : float
+        Sampling time carried by :attr:`ss` and :attr:`reduced_ss`.
+    s : int, optional
+        Truncation rank of ``Omega = [X; U]`` (None if unknown).
+    image_shape : tuple of int or None
+        ``(H, W)`` when the snapshots were images (pixels flattened row-major).
+    exact_mode_basis : numpy.ndarray, shape (n, r), optional
+        ``Y V_s S_s^-1 U_1s' U_r``; :attr:`exact_modes` is this times the
+        eigenvectors of ``A``.
+    singular_values_omega, singular_values_y : numpy.ndarray, optional
+        Leading (or all, see `full_spectrum`) singular values of ``Omega`` and
+        ``Y``.
+    total_energy_omega, total_energy_y : (float, float), optional
+        ``(sum sigma_i^2, sum sigma_i)`` over *all* singular values (the
+        denominators of the cumulative energy); the plain sum is NaN when only
+        leading singular values were computed.
+    svd_methods : (str, str), optional
+        Method that produced the SVDs of ``Omega`` and ``Y`` ('exact' or
+        'randomized').
+
+    Attributes
+    ----------
+    r, n_states_full, n_inputs : int
+        Reduced order, full (pixel) dimension ``n`` and number of inputs ``q``.
+    ss, reduced_ss : control.StateSpace
+        ``(A, B, basis, 0, dt)`` with full-field outputs, and ``(A, B, I, 0,
+        dt)`` with reduced outputs.
+    eigs, modes, exact_modes, spectral_radius
+        Eigenvalues of ``A``, projected modes ``U_r W``, exact (Proctor / Tu)
+        modes ``Y V_s S_s^-1 U_1s' U_r W``, and ``max |eigs|``.
+
+    Methods
+    -------
+    project(x), reconstruct(z)
+        Full fields (or images) to reduced coordinates and back.
+    predict(x0, U), predict_reduced(z0, U)
+        Open-loop simulation from any initial field, any input length.
+    markov_parameters(count)
+        Basis-independent ``U_r A^k B`` for comparing models.
+    cumulative_energy(matrix, convention)
+        Energy curves of the two SVDs.
+    save(path), load(path)
+        ``.npz`` storage without pickle.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> rng = np.random.default_rng(0)
+    >>> A, B = np.diag([0.9, 0.5]), np.array([[1.0], [0.5]])
+    >>> C = np.linalg.qr(rng.standard_normal((6, 2)))[0]
+    >>> u = rng.standard_normal((1, 40))
+    >>> z = np.zeros((2, 41))
+    >>> for k in range(40):
+    ...     z[:, k + 1] = A @ z[:, k] + B @ u[:, k]
+    >>> model = dc.fit_dmdc(C @ z, u, r=2, s=3)
+    >>> model.r, model.s, model.n_states_full, model.n_inputs
+    (2, 3, 6, 1)
+    >>> np.sort(model.eigs.real).round(6)
+    array([0.5, 0.9])
+    >>> np.allclose(model.predict(C @ z[:, 0], u), C @ z)
+    True
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    basis: np.ndarray
+    dt: float = 1.0
+    s: int = None
+    image_shape: tuple = None
+    exact_mode_basis: np.ndarray = None
+    singular_values_omega: np.ndarray = None
+    singular_values_y: np.ndarray = None
+    total_energy_omega: tuple = (np.nan, np.nan)
+    total_energy_y: tuple = (np.nan, np.nan)
+    svd_methods: tuple = ("exact", "exact")
+
+    def __post_init__(self):
+        A = np.asarray(self.A, dtype=float)
+        basis = np.asarray(self.basis, dtype=float)
+        B = np.asarray(self.B, dtype=float)
+        if A.ndim != 2 or A.shape[0] != A.shape[1]:
+            raise ValueError(f"A must be square (r, r), got shape {A.shape}")
+        r = A.shape[0]
+        if B.ndim != 2 or B.shape[0] != r:
+            raise ValueError(f"B must have shape (r, q) = ({r}, q), got {B.shape}")
+        if basis.ndim != 2 or basis.shape[1] != r:
+            raise ValueError(f"basis must have shape (n, r) = (n, {r}), got "
+                             f"{basis.shape}")
+        image_shape = _as_image_shape(self.image_shape)
+        if image_shape is not None and int(np.prod(image_shape)) != basis.shape[0]:
+            raise ValueError(f"image_shape {image_shape} does not hold "
+                             f"{basis.shape[0]} pixels")
+        set_ = functools.partial(object.__setattr__, self)
+        set_("A", A)
+        set_("B", B)
+        set_("basis", basis)
+        set_("dt", float(self.dt))
+        set_("s", None if self.s is None else int(self.s))
+        set_("image_shape", image_shape)
+        for name in ("singular_values_omega", "singular_values_y"):
+            value = getattr(self, name)
+            set_(name, np.empty(0) if value is None else np.asarray(value, float))
+        for name in ("total_energy_omega", "total_energy_y"):
+            set_(name, tuple(float(v) for v in getattr(self, name)))
+        set_("svd_methods", tuple(str(v) for v in self.svd_methods))
+
+    # ------------------------------------------------------------ sizes
+    @property
+    def r(self):
+        """Reduced order ``r``."""
+        return self.A.shape[0]
+
+    @property
+    def n_states_full(self):
+        """Dimension ``n`` of the full (pixel) space."""
+        return self.basis.shape[0]
+
+    @property
+    def n_inputs(self):
+        """Number of inputs ``q``."""
+        return self.B.shape[1]
+
+    # ------------------------------------------------------------ systems
+    @functools.cached_property
+    def ss(self):
+        """``control.StateSpace(A, B, basis, 0, dt)``: full-field outputs."""
+        import control
+
+        return control.StateSpace(self.A, self.B, self.basis,
+                                  np.zeros((self.n_states_full, self.n_inputs)),
+                                  self.dt)
+
+    @functools.cached_property
+    def reduced_ss(self):
+        """``control.StateSpace(A, B, I, 0, dt)``: reduced-state outputs."""
+        import control
+
+        return control.StateSpace(self.A, self.B, np.eye(self.r),
+                                  np.zeros((self.r, self.n_inputs)), self.dt)
+
+    # ------------------------------------------------------------ spectrum
+    @functools.cached_property
+    def _eig(self):
+        return np.linalg.eig(self.A)
+
+    @property
+    def eigs(self):
+        """Eigenvalues of ``A`` (discrete-time), shape (r,)."""
+        return self._eig[0]
+
+    @property
+    def spectral_radius(self):
+        """``max |eigs|``; the paper's error bound assumes it is below one."""
+        return float(np.max(np.abs(self.eigs)))
+
+    @property
+    def modes(self):
+        """Projected DMD modes ``U_r W``, shape (n, r), complex."""
+        return self.basis @ self._eig[1]
+
+    @property
+    def exact_modes(self):
+        """Exact DMDc modes ``Y V_s S_s^-1 U_1s' U_r W`` (Tu et al.; Proctor et al.)."""
+        if self.exact_mode_basis is None:
+            raise ValueError("this model was built without exact_mode_basis")
+        return np.asarray(self.exact_mode_basis) @ self._eig[1]
+
+    def cumulative_energy(self, matrix="omega", convention="squared"):
+        """Cumulative energy ``p_v`` of the singular values of ``Omega`` or ``Y``.
+
+        ``p_v = sum_{i<=v} w_i / sum_i w_i`` with ``w = sigma^2`` (squared,
+        the paper's criterion) or ``w = sigma`` (plain), for the singular
+        values that were computed; the denominator always covers all of them.
+
+        Parameters
+        ----------
+        matrix : {'omega', 'y'}
+            Which SVD.
+        convention : {'squared', 'plain'}
+            Energy convention.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``p_1, p_2, ...``; ``p[s - 1]`` (or ``p[r - 1]``) is the energy
+            kept by the model.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> rng = np.random.default_rng(1)
+        >>> model = dc.fit_dmdc(rng.standard_normal((5, 30)),
+        ...                     rng.standard_normal((2, 29)), r=3, s=4)
+        >>> p = model.cumulative_energy("y", "plain")
+        >>> p.shape, round(float(p[-1]), 12)
+        ((5,), 1.0)
+        """
+        if matrix not in ("omega", "y"):
+            raise ValueError(f"matrix must be 'omega' or 'y', got {matrix!r}")
+        if convention not in _ENERGY_CONVENTIONS:
+            raise ValueError(f"convention must be one of {_ENERGY_CONVENTIONS}, "
+                             f"got {convention!r}")
+        values = getattr(self, f"singular_values_{matrix}")
+        total = getattr(self, f"total_energy_{matrix}")[
+            _ENERGY_CONVENTIONS.index(convention)]
+        if not np.isfinite(total):
+            raise ValueError(f"the plain-energy total of {matrix} is unknown: "
+                             "only leading singular values were computed; refit "
+                             "with full_spectrum=True")
+        return _cumulative_energy(values, convention, total)
+
+    # ------------------------------------------------------------ maps
+    def _as_columns(self, x, name):
+        """Full-space data -> ((n, k) matrix, whether it was one snapshot)."""
+        x = _real_finite_array(x, name)
+        n = self.n_states_full
+        if x.ndim == 1 and x.shape[0] == n:
+            return x[:, None], True
+        if self.image_shape is not None:
+            if x.shape == self.image_shape:
+                return x.reshape(n, 1), True
+            if x.ndim == 3 and x.shape[1:] == self.image_shape:
+                return x.reshape(x.shape[0], n).T, False
+        if x.ndim == 2 and x.shape[0] == n:
+            return x, False
+        expected = f"({n},) or ({n}, k)"
+        if self.image_shape is not None:
+            expected += f", an image {self.image_shape} or a stack (k, *{self.image_shape})"
+        raise ValueError(f"{name} must have shape {expected}, got {x.shape}")
+
+    def project(self, x):
+        """Reduced coordinates ``z = U_r' x`` of full fields.
+
+        Parameters
+        ----------
+        x : array_like
+            One field ``(n,)`` or image ``(H, W)``, or several ``(n, k)`` /
+            ``(k, H, W)``.
+
+        Returns
+        -------
+        numpy.ndarray, shape (r,) or (r, k)
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=np.eye(1), B=np.ones((1, 1)),
+        ...                      basis=np.full((4, 1), 0.5), image_shape=(2, 2))
+        >>> model.project(np.ones((2, 2)))
+        array([2.])
+        """
+        columns, single = self._as_columns(x, "x")
+        z = self.basis.T @ columns
+        return z[:, 0] if single else z
+
+    def reconstruct(self, z):
+        """Full fields ``U_r z`` from reduced coordinates (images if shaped).
+
+        Parameters
+        ----------
+        z : array_like, shape (r,) or (r, k)
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(H, W)`` / ``(k, H, W)`` when the model knows its image shape,
+            else ``(n,)`` / ``(n, k)``.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=np.eye(1), B=np.ones((1, 1)),
+        ...                      basis=np.full((4, 1), 0.5), image_shape=(2, 2))
+        >>> model.reconstruct([2.0])
+        array([[1., 1.],
+               [1., 1.]])
+        """
+        z = _real_finite_array(z, "z")
+        if z.ndim not in (1, 2) or z.shape[0] != self.r:
+            raise ValueError(f"z must have shape ({self.r},) or ({self.r}, k), "
+                             f"got {z.shape}")
+        x = self.basis @ z
+        if self.image_shape is None:
+            return x
+        if z.ndim == 1:
+            return x.reshape(self.image_shape)
+        return x.T.reshape((z.shape[1],) + self.image_shape)
+
+    def predict_reduced(self, z0, U):
+        """Open-loop reduced trajectory ``z_(k+1) = A z_k + B u_k``.
+
+        Parameters
+        ----------
+        z0 : array_like, shape (r,)
+            Initial reduced state.
+        U : array_like, shape (q, T)
+            Inputs, any length ``T >= 0``.
+
+        Returns
+        -------
+        numpy.ndarray, shape (r, T + 1)
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=[[0.5]], B=[[1.0]], basis=[[1.0]])
+        >>> model.predict_reduced([1.0], [[0.0, 1.0]])
+        array([[1.  , 0.5 , 1.25]])
+        """
+        z0 = _real_finite_array(z0, "z0")
+        if z0.shape != (self.r,):
+            raise ValueError(f"z0 must have shape ({self.r},), got {z0.shape}")
+        U = _real_finite_array(U, "U")
+        if U.ndim != 2 or U.shape[0] != self.n_inputs:
+            raise ValueError(f"U must have shape ({self.n_inputs}, T), got "
+                             f"{U.shape}")
+        forcing = self.B @ U
+        z = np.empty((self.r, U.shape[1] + 1))
+        z[:, 0] = z0
+        for k in range(U.shape[1]):
+            z[:, k + 1] = self.A @ z[:, k] + forcing[:, k]
+        return z
+
+    def predict(self, x0, U):
+        """Open-loop full-field prediction from any initial field.
+
+        The initial field is projected (``z0 = U_r' x0``), the reduced model
+        is run with the inputs and lifted back with ``U_r``.
+
+        Parameters
+        ----------
+        x0 : array_like
+            Initial field ``(n,)`` or image ``(H, W)``.
+        U : array_like, shape (q, T)
+            Inputs, any length ``T >= 0``.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n, T + 1)
+            Column 0 is the projection of `x0`.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=[[0.5]], B=[[1.0]], basis=[[0.6], [0.8]])
+        >>> model.predict([0.6, 0.8], np.zeros((1, 2)))
+        array([[0.6 , 0.3 , 0.15],
+               [0.8 , 0.4 , 0.2 ]])
+        """
+        columns, single = self._as_columns(x0, "x0")
+        if not single:
+            raise ValueError("x0 must be one field (n,) or one image, got "
+                             f"shape {np.shape(x0)}")
+        return self.basis @ self.predict_reduced(self.basis.T @ columns[:, 0], U)
+
+    def markov_parameters(self, count):
+        """Full-space Markov parameters ``U_r A^k B``, ``k = 0 .. count-1``.
+
+        Basis-independent (invariant under any orthogonal change of reduced
+        coordinates), so two fits can be compared through them.
+
+        Parameters
+        ----------
+        count : int
+            Number of parameters.
+
+        Returns
+        -------
+        numpy.ndarray, shape (count, n, q)
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=[[0.5]], B=[[2.0]], basis=[[1.0]])
+        >>> model.markov_parameters(3)[:, 0, 0]
+        array([2. , 1. , 0.5])
+        """
+        count = integer_argument(count, "count")
+        blocks = np.empty((count, self.r, self.n_inputs))
+        blocks[0] = self.B
+        for k in range(1, count):
+            blocks[k] = self.A @ blocks[k - 1]
+        return np.einsum("nr,krq->knq", self.basis, blocks)
+
+    # ------------------------------------------------------------ storage
+    def save(self, path):
+        """Write the model to a ``.npz`` file (plain arrays, no pickle).
+
+        Parameters
+        ----------
+        path : str or path-like
+            Target file; NumPy appends ``.npz`` if missing.
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> model = dc.DMDcModel(A=[[0.5]], B=[[2.0]], basis=[[1.0]], dt=0.1)
+        >>> path = os.path.join(tempfile.mkdtemp(), "model.npz")
+        >>> model.save(path)
+        >>> dc.DMDcModel.load(path).dt
+        0.1
+        """
+        fields = {}
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            if field.name == "image_shape":
+                value = np.asarray(value if value is not None else (), dtype=int)
+            elif value is None:
+                continue
+            fields[field.name] = np.asarray(value)
+        np.savez(path, format_version=_FORMAT_VERSION, **fields)
+
+    @classmethod
+    def load(cls, path):
+        """Read a model written by :meth:`save` (``allow_pickle=False``).
+
+        Parameters
+        ----------
+        path : str or path-like
+
+        Returns
+        -------
+        DMDcModel
+
+        Examples
+        --------
+        See :meth:`save`.
+        """
+        with np.load(path, allow_pickle=False) as data:
+            version = int(data["format_version"]) if "format_version" in data else None
+            if version != _FORMAT_VERSION:
+                raise ValueError(f"path {path!r} is not a DMDcModel file of "
+                                 f"format {_FORMAT_VERSION} (found {version})")
+            kwargs = {f.name: data[f.name] for f in dataclasses.fields(cls)
+                      if f.name in data}
+        kwargs["dt"] = float(kwargs["dt"])
+        if "s" in kwargs:
+            kwargs["s"] = int(kwargs["s"])
+        kwargs["svd_methods"] = tuple(kwargs.get("svd_methods", ("exact", "exact")))
+        return cls(**kwargs)

@@ -1,0 +1,165 @@
+"""Every data layout :func:`~dmdctrl.fit_dmdc` accepts, turned into snapshot pairs.
+
+A snapshot matrix ``(n, m)``, an image stack ``(m, H, W)`` or a list of
+trajectories ``[(X_1, U_1), ...]`` all become one :class:`Snapshots`: the
+snapshots side by side and the columns that form the pairs ``(X, Y)``, so that
+no pair straddles two trajectories.
+"""
+
+import dataclasses
+import functools
+
+import numpy as np
+
+
+def _real_finite_array(value, name):
+    array = np.asarray(value)
+    if np.iscomplexobj(array):
+        raise ValueError(f"{name} must be real, got complex data "
+                         f"(dtype {array.dtype})")
+    if array.dtype == object or not (np.issubdtype(array.dtype, np.number)
+                                     or array.dtype == bool):
+        raise ValueError(f"{name} must be a real numeric array, got dtype "
+                         f"{array.dtype}")
+    array = array.astype(float, copy=False)
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or inf values")
+    return array
+
+
+def _as_image_shape(value):
+    if value is None:
+        return None
+    value = tuple(int(v) for v in np.ravel(value))
+    return value or None
+
+
+def _snapshot_matrix(X, name):
+    """``(n, m)`` snapshots or an ``(m, H, W)`` stack -> ((n, m), image_shape)."""
+    X = _real_finite_array(X, name)
+    if X.ndim == 2:
+        return X, None
+    if X.ndim == 3:
+        m, height, width = X.shape
+        # (m, H, W) C-order -> (m, n) rows; the transpose is a free view.
+        return X.reshape(m, height * width).T, (height, width)
+    raise ValueError(f"{name} must be a 2-D (n, m) snapshot matrix or a 3-D "
+                     f"(m, H, W) image stack, got an array of shape {X.shape}")
+
+
+def _input_matrix(U, pairs, name):
+    U = _real_finite_array(U, name)
+    if U.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D (q, m - 1) input array, got "
+                         f"shape {U.shape}; reshape a single input to (1, -1)")
+    if U.shape[1] != pairs:
+        raise ValueError(f"{name} must have one column per snapshot pair: "
+                         f"expected {pairs} columns (snapshots - 1), got "
+                         f"{U.shape[1]}")
+    return U
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Snapshots:
+    """Snapshots of one or several trajectories and where the pairs are.
+
+    ``D`` holds all snapshots side by side; ``X = D[:, x_columns]`` and
+    ``Y = D[:, y_columns]`` are the pairs.  For one trajectory the columns
+    are slices, so ``X`` and ``Y`` are views of the caller's array.
+    """
+
+    D: np.ndarray
+    x_columns: object
+    y_columns: object
+    inputs: np.ndarray
+    image_shape: tuple = None
+
+    @property
+    def n_states(self):
+        return self.D.shape[0]
+
+    @property
+    def n_inputs(self):
+        return self.inputs.shape[0]
+
+    @property
+    def n_pairs(self):
+        return self.inputs.shape[1]
+
+    @functools.cached_property
+    def X(self):
+        return self.D[:, self.x_columns]
+
+    @functools.cached_property
+    def Y(self):
+        return self.D[:, self.y_columns]
+
+    def omega(self):
+        """``Omega = [X; U]`` (a new array; not kept, it is as large as ``D``)."""
+        return np.vstack([self.X, self.inputs])
+
+    @functools.cached_property
+    def squared_norms(self):
+        """``(||Omega||_F^2, ||Y||_F^2)``: the squared-energy denominators."""
+        X, Y, inputs = self.X, self.Y, self.inputs
+        return (float(np.einsum("ij,ij->", X, X)
+                      + np.einsum("ij,ij->", inputs, inputs)),
+                float(np.einsum("ij,ij->", Y, Y)))
+
+
+def _trajectories(X, U):
+    if U is not None:
+        return [(X, U)]
+    if not isinstance(X, (list, tuple)) or len(X) == 0:
+        raise ValueError("U is required unless X is a non-empty list of "
+                         "(X_i, U_i) trajectories")
+    return list(X)
+
+
+def _trajectory_snapshots(X, U):
+    """:class:`Snapshots` of ``(X, U)`` or of a list of trajectories ``X``."""
+    trajectories = _trajectories(X, U)
+    snapshots, inputs, lengths = [], [], []
+    image_shape = n_states = n_inputs = None
+    for index, item in enumerate(trajectories):
+        label = "X" if U is not None else f"X[{index}]"
+        try:
+            X_i, U_i = item
+        except (TypeError, ValueError):
+            raise ValueError(f"{label} must be an (X_i, U_i) pair") from None
+        D_i, shape = _snapshot_matrix(X_i, label)
+        if D_i.shape[1] < 2:
+            raise ValueError(f"{label} must hold at least 2 snapshots, got "
+                             f"{D_i.shape[1]}")
+        u_label = "U" if U is not None else f"X[{index}][1] (inputs)"
+        U_i = _input_matrix(U_i, D_i.shape[1] - 1, u_label)
+        if index == 0:
+            image_shape, n_states, n_inputs = shape, D_i.shape[0], U_i.shape[0]
+        elif D_i.shape[0] != n_states or shape != image_shape:
+            raise ValueError(f"{label} has {D_i.shape[0]} states (image "
+                             f"shape {shape}); the first trajectory has "
+                             f"{n_states} (image shape {image_shape})")
+        elif U_i.shape[0] != n_inputs:
+            raise ValueError(f"{u_label} has {U_i.shape[0]} inputs; the first "
+                             f"trajectory has {n_inputs}")
+        snapshots.append(D_i)
+        inputs.append(U_i)
+        lengths.append(D_i.shape[1])
+    if len(snapshots) == 1:
+        return Snapshots(snapshots[0], slice(0, lengths[0] - 1),
+                         slice(1, lengths[0]), inputs[0], image_shape)
+    starts = np.cumsum([0] + lengths[:-1])
+    x_columns = np.concatenate([np.arange(a, a + l - 1)
+                                for a, l in zip(starts, lengths)])
+    return Snapshots(np.hstack(snapshots), x_columns, x_columns + 1,
+                     np.hstack(inputs), image_shape)
+
+
+def _trajectory_data(X, U):
+    """``(X, Y, U, image_shape)`` stacked over one or several trajectories.
+
+    The snapshot pairs as explicit matrices (copies for several
+    trajectories); used where the pairs themselves are needed.
+    """
+    data = _trajectory_snapshots(X, U)
+    return data.X, data.Y, data.inputs, data.image_shape

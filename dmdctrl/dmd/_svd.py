@@ -1,0 +1,360 @@
+"""The two truncated SVDs of DMDc (of ``Omega = [X; U]`` and of ``Y``) and their ranks.
+
+Two engines: LAPACK's thin SVD, and a seeded block Krylov iteration with an
+a-posteriori acceptance test.  What they compute, when 'auto' picks which and
+what the test accepts (and why) is stated once, on the theory page of the
+documentation ("The two truncated SVDs"); the functions here say how.
+:func:`truncated_svds` is the entry point; it takes an :class:`SVDOptions`
+and returns an :class:`SVDResult`.
+"""
+
+import dataclasses
+import numbers
+
+import numpy as np
+import scipy.linalg
+
+from .._validation import integer_argument
+
+#: Cumulative-energy threshold used when a rank is None.
+DEFAULT_ENERGY = 0.9999
+
+_SVD_METHODS = ("auto", "exact", "randomized")
+_ENERGY_CONVENTIONS = ("squared", "plain")
+
+
+@dataclasses.dataclass(frozen=True)
+class SVDOptions:
+    """How :func:`truncated_svds` finds the leading singular triplets.
+
+    `method`, `energy`, `tolerance`, `oversampling`, `max_iterations` and
+    `seed` are the ``svd_method``, ``energy``, ``svd_tolerance``,
+    ``oversampling``, ``max_iterations`` and ``seed`` of
+    :func:`~dmdctrl.fit_dmdc` (checked here, in that function's order).
+    `initial_rank` is the Krylov block size (before oversampling) when a rank
+    is an energy threshold, and 'auto' uses the Krylov engine when
+    ``min(n, m) >= auto_min_size``.
+    """
+
+    method: str = "auto"
+    energy: str = "squared"
+    tolerance: float = 1e-6
+    oversampling: int = 20
+    max_iterations: int = 30
+    seed: object = 0
+    initial_rank: int = 32
+    auto_min_size: int = 200
+
+    def __post_init__(self):
+        if self.energy not in _ENERGY_CONVENTIONS:
+            raise ValueError(f"energy must be one of {_ENERGY_CONVENTIONS}, got "
+                             f"{self.energy!r}")
+        if self.method not in _SVD_METHODS:
+            raise ValueError(f"svd_method must be one of {_SVD_METHODS}, got "
+                             f"{self.method!r}")
+        if not (isinstance(self.tolerance, numbers.Real) and self.tolerance > 0):
+            raise ValueError(f"svd_tolerance must be a positive number, got "
+                             f"{self.tolerance!r}")
+        for name, smallest in (("oversampling", 0), ("max_iterations", 1)):
+            object.__setattr__(self, name, integer_argument(
+                getattr(self, name), name, minimum=smallest))
+        object.__setattr__(self, "tolerance", float(self.tolerance))
+
+
+@dataclasses.dataclass(frozen=True)
+class _TruncatedSVD:
+    """Singular triplets ``M ~ U diag(s) Vt`` and how they were found."""
+
+    U: np.ndarray
+    s: np.ndarray
+    Vt: np.ndarray
+    method: str
+    complete: bool          # s holds every singular value of M
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SVDResult:
+    """Both truncated SVDs of a fit, their chosen ranks and ``Y V_s``.
+
+    ``omega.U`` / ``omega.Vt`` hold the leading `s` vectors of ``Omega``
+    and ``y.U`` the leading `r` left vectors of ``Y``; ``omega.s`` and
+    ``y.s`` may hold more values than that (all of them when ``complete``).
+    """
+
+    omega: _TruncatedSVD
+    s: int
+    y: _TruncatedSVD
+    r: int
+    Y_V: np.ndarray
+
+
+# ------------------------------------------------------------------ ranks
+def _rank_request(value, name, limit):
+    """int rank, float energy threshold, or None -> ('rank'|'energy', value)."""
+    if value is None:
+        return "energy", DEFAULT_ENERGY
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be an int, a float in (0, 1] or None, "
+                        f"got {value!r}")
+    if isinstance(value, numbers.Integral):
+        if not 1 <= value <= limit:
+            raise ValueError(f"{name} = {value} is outside what the data allow: "
+                             f"expected 1 <= {name} <= {limit}")
+        return "rank", int(value)
+    if isinstance(value, numbers.Real):
+        if not 0.0 < value <= 1.0:
+            raise ValueError(f"{name} as an energy threshold must be in (0, 1], "
+                             f"got {value!r}")
+        return "energy", float(value)
+    raise TypeError(f"{name} must be an int, a float in (0, 1] or None, got "
+                    f"{type(value).__name__}")
+
+
+def _numerical_rank_tolerance(singular_values, shape):
+    # numpy.linalg.matrix_rank's default threshold
+    return singular_values[0] * max(shape) * np.finfo(float).eps
+
+
+def _check_numerical_rank(values, rank, name, label, shape, hint=""):
+    """Raise unless the `rank`-th singular value of `label` is above round-off."""
+    tol = _numerical_rank_tolerance(values, shape)
+    if values[rank - 1] <= tol:
+        raise ValueError(f"{name} = {rank} exceeds the numerical rank of {label} "
+                         f"({int(np.count_nonzero(values > tol))}){hint}")
+
+
+def _cumulative_energy(singular_values, convention, total):
+    weights = singular_values ** 2 if convention == "squared" else singular_values
+    return np.cumsum(weights) / (weights.sum() if total is None else total)
+
+
+def _select_rank(request, values, complete, shape, convention, total_squared,
+                 trusted):
+    """Rank meeting `request` from singular `values`, or None.
+
+    `complete` says whether `values` are all singular values of a matrix of
+    `shape`; else they are leading ones and `total_squared` is the squared
+    Frobenius norm.  None means the answer lies beyond the `trusted` leading
+    values.
+    """
+    kind, value = request
+    if kind == "rank":
+        return value if value <= trusted else None
+    tol = _numerical_rank_tolerance(values, shape)
+    numerical_rank = int(np.count_nonzero(values > tol))
+    total = None if complete else total_squared
+    needed = 1 + int(np.count_nonzero(
+        _cumulative_energy(values, convention, total) < value))
+    rank = min(needed, numerical_rank) if complete else needed
+    return rank if rank <= trusted else None
+
+
+# ---------------------------------------------------------- entry point
+def truncated_svds(data, requests, options):
+    """Truncated SVDs of Omega and Y of `data` (a :class:`Snapshots`).
+
+    `requests` are the ``(kind, value)`` of :func:`_rank_request` for ``s``
+    and ``r``; `options` an :class:`SVDOptions`.  Returns an
+    :class:`SVDResult`.
+    """
+    rng = np.random.default_rng(options.seed)
+    plain_threshold = any(kind == "energy" and options.energy == "plain"
+                          for kind, _ in requests)
+    if options.method != "exact":
+        if plain_threshold and options.method == "randomized":
+            raise ValueError("svd_method='randomized' cannot select r or s by "
+                             "a plain-energy threshold (it needs every "
+                             "singular value); use svd_method='exact' or 'auto'")
+        if not plain_threshold and (options.method == "randomized" or min(
+                data.n_states, data.n_pairs) >= options.auto_min_size):
+            result = _krylov_svds(data, requests, options, rng)
+            if result is not None:
+                return result
+            if options.method == "randomized":
+                raise ValueError("the randomized SVD did not pass its accuracy "
+                                 "check; use svd_method='auto' or 'exact', or "
+                                 "loosen svd_tolerance")
+    return _exact_svds(data, requests, options.energy)
+
+
+# ---------------------------------------------------------------- exact
+def _exact_svd(M):
+    U, s, Vt = scipy.linalg.svd(M, full_matrices=False, check_finite=False)
+    return _TruncatedSVD(U, s, Vt, "exact", True)
+
+
+def _exact_svds(data, requests, convention):
+    ranks, svds = [], []
+    for request, M in zip(requests, (data.omega(), data.Y)):
+        svd = _exact_svd(M)
+        ranks.append(_select_rank(request, svd.s, True, M.shape, convention,
+                                  None, len(svd.s)))
+        svds.append(svd)
+    (omega_svd, y_svd), (s_rank, r_rank) = svds, ranks
+    y_svd = dataclasses.replace(y_svd, U=y_svd.U[:, :r_rank])
+    omega_svd = dataclasses.replace(omega_svd, U=omega_svd.U[:, :s_rank],
+                                    Vt=omega_svd.Vt[:s_rank])
+    return SVDResult(omega_svd, s_rank, y_svd, r_rank,
+                     data.Y @ omega_svd.Vt.T)
+
+
+# ---------------------------------------------------------------- Krylov
+def _orthonormal_columns(W, drop_below):
+    """Orthonormal basis of range(W), without directions of norm < drop_below."""
+    Uw, sw, _ = np.linalg.svd(W, full_matrices=False)
+    return Uw[:, sw > drop_below]
+
+
+def _krylov_bases(D, block, rng):
+    """Grow an orthonormal basis of the block Krylov space of ``D D'``.
+
+    Yields ``(P, P' D)`` with ``range(P) = span[D G, (D D') D G, ...]`` for
+    a Gaussian ``G`` of `block` columns, one block per step.  The space is
+    built by block Golub-Kahan (Lanczos) bidiagonalization with full
+    reorthogonalization, alternating ``D'`` and ``D``, so new directions are
+    scaled by singular values, not their squares, and survive round-off far
+    down the spectrum.  Stops when the space becomes invariant.  ``P' D`` is
+    the transpose of the ``D' P`` products that build the next block.
+    """
+    tiny = 1e3 * np.finfo(float).eps
+    Q = _orthonormal_columns(D @ rng.standard_normal((D.shape[1], block)), 0.0)
+    P, PD = Q, (D.T @ Q).T
+    scale = np.linalg.norm(PD, 2)
+    right = np.empty((D.shape[1], 0))
+    while True:
+        yield P, PD
+        Z = PD[-Q.shape[1]:].T                  # D' Q, Q the newest block
+        for _ in range(2):                      # two Gram-Schmidt passes
+            Z = Z - right @ (right.T @ Z)
+        V = _orthonormal_columns(Z, tiny * scale)
+        if V.shape[1] == 0:
+            return
+        right = np.hstack([right, V])
+        W = D @ V
+        for _ in range(2):
+            W -= P @ (P.T @ W)
+        Q = _orthonormal_columns(W, tiny * scale)
+        if Q.shape[1] == 0:
+            return
+        P = np.hstack([P, Q])
+        PD = np.vstack([PD, (D.T @ Q).T])
+
+
+def _ritz_from_gram(gram):
+    """Singular values (descending) and left vectors of ``C`` from ``C C'``.
+
+    Squaring the condition number makes the small values inaccurate; they are
+    only used to monitor convergence, choose ranks and pick the directions
+    that an exact SVD then refines.
+    """
+    values, vectors = np.linalg.eigh(gram)
+    return np.sqrt(np.clip(values[::-1], 0.0, None)), vectors[:, ::-1]
+
+
+def _krylov_svds(data, requests, options, rng):
+    """Leading SVDs of ``Omega = [X; U]`` and ``Y`` from one Krylov basis.
+
+    ``X`` and ``Y`` share the snapshot matrix ``D``, so an orthonormal ``P``
+    with ``range(P)`` close to the dominant left subspace of ``D`` compresses
+    both: ``Omega ~ diag(P, I) C`` with ``C = [P' X; U]``, and ``Y ~ P (P'
+    Y)``.  Each Krylov step monitors the Ritz values from the small Gram
+    matrices ``C C'`` (updated, not recomputed); once the ones in use change
+    by less than the tolerance (relative), :func:`_checked_ritz_triplets`
+    refines and tests them.  Returns an :class:`SVDResult`, or None when the
+    basis would exceed half of ``min(D.shape)`` or ``max_iterations`` steps
+    first.
+    """
+    D, x_columns, inputs = data.D, data.x_columns, data.inputs
+    oversampling, tolerance = options.oversampling, options.tolerance
+    wanted = max(value if kind == "rank" else options.initial_rank
+                 for kind, value in requests)
+    limit = min(D.shape) // 2
+    block = min(wanted + oversampling, limit)
+    shapes = ((data.n_states + data.n_inputs, data.n_pairs), data.Y.shape)
+    # columns of D that are not in X (not in Y): ends (starts) of trajectories
+    every = np.arange(D.shape[1])
+    not_x = np.setdiff1d(every, every[x_columns])
+    not_y = np.setdiff1d(every, every[data.y_columns])
+    inputs_gram = inputs @ inputs.T
+    gram = np.empty((0, 0))
+    previous = pending = None
+    for step, (P, PD) in enumerate(_krylov_bases(D, block, rng)):
+        if P.shape[1] > limit or step > options.max_iterations:
+            return None
+        old, new = gram.shape[0], PD[gram.shape[0]:]
+        cross = PD[:old] @ new.T
+        gram = np.block([[gram, cross], [cross.T, new @ new.T]])
+        ends, starts = PD[:, not_x], PD[:, not_y]
+        PX_inputs = PD[:, x_columns] @ inputs.T
+        ritz = (_ritz_from_gram(np.block([[gram - ends @ ends.T, PX_inputs],
+                                          [PX_inputs.T, inputs_gram]])),
+                _ritz_from_gram(gram - starts @ starts.T))
+        ranks = [_select_rank(request, values, False, shape, options.energy,
+                              total, len(values) - oversampling)
+                 for request, (values, _), shape, total
+                 in zip(requests, ritz, shapes, data.squared_norms)]
+        current = [values for values, _ in ritz]
+        converged = previous is not None and None not in ranks and all(
+            np.max(np.abs(now[:k] - before[:k]) / now[:k]) <= tolerance
+            for now, before, k in zip(current, previous, ranks))
+        previous, pending = current, (P, PD, ritz, ranks)
+        if converged:
+            result = _checked_ritz_triplets(data, *pending, options)
+            if result is not None:
+                return result
+            pending = None
+    # The Krylov space became invariant: its last basis holds range(D).
+    if pending is not None and None not in pending[3]:
+        return _checked_ritz_triplets(data, *pending, options)
+    return None
+
+
+def _checked_ritz_triplets(data, P, PD, ritz, ranks, options):
+    """Refined Ritz triplets of Omega and Y from basis `P`, if accurate enough.
+
+    The leading ``k + oversampling`` directions of each compressed matrix
+    are refined by an exact SVD, which gives Ritz triplets with ``M' u_i =
+    s_i v_i`` exactly; they are accepted when, for both matrices, the
+    residuals ``R = M V_k - U_k S_k`` pass :func:`_residual_estimate` at the
+    tolerance.  Returns an :class:`SVDResult` or None.
+    """
+    X, Y, inputs = data.X, data.Y, data.inputs
+    compressed = (np.vstack([PD[:, data.x_columns], inputs]),
+                  PD[:, data.y_columns])
+    svds = []
+    for C, (_, vectors), k in zip(compressed, ritz, ranks):
+        leading = vectors[:, :min(k + options.oversampling, vectors.shape[1])]
+        Uc, values, Vt = np.linalg.svd(leading.T @ C, full_matrices=False)
+        svds.append((leading @ Uc, values, Vt))
+    (Uo, so, Vto), (Uy, sy, Vty) = svds
+    s_rank, r_rank = ranks
+    Vs, Vr = Vto[:s_rank].T, Vty[:r_rank].T
+    p = P.shape[1]
+    omega_U = np.vstack([P @ Uo[:p, :s_rank], Uo[p:, :s_rank]])
+    y_U = P @ Uy[:, :r_rank]
+    YV = Y @ np.hstack([Vs, Vr])
+    residual_omega = np.vstack([X @ Vs, inputs @ Vs]) - omega_U * so[:s_rank]
+    residual_y = YV[:, s_rank:] - y_U * sy[:r_rank]
+    if all(_residual_estimate(R, values, k) <= options.tolerance
+           for R, values, k in ((residual_omega, so, s_rank),
+                                (residual_y, sy, r_rank))):
+        return SVDResult(
+            _TruncatedSVD(omega_U, so, Vto[:s_rank], "randomized", False),
+            s_rank, _TruncatedSVD(y_U, sy, Vty[:r_rank], "randomized", False),
+            r_rank, YV[:, :s_rank])
+    return None
+
+
+def _residual_estimate(R, values, k):
+    """The acceptance estimate of the leading `k` Ritz triplets with residuals `R`.
+
+    The larger of the Davis-Kahan subspace-angle estimate and ``max ||r_i|| /
+    s_i`` (theory page, "The two truncated SVDs"); infinite when a gap
+    ``s_i - s_(k+1)`` is not positive.
+    """
+    norms = np.linalg.norm(R, axis=0)
+    gaps = values[:k] - (values[k] if len(values) > k else 0.0)
+    if not np.all(gaps > 0.0):
+        return np.inf
+    return max(float(np.linalg.norm(norms / gaps)),
+               float(np.max(norms / values[:k])))
