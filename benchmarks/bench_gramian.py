@@ -69,7 +69,7 @@ def lyapunov_residual(plant):
     """``||A W A' + B B' - W|| / ||W||`` of the full state Gramian, via DSTs."""
     gramian = dc.controllability_gramian(plant)
     applied = plant.solve(plant.solve(gramian).T)  # A W A' with A = M^-1 symmetric
-    inputs = plant.solve(plant.input_matrix().toarray().T)  # B' (q, n)
+    inputs = plant.solve(plant.implicit_euler_input_matrix().toarray().T)  # B' (q, n)
     applied += inputs.T @ inputs
     return relative(applied, gramian)
 

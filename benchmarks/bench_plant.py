@@ -23,8 +23,8 @@ def main(steps=4000, repeats=5):
     fields, median, times = timed(lambda: plant.simulate(u), repeats)
     best = min(times)
 
-    operator = plant.system_matrix().tocsc()
-    heaters = plant.input_matrix()
+    operator = plant.implicit_euler_matrix().tocsc()
+    heaters = plant.implicit_euler_input_matrix()
 
     def spsolve_loop():
         state = np.zeros(plant.n_states)

@@ -184,8 +184,15 @@ class HeatPlant2D:
         Number of heaters ``q``.
     dt : float
         Time step.
-    courant : (float, float)
-        ``(F_y, F_x) = alpha dt / (dy^2, dx^2)`` (18.2219 each by default).
+    fourier_number : (float, float)
+        Mesh Fourier numbers ``(F_y, F_x) = alpha dt / (dy^2, dx^2)``
+        (18.2219 each by default).
+
+    Notes
+    -----
+    A plant is immutable: its attributes cannot be set and its arrays are
+    read-only, because the operators derived from them at construction
+    would otherwise go stale.  Build a new plant to change a parameter.
 
     Examples
     --------
@@ -215,8 +222,8 @@ class HeatPlant2D:
         self.interior_shape = (rows - 2, cols - 2)
         self.n_states = self.interior_shape[0] * self.interior_shape[1]
         self.spacing = (self.length[0] / (rows - 1), self.length[1] / (cols - 1))
-        self.courant = (self.alpha * self.dt / self.spacing[0] ** 2,
-                        self.alpha * self.dt / self.spacing[1] ** 2)
+        self.fourier_number = (self.alpha * self.dt / self.spacing[0] ** 2,
+                               self.alpha * self.dt / self.spacing[1] ** 2)
 
         self.heater_positions = self._heater_positions(
             heater_rows, heater_cols, heater_positions)
@@ -236,14 +243,20 @@ class HeatPlant2D:
         # mu_k = 2 - 2 cos(k pi / (N + 1)), the Dirichlet 1D Laplacian spectrum.
         self._operator_eigenvalues = (
             1.0
-            + self.courant[0] * _dirichlet_laplacian_eigenvalues(rows - 2)[:, None]
-            + self.courant[1] * _dirichlet_laplacian_eigenvalues(cols - 2)[None, :])
+            + self.fourier_number[0]
+            * _dirichlet_laplacian_eigenvalues(rows - 2)[:, None]
+            + self.fourier_number[1]
+            * _dirichlet_laplacian_eigenvalues(cols - 2)[None, :])
         # Heater k in the sine basis: the DST of a unit impulse at its node.
         impulses = np.zeros((self.n_inputs,) + self.interior_shape)
         impulses[np.arange(self.n_inputs),
                  self.heater_positions[:, 0] - 1,
                  self.heater_positions[:, 1] - 1] = 1.0
         self._heaters_modal = _dst2(impulses).reshape(self.n_inputs, -1)
+        for array in (self.heater_positions, self._operator_eigenvalues,
+                      self._heaters_modal):
+            array.flags.writeable = False
+        self._constructed = True
 
     # ------------------------------------------------------------------ set-up
     def _heater_positions(self, heater_rows, heater_cols, heater_positions):
@@ -292,6 +305,64 @@ class HeatPlant2D:
                 f"alpha={self.alpha}, dt={self.dt}, n_inputs={self.n_inputs}, "
                 f"window=({self.window[0].start}:{self.window[0].stop}, "
                 f"{self.window[1].start}:{self.window[1].stop}))")
+
+    _CONSTRUCTOR_ARGUMENTS = ("grid_shape", "length", "alpha", "dt",
+                              "heater_rows", "heater_cols", "heater_positions",
+                              "window")
+
+    def __setattr__(self, name, value):
+        # Private names stay settable: they are caches of derived operators.
+        if name.startswith("_") or not getattr(self, "_constructed", False):
+            object.__setattr__(self, name, value)
+            return
+        hint = (f"HeatPlant2D(..., {name}={value!r})"
+                if name in self._CONSTRUCTOR_ARGUMENTS
+                else "HeatPlant2D(...) with other arguments")
+        raise AttributeError(f"HeatPlant2D is immutable: cannot set {name!r} "
+                             f"(the simulation operators are built from the "
+                             f"constructor arguments); build a new plant, e.g. "
+                             f"{hint}")
+
+    def __delattr__(self, name):
+        if name.startswith("_"):
+            object.__delattr__(self, name)
+            return
+        raise AttributeError(f"HeatPlant2D is immutable: cannot delete {name!r}")
+
+    def __reduce__(self):
+        # Rebuild from the constructor arguments: the copy gets fresh
+        # read-only arrays instead of writeable unpickled ones.
+        return (type(self), (self.grid_shape, self.length, self.alpha, self.dt,
+                             None, None, np.array(self.heater_positions),
+                             self.window))
+
+    # Callers inside dmdctrl that are not migrated to the new names yet (they
+    # belong to the analysis refactor): a user of their public functions must
+    # not be warned about a call they never wrote.  Remove when they are.
+    _UNMIGRATED_CALLERS = frozenset({"dmdctrl.analysis", "dmdctrl.bounds"})
+
+    @classmethod
+    def _warn_deprecated(cls, old, new, why):
+        import sys
+        import warnings
+
+        caller = sys._getframe(2).f_globals.get("__name__", "")
+        if caller not in cls._UNMIGRATED_CALLERS:
+            warnings.warn(f"HeatPlant2D.{old} is deprecated and will be removed "
+                          f"in the next release; use HeatPlant2D.{new} ({why})",
+                          DeprecationWarning, stacklevel=3)
+
+    @property
+    def courant(self):
+        """Deprecated alias of :attr:`fourier_number`.
+
+        .. deprecated:: 0.2
+           ``alpha dt / h^2`` is a (mesh) Fourier number, not a Courant
+           number; use :attr:`fourier_number`.
+        """
+        self._warn_deprecated("courant", "fourier_number",
+                              "alpha dt / h^2 is a Fourier number")
+        return self.fourier_number
 
     # ------------------------------------------------------------ conversions
     @property
@@ -441,7 +512,7 @@ class HeatPlant2D:
         return _dst2(modal).reshape(lead + (self.n_states,))
 
     def operator_eigenvalues(self):
-        """Eigenvalues of the implicit operator ``M`` (closed form).
+        """Eigenvalues of the implicit-Euler operator ``M`` (closed form).
 
         Returns
         -------
@@ -452,15 +523,19 @@ class HeatPlant2D:
         """
         return self._operator_eigenvalues.ravel().copy()
 
-    def system_matrix(self):
-        """The sparse implicit operator ``M`` (so that ``M x+ = x + E u``).
+    def implicit_euler_matrix(self):
+        """The sparse implicit-Euler operator ``M`` of ``M x+ = x + E u``.
+
+        Not the state matrix: ``to_statespace().A`` is ``M^-1``
+        (:meth:`state_matrix`).
 
         Returns
         -------
         scipy.sparse.csr_array, shape (n_states, n_states)
+            ``I - alpha dt L_h``, with ``L_h`` the 5-point Dirichlet Laplacian.
         """
         ny, nx = self.interior_shape
-        fy, fx = self.courant
+        fy, fx = self.fourier_number
         lap_y = sp.diags_array([-np.ones(ny - 1), 2 * np.ones(ny), -np.ones(ny - 1)],
                                offsets=[-1, 0, 1])
         lap_x = sp.diags_array([-np.ones(nx - 1), 2 * np.ones(nx), -np.ones(nx - 1)],
@@ -470,18 +545,50 @@ class HeatPlant2D:
                     + fx * sp.kron(sp.eye_array(ny), lap_x))
         return sp.csr_array(operator)
 
-    def input_matrix(self):
-        """The sparse heater placement ``E`` (n_states x q, one 1 per column).
+    def implicit_euler_input_matrix(self):
+        """The sparse heater placement ``E`` of ``M x+ = x + E u``.
+
+        Not the input matrix of the state space: ``to_statespace().B`` is
+        ``M^-1 E``.
 
         Returns
         -------
         scipy.sparse.csr_array, shape (n_states, n_inputs)
+            One 1 per column, at the heater's interior node.
         """
         index = ((self.heater_positions[:, 0] - 1) * self.interior_shape[1]
                  + self.heater_positions[:, 1] - 1)
         return sp.csr_array((np.ones(self.n_inputs),
                              (index, np.arange(self.n_inputs))),
                             shape=(self.n_states, self.n_inputs))
+
+    def system_matrix(self):
+        """Deprecated alias of :meth:`implicit_euler_matrix`.
+
+        .. deprecated:: 0.2
+           The name suggested ``to_statespace().A``; this is ``M``.
+
+        Returns
+        -------
+        scipy.sparse.csr_array, shape (n_states, n_states)
+        """
+        self._warn_deprecated("system_matrix()", "implicit_euler_matrix()",
+                              "it is the implicit-Euler M, not A = M^-1")
+        return self.implicit_euler_matrix()
+
+    def input_matrix(self):
+        """Deprecated alias of :meth:`implicit_euler_input_matrix`.
+
+        .. deprecated:: 0.2
+           The name suggested ``to_statespace().B``; this is ``E``.
+
+        Returns
+        -------
+        scipy.sparse.csr_array, shape (n_states, n_inputs)
+        """
+        self._warn_deprecated("input_matrix()", "implicit_euler_input_matrix()",
+                              "it is the implicit-Euler E, not B = M^-1 E")
+        return self.implicit_euler_input_matrix()
 
     def step(self, x, u):
         """Advance one full-grid field by one time step.
@@ -660,7 +767,8 @@ class HeatPlant2D:
         >>> gain.shape
         (2500, 36)
         """
-        response = self.solve(self.input_matrix().toarray().T, shift=1.0)
+        response = self.solve(self.implicit_euler_input_matrix().toarray().T,
+                              shift=1.0)
         index, _ = self._output_indices(output)
         gain = np.zeros((index.size, self.n_inputs))
         keep = index >= 0
