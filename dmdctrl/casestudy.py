@@ -7,6 +7,7 @@ figures, ``results.json`` and ``report.md``.  Computing and writing are
 separate so that a notebook can run the study and plot only what it needs.
 """
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -33,7 +34,7 @@ CONTROLLERS = ("dmd-mpc", "proxy-mpc")
 
 @dataclasses.dataclass(frozen=True)
 class CaseStudyConfig:
-    """Settings of the case study; the defaults are ``REFERENCE.md``'s.
+    """Settings of the case study; the defaults are the paper's reference setup.
 
     Parameters
     ----------
@@ -426,7 +427,7 @@ def run_case_study(config=None, progress=True):
     Parameters
     ----------
     config : CaseStudyConfig, optional
-        Settings (default: ``REFERENCE.md``'s).
+        Settings (default: ``CaseStudyConfig()``, the reference setup).
     progress : bool, optional
         Show progress bars (default True).
 
@@ -449,54 +450,68 @@ def run_case_study(config=None, progress=True):
     if not isinstance(config, CaseStudyConfig):
         raise TypeError(f"config must be a CaseStudyConfig, got {type(config).__name__}")
     timings = {}
-    clock = time.perf_counter()
+    with _stage(timings, "experiment"):
+        plant = HeatPlant2D()
+        inputs = random_steps(plant.n_inputs, config.experiment_steps,
+                              hold=config.hold, seed=config.seed)
+        images = plant.observe(plant.simulate(inputs))
+    with _stage(timings, "identification"):
+        model, validation_prediction = _identify(plant, images, inputs, config)
+    with _stage(timings, "proxy"):
+        proxy = proxy_model(plant, steps=config.experiment_steps, hold=config.hold,
+                            seed=config.proxy_seed, training_pairs=config.training_pairs)
+    with _stage(timings, "limits"):
+        gain = plant.steady_state_gain()
+        references = {name: reference_field(name, plant.image_shape)
+                      for name in config.references}
+        limits = {name: steady_state_limit(gain, ref, config.u_min, config.u_max,
+                                           config.y_min, config.y_max)
+                  for name, ref in references.items()}
+    with _stage(timings, "closed_loops"):
+        runs = {}
+        _closed_loops(plant, model, proxy, references, limits, config, progress,
+                      runs)
+    with _stage(timings, "reports"):
+        reports = {}
+        if config.reports:
+            reports = {"plant": controllability_report(plant),
+                       "model": controllability_report(model)}
+    with _stage(timings, "sweeps"):
+        order_sweep, data_sweep = _sweeps(plant, images, inputs, config, progress)
+    return CaseStudyResult(
+        config=config, plant=plant, inputs=inputs, images=images, model=model,
+        validation_images=images[config.training_pairs + 1:],
+        validation_prediction=validation_prediction, proxy=proxy,
+        references=references, limits=limits, runs=runs, reports=reports,
+        order_sweep=order_sweep, data_sweep=data_sweep, timings=timings)
 
-    plant = HeatPlant2D()
-    inputs = random_steps(plant.n_inputs, config.experiment_steps, hold=config.hold,
-                          seed=config.seed)
-    images = plant.observe(plant.simulate(inputs))
-    timings["experiment"] = time.perf_counter() - clock
 
+@contextlib.contextmanager
+def _stage(timings, name):
+    """Record the wall-clock time of the block in ``timings[name]``."""
     clock = time.perf_counter()
+    yield
+    timings[name] = time.perf_counter() - clock
+
+
+def _identify(plant, images, inputs, config):
+    """The DMDc model of the training pairs and its validation prediction."""
     m = config.training_pairs
     # The full spectra give the energy curves in both conventions (the plain
     # one needs every singular value); the sweeps do without.
     model = fit_dmdc(images[:m + 1], inputs[:, :m], r=config.r, s=config.s,
                      dt=plant.dt, full_spectrum=config.full_spectrum)
-    # REFERENCE.md: the prediction starts from the projection of the first
-    # validation image (the one after the training pairs' last target).
+    # As in the reference scripts, the prediction starts from the projection
+    # of the first validation image (the one after the training pairs' last
+    # target).
     start = m + 1
     prediction = model.predict(images[start], inputs[:, start:])
-    validation_prediction = prediction.T.reshape((-1,) + plant.image_shape)
-    timings["identification"] = time.perf_counter() - clock
+    return model, prediction.T.reshape((-1,) + plant.image_shape)
 
-    clock = time.perf_counter()
-    proxy = proxy_model(plant, steps=config.experiment_steps, hold=config.hold,
-                        seed=config.proxy_seed, training_pairs=m)
-    timings["proxy"] = time.perf_counter() - clock
 
-    clock = time.perf_counter()
-    gain = plant.steady_state_gain()
-    references = {name: reference_field(name, plant.image_shape)
-                  for name in config.references}
-    limits = {name: steady_state_limit(gain, ref, config.u_min, config.u_max,
-                                       config.y_min, config.y_max)
-              for name, ref in references.items()}
-    timings["limits"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
-    runs = {}
-    _closed_loops(plant, model, proxy, references, limits, config, progress, runs)
-    timings["closed_loops"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
-    reports = {}
-    if config.reports:
-        reports = {"plant": controllability_report(plant),
-                   "model": controllability_report(model)}
-    timings["reports"] = time.perf_counter() - clock
-
-    clock = time.perf_counter()
+def _sweeps(plant, images, inputs, config, progress):
+    """DMD-MPC tracking-error curves versus the order r and the data length m."""
+    m = config.training_pairs
     sweep_ref = reference_field(config.sweep_reference, plant.image_shape)
     order_sweep, data_sweep = {}, {}
     for order in _progress(config.orders, progress, "order sweep"):
@@ -509,14 +524,7 @@ def run_case_study(config=None, progress=True):
                          s=config.s, dt=plant.dt)
         data_sweep[length] = _dmd_mpc_loop(plant, swept, sweep_ref, config,
                                            False).error
-    timings["sweeps"] = time.perf_counter() - clock
-
-    return CaseStudyResult(
-        config=config, plant=plant, inputs=inputs, images=images, model=model,
-        validation_images=images[start:], validation_prediction=validation_prediction,
-        proxy=proxy, references=references, limits=limits, runs=runs,
-        reports=reports, order_sweep=order_sweep, data_sweep=data_sweep,
-        timings=timings)
+    return order_sweep, data_sweep
 
 
 def format_table(result):
@@ -637,62 +645,10 @@ def write_case_study(result, out):
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-
-    def save(figure, name):
+    for figure, name in _figures(result, plotting):
         path = out / name
         figure.savefig(path, dpi=110)
         written.append(path)
-
-    plant, model, config = result.plant, result.model, result.config
-    heaters = plant.heater_positions_in_window
-
-    complete = np.isfinite(model.total_energy_omega[1]) and np.isfinite(
-        model.total_energy_y[1])
-    figure, _ = plotting.plot_energy(model, max_order=4 * max(model.r, model.s),
-                                     convention="both" if complete else "squared")
-    save(figure, "energy.png")
-
-    times = [k for k in (1, 200, 400, 600, 800, 998)
-             if k < len(result.validation_images)]
-    start = config.training_pairs + 1
-    figure, _ = plotting.plot_prediction(result.validation_images,
-                                         result.validation_prediction,
-                                         inputs=result.inputs[:, start:],
-                                         times=times, heaters=heaters)
-    save(figure, "prediction.png")
-    figure, _ = plotting.plot_prediction_error(result.validation_images,
-                                               result.validation_prediction)
-    save(figure, "prediction_error.png")
-
-    names = list(result.references)
-    figure, _ = plotting.plot_fields([result.references[n] for n in names],
-                                     titles=names, heaters=heaters)
-    save(figure, "references.png")
-
-    for name in names:
-        runs = {controller: result.runs[name, controller].result
-                for controller in CONTROLLERS}
-        finals = {controller: run.images[-1] for controller, run in runs.items()}
-        figure, _ = plotting.plot_final_fields(result.references[name], finals,
-                                               heaters=heaters)
-        save(figure, f"final_{name}.png")
-        figure, _ = plotting.plot_tracking_error(runs, limit=result.limits[name])
-        save(figure, f"tracking_error_{name}.png")
-        figure, _ = plotting.plot_surface_with_bounds(
-            runs["dmd-mpc"].images[-1], lower=config.y_min, upper=config.y_max,
-            title=f"DMD-MPC, {name}, k = {config.steps}")
-        save(figure, f"surface_{name}.png")
-
-    sweep_limit = None
-    if config.sweep_reference in result.limits:
-        sweep_limit = result.limits[config.sweep_reference]
-    for label, sweep, parameter in (("order", result.order_sweep, "r"),
-                                    ("data", result.data_sweep, "m")):
-        if sweep:
-            figure, _ = plotting.plot_sweep(list(sweep), list(sweep.values()),
-                                            parameter=parameter, limit=sweep_limit)
-            save(figure, f"sweep_{label}.png")
-
     path = out / "results.json"
     numbers = result.to_dict()
     path.write_text(json.dumps(numbers, indent=2))
@@ -701,3 +657,68 @@ def write_case_study(result, out):
     path.write_text(_report_markdown(result, numbers))
     written.append(path)
     return written
+
+
+def _figures(result, plotting):
+    """``(figure, file name)`` of every figure of a result, drawn one by one."""
+    yield from _identification_figures(result, plotting)
+    yield from _reference_figures(result, plotting)
+    yield from _sweep_figures(result, plotting)
+
+
+def _identification_figures(result, plotting):
+    model, config = result.model, result.config
+    heaters = result.plant.heater_positions_in_window
+    complete = np.isfinite(model.total_energy_omega[1]) and np.isfinite(
+        model.total_energy_y[1])
+    figure, _ = plotting.plot_energy(model, max_order=4 * max(model.r, model.s),
+                                     convention="both" if complete else "squared")
+    yield figure, "energy.png"
+
+    times = [k for k in (1, 200, 400, 600, 800, 998)
+             if k < len(result.validation_images)]
+    start = config.training_pairs + 1
+    figure, _ = plotting.plot_prediction(result.validation_images,
+                                         result.validation_prediction,
+                                         inputs=result.inputs[:, start:],
+                                         times=times, heaters=heaters)
+    yield figure, "prediction.png"
+    figure, _ = plotting.plot_prediction_error(result.validation_images,
+                                               result.validation_prediction)
+    yield figure, "prediction_error.png"
+
+
+def _reference_figures(result, plotting):
+    config = result.config
+    heaters = result.plant.heater_positions_in_window
+    names = list(result.references)
+    figure, _ = plotting.plot_fields([result.references[n] for n in names],
+                                     titles=names, heaters=heaters)
+    yield figure, "references.png"
+
+    for name in names:
+        runs = {controller: result.runs[name, controller].result
+                for controller in CONTROLLERS}
+        finals = {controller: run.images[-1] for controller, run in runs.items()}
+        figure, _ = plotting.plot_final_fields(result.references[name], finals,
+                                               heaters=heaters)
+        yield figure, f"final_{name}.png"
+        figure, _ = plotting.plot_tracking_error(runs, limit=result.limits[name])
+        yield figure, f"tracking_error_{name}.png"
+        figure, _ = plotting.plot_surface_with_bounds(
+            runs["dmd-mpc"].images[-1], lower=config.y_min, upper=config.y_max,
+            title=f"DMD-MPC, {name}, k = {config.steps}")
+        yield figure, f"surface_{name}.png"
+
+
+def _sweep_figures(result, plotting):
+    config = result.config
+    sweep_limit = None
+    if config.sweep_reference in result.limits:
+        sweep_limit = result.limits[config.sweep_reference]
+    for label, sweep, parameter in (("order", result.order_sweep, "r"),
+                                    ("data", result.data_sweep, "m")):
+        if sweep:
+            figure, _ = plotting.plot_sweep(list(sweep), list(sweep.values()),
+                                            parameter=parameter, limit=sweep_limit)
+            yield figure, f"sweep_{label}.png"
