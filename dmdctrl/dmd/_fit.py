@@ -109,9 +109,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     if not (isinstance(dt, numbers.Real) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     data = _trajectory_snapshots(X, U)
-    requests = (_rank_request(s, "s", min(data.n_states + data.n_inputs,
-                                          data.n_pairs)),
-                _rank_request(r, "r", min(data.n_states, data.n_pairs)))
+    omega_shape, y_shape = data.shapes
+    requests = (_rank_request(s, "s", min(omega_shape)),
+                _rank_request(r, "r", min(y_shape)))
     model = _model_from_svds(data, truncated_svds(data, requests, options),
                              dt, full_spectrum)
     if warn_unstable and model.spectral_radius > 1.0:
@@ -124,11 +124,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
 
 def _model_from_svds(data, svds, dt, full_spectrum):
     """The :class:`DMDcModel` of `data` from its :class:`~._svd.SVDResult`."""
-    shapes = ((data.n_states + data.n_inputs, data.n_pairs),
-              (data.n_states, data.n_pairs))
-    for name, svd, rank, label, shape in (("s", svds.omega, svds.s, "Omega",
-                                           shapes[0]),
-                                          ("r", svds.y, svds.r, "Y", shapes[1])):
+    for name, svd, rank, label, shape in zip(
+            "sr", (svds.omega, svds.y), (svds.s, svds.r), ("Omega", "Y"),
+            data.shapes):
         _check_numerical_rank(svd.s, rank, name, label, shape, hint=(
             f"; choose a smaller {name} or an energy threshold"))
     omega_values, omega_energy = _spectrum(
@@ -293,7 +291,7 @@ def dmdc_factors(X, U=None, s=None):
     True
     """
     data = _trajectory_snapshots(X, U)
-    rows, pairs = data.n_states + data.n_inputs, data.n_pairs
+    rows, pairs = data.shapes[0]
     s = integer_argument(s, "s", why=f" (the Omega rank, at most "
                          f"min(n + q, m) = {min(rows, pairs)})")
     if s > min(rows, pairs):

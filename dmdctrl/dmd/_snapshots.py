@@ -86,6 +86,12 @@ class Snapshots:
     def n_pairs(self):
         return self.inputs.shape[1]
 
+    @property
+    def shapes(self):
+        """``(Omega.shape, Y.shape)`` without forming either."""
+        return ((self.n_states + self.n_inputs, self.n_pairs),
+                (self.n_states, self.n_pairs))
+
     @functools.cached_property
     def X(self):
         return self.D[:, self.x_columns]

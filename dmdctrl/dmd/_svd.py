@@ -270,7 +270,6 @@ def _krylov_svds(data, requests, options, rng):
                  for kind, value in requests)
     limit = min(D.shape) // 2
     block = min(wanted + oversampling, limit)
-    shapes = ((data.n_states + data.n_inputs, data.n_pairs), data.Y.shape)
     # columns of D that are not in X (not in Y): ends (starts) of trajectories
     every = np.arange(D.shape[1])
     not_x = np.setdiff1d(every, every[x_columns])
@@ -292,7 +291,7 @@ def _krylov_svds(data, requests, options, rng):
         ranks = [_select_rank(request, values, False, shape, options.energy,
                               total, len(values) - oversampling)
                  for request, (values, _), shape, total
-                 in zip(requests, ritz, shapes, data.squared_norms)]
+                 in zip(requests, ritz, data.shapes, data.squared_norms)]
         current = [values for values, _ in ritz]
         converged = previous is not None and None not in ranks and all(
             np.max(np.abs(now[:k] - before[:k]) / now[:k]) <= tolerance
