@@ -23,6 +23,7 @@ from .analysis import (BalancedTruncation, ControllabilityComparison,
                        steady_state_gain, steady_state_limit,
                        symmetric_modal_form)
 from .bounds import ErrorBoundTerms, error_bound_terms
+from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
 from .proxy import proxy_model, proxy_mpc, sensor_reference
@@ -40,6 +41,8 @@ __all__ = [
     "reference_field", "REFERENCE_FIELDS",
     "fit_dmdc", "DMDcModel", "UnstableModelWarning", "DEFAULT_ENERGY",
     "dmdc_factors", "DMDcFactors",
+    # systems
+    "as_linear_system", "LinearSystemView",
     # analysis
     "SymmetricModalSystem", "symmetric_modal_form", "controllability_gramian",
     "controllability_gramian_factor",

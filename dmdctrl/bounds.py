@@ -40,8 +40,9 @@ What is approximate, and how:
   (``svds``, tolerance 1e-12, fixed start vector) above; ``A_hat`` is only
   ever applied through its factors.  Norms involving ``A_hat - U_r A~ U_r'``
   (rank ``<= s + r``) are exact from two thin QR factorisations.
-- ``rho(A)`` is exact for a plate (closed form) and a dense matrix
-  (``eigvals``), ARPACK (``eigs``) for sparse matrices and LinearOperators.
+- ``rho(A)`` is exact for a system with a modal form such as a plate (closed
+  form) and a dense matrix (``eigvals``), ARPACK (``eigs``) for sparse
+  matrices and LinearOperators.
 - ``A_hat``, ``B_hat`` are rebuilt from `X`, `U` with an exact SVD of
   ``Omega`` truncated at ``model.s``; a model fitted with the randomized SVD
   agrees with it to that SVD's accuracy, checked by ``U_r' A_hat U_r =
@@ -54,16 +55,15 @@ What is approximate, and how:
   the model from the projection of the true state.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
-import scipy.linalg
 import scipy.signal
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
+from ._linalg import low_rank_norm, operator_norm
 from .dmd import dmdc_factors
-from .plant import HeatPlant2D
+from .systems import LinearSystemView, as_linear_system
 
 __all__ = ["ErrorBoundTerms", "error_bound_terms"]
 
@@ -72,97 +72,15 @@ __all__ = ["ErrorBoundTerms", "error_bound_terms"]
 DENSE_NORM_LIMIT = 800
 
 
-def _operator_norm(matvec, rmatvec, shape, dense_limit):
-    """Spectral norm of a linear operator given by its (adjoint) products."""
-    rows, cols = shape
-    if min(rows, cols) <= dense_limit:
-        if cols <= rows:
-            matrix = matvec(np.eye(cols))
-        else:
-            matrix = rmatvec(np.eye(rows)).T
-        return float(np.linalg.norm(matrix, 2)) if matrix.size else 0.0
-    operator = spla.LinearOperator(shape, matvec=matvec, rmatvec=rmatvec,
-                                   matmat=matvec, rmatmat=rmatvec, dtype=float)
-    # A fixed start vector keeps ARPACK deterministic.
-    start = np.random.default_rng(0).standard_normal(min(shape))
-    return float(spla.svds(operator, k=1, return_singular_vectors=False,
-                           v0=start, tol=1e-12)[0])
-
-
-def _low_rank_norm(left, right):
-    """``||left @ right.T||_2`` from two thin QR factorisations."""
-    if left.shape[1] == 0:
-        return 0.0
-    _, r_left = np.linalg.qr(left)
-    _, r_right = np.linalg.qr(right)
-    return float(np.linalg.norm(r_left @ r_right.T, 2))
-
-
-@dataclass(frozen=True, eq=False)
-class _TrueSystem:
-    """``A`` as products (and adjoint products) with blocks of columns."""
-
-    apply: object
-    apply_adjoint: object
-    input_matrix: np.ndarray
-    n_states: int
-    spectral_radius: float
-    symmetric: bool
-    dense: np.ndarray = None
-
-
 def _true_system(A, B):
-    if isinstance(A, HeatPlant2D):
-        plant = A
-        if B is not None:
-            raise ValueError("B must be None when A is a HeatPlant2D (the "
-                             "plant defines B = M^-1 E)")
-        full = (slice(1, plant.grid_shape[0] - 1), slice(1, plant.grid_shape[1] - 1))
-        if plant.window != full:
-            raise ValueError(
-                "A: the plant's camera window must be the whole interior "
-                f"{full} for the bound (a window of a larger plant is not a "
-                f"closed LTI system), got {plant.window}")
-        solve = lambda x: plant.solve(x.T).T  # noqa: E731  (A = M^-1, symmetric)
-        return _TrueSystem(solve, solve, plant.solve(plant.input_matrix().toarray().T).T,
-                           plant.n_states,
-                           float(1.0 / plant.operator_eigenvalues().min()), True)
-    if isinstance(A, spla.LinearOperator):
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise ValueError(f"A must be square, got shape {A.shape}")
-        radius = float(np.abs(spla.eigs(A, k=1, which="LM",
-                                        return_eigenvectors=False)[0]))
-        adjoint = A.H
-        return _TrueSystem(lambda x: A @ x, lambda x: adjoint @ x, _input_array(B, n),
-                           n, radius, False)
-    if sp.issparse(A):
-        A = sp.csr_array(A)
-        n = A.shape[0]
-        if A.shape != (n, n):
-            raise ValueError(f"A must be square, got shape {A.shape}")
-        symmetric = abs(A - A.T).max() <= 1e-14 * abs(A).max()
-        radius = float(np.abs(spla.eigs(A.astype(float), k=1, which="LM",
-                                        return_eigenvectors=False)[0]))
-        return _TrueSystem(lambda x: A @ x, lambda x: A.T @ x, _input_array(B, n),
-                           n, radius, bool(symmetric))
-    A = np.asarray(A, dtype=float)
-    if A.ndim != 2 or A.shape[0] != A.shape[1]:
-        raise ValueError(f"A must be a square matrix, got shape {A.shape}")
-    n = A.shape[0]
-    symmetric = np.allclose(A, A.T, rtol=0, atol=1e-14 * max(np.abs(A).max(), 1e-300))
-    radius = float(np.abs(np.linalg.eigvals(A)).max())
-    return _TrueSystem(lambda x: A @ x, lambda x: A.T @ x, _input_array(B, n), n,
-                       radius, bool(symmetric), A)
-
-
-def _input_array(B, n):
-    if B is None:
-        raise ValueError("B is required unless A is a HeatPlant2D")
-    B = np.asarray(B.toarray() if sp.issparse(B) else B, dtype=float)
-    if B.ndim != 2 or B.shape[0] != n:
-        raise ValueError(f"B must have shape (n, q) = ({n}, q), got {B.shape}")
-    return B
+    """The true system as a view whose outputs are its states."""
+    system = as_linear_system(A, B=B, name="A")
+    if not system.outputs_are_states:
+        raise ValueError(
+            f"A: the outputs must be the states for the bound ({system.n_outputs}"
+            f" outputs of {system.n_states} states; a camera window of a larger "
+            "plant is not a closed LTI system)")
+    return system
 
 
 def _power_supremum(term_norm, power_norm, rho_bar, max_power, name):
@@ -180,6 +98,73 @@ def _power_supremum(term_norm, power_norm, rho_bar, max_power, name):
     raise ValueError(
         f"{name}: ||A^l|| > rho_bar^l for every l <= max_power = {max_power};"
         " raise max_power or choose rho_bar closer to 1")
+
+
+def _apply_power(apply, x, power):
+    for _ in range(power):
+        x = apply(x)
+    return x
+
+
+class _PowerNorms:
+    """``||A^l||`` for ``l = 1, 2, ...``, each computed once.
+
+    Exact for a symmetric ``A`` (``rho^l``), from dense powers for a small
+    dense ``A``, else the operator norm of ``l`` products.
+    """
+
+    def __init__(self, system, dense_limit):
+        self.system, self.dense_limit = system, dense_limit
+        self.norms, self.powers = {}, None
+        if not system.symmetric and isinstance(system.state_matrix, np.ndarray):
+            self.powers = [np.eye(system.n_states)]
+
+    def __call__(self, power):
+        if power not in self.norms:
+            self.norms[power] = self._norm(power)
+        return self.norms[power]
+
+    def _norm(self, power):
+        system = self.system
+        if system.symmetric:
+            return system.spectral_radius ** power
+        if self.powers is not None:
+            while len(self.powers) <= power:
+                self.powers.append(self.powers[-1] @ system.state_matrix)
+            return float(np.linalg.norm(self.powers[power], 2))
+        n = system.n_states
+        return operator_norm(partial(_apply_power, system.apply_A, power=power),
+                             partial(_apply_power, system.apply_At, power=power),
+                             (n, n), self.dense_limit)
+
+
+def _state_error_forward(v, system, factors, power):
+    """``(A - G U1') A^i v``, with products only."""
+    v = _apply_power(system.apply_A, v, power)
+    return system.apply_A(v) - factors.G @ (factors.U1.T @ v)
+
+
+def _state_error_adjoint(w, system, factors, power):
+    """``A'^i (A' - U1 G') w``."""
+    return _apply_power(system.apply_At,
+                        system.apply_At(w) - factors.U1 @ (factors.G.T @ w), power)
+
+
+def _state_error_norm(power, system, factors, dense_limit):
+    n = system.n_states
+    return operator_norm(
+        partial(_state_error_forward, system=system, factors=factors, power=power),
+        partial(_state_error_adjoint, system=system, factors=factors, power=power),
+        (n, n), dense_limit)
+
+
+def _projection_error_norm(power, system, left, right):
+    """``||(A_hat - U_r A~ U_r') A^i||`` from the rank-(s + r) factors."""
+    return low_rank_norm(left, _apply_power(system.apply_At, right, power))
+
+
+def _reduced_power_norm(power, reduced):
+    return float(np.linalg.norm(np.linalg.matrix_power(reduced, power), 2))
 
 
 @dataclass(eq=False)
@@ -253,8 +238,10 @@ class ErrorBoundTerms:
     s: int
     m: int
     powers_checked: dict
-    _system: _TrueSystem = None
-    _model: object = None
+    # What bound_curve and prediction_error need: views that pickle, kept
+    # out of the repr so that it shows the numbers.
+    _system: LinearSystemView = field(default=None, repr=False)
+    _model: object = field(default=None, repr=False)
 
     def summary(self):
         """The constants as a few lines of text.
@@ -273,7 +260,7 @@ class ErrorBoundTerms:
                 f"||B|| = {self.input_matrix_norm:.4g}")
 
     def _check_run(self, x_start, inputs):
-        n, q = self._system.n_states, self._system.input_matrix.shape[1]
+        n, q = self._system.n_states, self._system.n_inputs
         x_start = np.asarray(x_start, dtype=float).ravel()
         if x_start.size != n:
             raise ValueError(f"x_start must have n = {n} entries, got {x_start.size}")
@@ -308,7 +295,7 @@ class ErrorBoundTerms:
         rho = self.rho_bar
         steps = np.arange(inputs.shape[1] + 1)
         input_norms = np.linalg.norm(inputs, axis=0)
-        forced_norms = np.linalg.norm(self._system.input_matrix @ inputs, axis=0)
+        forced_norms = np.linalg.norm(self._system.B @ inputs, axis=0)
         # sum_{i<j} rho^(j-1-i) a_i and sum_{i<=j-2} (i+1) rho^i b_(j-2-i) as
         # causal filters 1/(1 - rho z^-1) and 1/(1 - rho z^-1)^2.
         geometric = np.concatenate(
@@ -408,9 +395,9 @@ class ErrorBoundTerms:
         predicted = model.basis @ model.predict_reduced(z0, inputs)
         true = np.empty((x_start.size, inputs.shape[1] + 1))
         true[:, 0] = x_start
-        forcing = self._system.input_matrix @ inputs
+        forcing = self._system.B @ inputs
         for k in range(inputs.shape[1]):
-            true[:, k + 1] = self._system.apply(true[:, k:k + 1])[:, 0] + forcing[:, k]
+            true[:, k + 1] = self._system.apply_A(true[:, k:k + 1])[:, 0] + forcing[:, k]
         return np.linalg.norm(true - predicted, axis=0)
 
 
@@ -421,12 +408,14 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
 
     Parameters
     ----------
-    A : array_like or scipy.sparse array or LinearOperator or HeatPlant2D
-        True state matrix (n, n), on the same state space as the snapshots.
-        A HeatPlant2D whose window is its whole interior gives ``A = M^-1``
-        through its fast solver (then `B` must be None).
+    A : array_like or scipy.sparse array or LinearOperator or system
+        True state matrix (n, n), on the same state space as the snapshots,
+        or a system accepted by :func:`~dmdctrl.systems.as_linear_system`
+        whose outputs are its states (e.g. a HeatPlant2D whose window is its
+        whole interior: ``A = M^-1`` through its sine eigenbasis); then `B`
+        must be None.
     B : array_like, shape (n, q) or None
-        True input matrix.
+        True input matrix when `A` is a matrix or operator.
     model : DMDcModel
         The model fitted on `X`, `U` (its ``s`` is used to rebuild ``A_hat``).
     X : array_like
@@ -477,18 +466,46 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
     True
     """
     system = _true_system(A, B)
-    n, q = system.n_states, system.input_matrix.shape[1]
+    factors = _fit_factors(model, X, U)
+    basis = np.asarray(model.basis, dtype=float)
+    _check_dimensions(system, model, factors, basis)
+    reduced = np.asarray(model.A, dtype=float)
+    model_radius = float(np.abs(np.linalg.eigvals(reduced)).max())
+    rho_bar = _decay_rate(system.spectral_radius, model_radius, rho_bar, rho_bar_margin)
+    check = basis.T @ factors.G @ (factors.U1.T @ basis)
+    if np.linalg.norm(check - reduced) > consistency_tol * max(np.linalg.norm(reduced), 1e-300):
+        raise ValueError("model.A differs from U_r' A_hat U_r rebuilt from X, U "
+                         "and model.s: pass the data the model was fitted on")
+    suprema = _suprema(system, factors, basis, reduced, rho_bar, max_power, dense_limit)
+    b_hat = factors.B_hat
+    return ErrorBoundTerms(
+        spectral_radius=system.spectral_radius, model_spectral_radius=model_radius,
+        rho_bar=rho_bar, M=suprema["M"][0], M_s=suprema["M_s"][0],
+        M_r=suprema["M_r"][0],
+        eps_B_s=float(np.linalg.norm(system.B - b_hat, 2)),
+        eps_B_r=float(np.linalg.norm(b_hat - basis @ (basis.T @ b_hat), 2)),
+        input_matrix_norm=float(np.linalg.norm(system.B, 2)),
+        r=basis.shape[1], s=factors.s, m=factors.n_pairs,
+        powers_checked={name: power for name, (_, power) in suprema.items()},
+        _system=system, _model=model)
+
+
+def _fit_factors(model, X, U):
+    """The full-order DMDc factors of ``A_hat = G U1'`` and ``B_hat`` at ``model.s``."""
     if getattr(model, "s", None) is None:
         raise ValueError("model.s is unknown (a model built from parts): the "
                          "bound needs the Omega truncation rank s of the fit")
     try:
-        factors = dmdc_factors(X, U, s=model.s)
+        return dmdc_factors(X, U, s=model.s)
     except ValueError as error:
         if "rank" not in str(error) and "s must" not in str(error):
             raise
         raise ValueError(f"model.s = {model.s} is not a valid rank for the "
                          "data") from error
-    basis = np.asarray(model.basis, dtype=float)
+
+
+def _check_dimensions(system, model, factors, basis):
+    n, q = system.n_states, system.n_inputs
     if factors.n_states != n or basis.shape[0] != n:
         raise ValueError(
             f"A has {n} states but the snapshots have {factors.n_states} and the "
@@ -498,103 +515,42 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
     if factors.n_inputs != q or model.n_inputs != q:
         raise ValueError(f"B has {q} inputs but U has {factors.n_inputs} and the "
                          f"model {model.n_inputs}")
-    if system.spectral_radius >= 1:
-        raise ValueError(f"A is not stable (spectral radius "
-                         f"{system.spectral_radius:.6g} >= 1): Theorem 2 needs "
-                         "rho(A) < 1")
-    reduced = np.asarray(model.A, dtype=float)
-    model_radius = float(np.abs(np.linalg.eigvals(reduced)).max())
+
+
+def _decay_rate(radius, model_radius, rho_bar, margin):
+    """``rho_bar`` in ``(max(rho(A), rho(A~)), 1)``, checked or defaulted."""
+    if radius >= 1:
+        raise ValueError(f"A is not stable (spectral radius {radius:.6g} >= 1): "
+                         "Theorem 2 needs rho(A) < 1")
     if model_radius >= 1:
         raise ValueError(f"the model is not stable (rho(A~) = {model_radius:.6g}"
                          " >= 1): no rho_bar < 1 bounds its powers")
-    floor = max(system.spectral_radius, model_radius)
+    floor = max(radius, model_radius)
     if rho_bar is None:
-        if not 0 < rho_bar_margin < 1:
-            raise ValueError(f"rho_bar_margin must be in (0, 1), got {rho_bar_margin!r}")
-        rho_bar = floor + rho_bar_margin * (1 - floor)
+        if not 0 < margin < 1:
+            raise ValueError(f"rho_bar_margin must be in (0, 1), got {margin!r}")
+        rho_bar = floor + margin * (1 - floor)
     rho_bar = float(rho_bar)
     if not floor < rho_bar < 1:
         raise ValueError(f"rho_bar must lie in (max(rho(A), rho(A~)), 1) = "
                          f"({floor:.6g}, 1), got {rho_bar!r}")
+    return rho_bar
 
-    # Full-order DMDc estimates, factored: A_hat = G U1', B_hat = G U2'.
-    s, lifted, u1 = factors.s, factors.G, factors.U1
-    check = basis.T @ lifted @ (u1.T @ basis)
-    if np.linalg.norm(check - reduced) > consistency_tol * max(np.linalg.norm(reduced), 1e-300):
-        raise ValueError("model.A differs from U_r' A_hat U_r rebuilt from X, U "
-                         "and model.s: pass the data the model was fitted on")
-    b_hat = factors.B_hat
 
-    # ||A^l||: exact for symmetric A, else a norm of the l-th power.
-    if system.symmetric:
-        power_norm = lambda power: system.spectral_radius ** power  # noqa: E731
-    elif system.dense is not None:
-        powers = {0: np.eye(n)}
-
-        def power_norm(power):
-            powers[power] = powers[power - 1] @ system.dense
-            return float(np.linalg.norm(powers[power], 2))
-    else:
-        def power_norm(power):
-            def forward(x):
-                for _ in range(power):
-                    x = system.apply(x)
-                return x
-
-            def backward(x):
-                for _ in range(power):
-                    x = system.apply_adjoint(x)
-                return x
-            return _operator_norm(forward, backward, (n, n), dense_limit)
-    power_cache = {}
-
-    def cached_power_norm(power):
-        if power not in power_cache:
-            power_cache[power] = power_norm(power)
-        return power_cache[power]
-
-    def power_adjoint(x, power):
-        for _ in range(power):
-            x = system.apply_adjoint(x)
-        return x
-
-    def state_error_norm(power):
-        # (A - G U1') A^i with products only: forward v -> A^(i+1) v - G U1' A^i v.
-        def forward(v):
-            for _ in range(power):
-                v = system.apply(v)
-            return system.apply(v) - lifted @ (u1.T @ v)
-
-        def backward(w):
-            return power_adjoint(system.apply_adjoint(w) - u1 @ (lifted.T @ w), power)
-        return _operator_norm(forward, backward, (n, n), dense_limit)
-
+def _suprema(system, factors, basis, reduced, rho_bar, max_power, dense_limit):
+    """``{'M_s', 'M_r', 'M'}`` -> ``(supremum, power at which it became exact)``."""
+    power_norms = _PowerNorms(system, dense_limit)
     # A_hat - U_r A~ U_r' = [G, U_r] [U1, -U_r A~']' : rank <= s + r.
-    left = np.hstack([lifted, basis])
-    right = np.hstack([u1, -basis @ reduced.T])
-
-    def projection_error_norm(power):
-        return _low_rank_norm(left, power_adjoint(right, power))
-
-    M_s, p_s = _power_supremum(state_error_norm, cached_power_norm, rho_bar,
-                               max_power, "M_s")
-    M_r, p_r = _power_supremum(projection_error_norm, cached_power_norm, rho_bar,
-                               max_power, "M_r")
-    reduced_powers = [np.eye(reduced.shape[0])]
-
-    def reduced_power_norm(power):
-        while len(reduced_powers) <= power:
-            reduced_powers.append(reduced_powers[-1] @ reduced)
-        return float(np.linalg.norm(reduced_powers[power], 2))
-
-    M, p_m = _power_supremum(reduced_power_norm, reduced_power_norm, rho_bar,
-                             max_power, "M")
-    return ErrorBoundTerms(
-        spectral_radius=system.spectral_radius, model_spectral_radius=model_radius,
-        rho_bar=rho_bar, M=M, M_s=M_s, M_r=M_r,
-        eps_B_s=float(np.linalg.norm(system.input_matrix - b_hat, 2)),
-        eps_B_r=float(np.linalg.norm(b_hat - basis @ (basis.T @ b_hat), 2)),
-        input_matrix_norm=float(np.linalg.norm(system.input_matrix, 2)),
-        r=basis.shape[1], s=s, m=factors.n_pairs,
-        powers_checked={"M": p_m, "M_s": p_s, "M_r": p_r},
-        _system=system, _model=model)
+    left = np.hstack([factors.G, basis])
+    right = np.hstack([factors.U1, -basis @ reduced.T])
+    reduced_norm = partial(_reduced_power_norm, reduced=reduced)
+    return {
+        "M_s": _power_supremum(
+            partial(_state_error_norm, system=system, factors=factors,
+                    dense_limit=dense_limit),
+            power_norms, rho_bar, max_power, "M_s"),
+        "M_r": _power_supremum(
+            partial(_projection_error_norm, system=system, left=left, right=right),
+            power_norms, rho_bar, max_power, "M_r"),
+        "M": _power_supremum(reduced_norm, reduced_norm, rho_bar, max_power, "M"),
+    }

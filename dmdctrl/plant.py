@@ -20,10 +20,11 @@ first-order recursion.  Nothing is ever refactored per step.
 import numbers
 
 import numpy as np
-import scipy.fft
 import scipy.sparse as sp
 
+from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
 from ._validation import integer_argument
+from .modal import SymmetricModalSystem
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
 
@@ -667,19 +668,36 @@ class HeatPlant2D:
         gain[keep] = response[:, index[keep]].T
         return gain
 
+    def modal_form(self, output="window"):
+        """The plate in its sine eigenbasis, as a :class:`~dmdctrl.modal.SymmetricModalSystem`.
 
-def _dirichlet_laplacian_eigenvalues(size):
-    """``2 - 2 cos(k pi / (size + 1))``, k = 1..size: the 1D Dirichlet spectrum."""
-    return 2.0 - 2.0 * np.cos(np.pi * np.arange(1, size + 1) / (size + 1))
+        ``A = M^-1 = S diag(1 / lambda) S`` with ``S`` the 2D DST-I, so the
+        modal form is exact and costs no dense algebra: the eigenvalues are
+        closed-form and ``V' B = diag(1 / lambda) S E``.
 
+        Parameters
+        ----------
+        output : {'window', 'full'}
+            Output selection, see :meth:`output_matrix`.
 
-def _dst2(array, overwrite=False):
-    """Orthonormal DST-I over the last two axes (its own inverse)."""
-    return scipy.fft.dstn(array, type=1, axes=(-2, -1), norm="ortho",
-                          workers=-1, overwrite_x=overwrite)
+        Returns
+        -------
+        SymmetricModalSystem
+            Eigenvalues ``1 / lambda`` (row-major over the interior grid),
+            ``sine_grid = interior_shape`` and the image shape of the outputs.
 
-
-def _dst_matrix(size):
-    """The orthonormal DST-I matrix ``sqrt(2/(N+1)) sin(pi (i+1)(j+1)/(N+1))``."""
-    k = np.arange(1, size + 1)
-    return np.sqrt(2.0 / (size + 1)) * np.sin(np.pi * np.outer(k, k) / (size + 1))
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+        ...                        window=((1, 8), (1, 8)))
+        >>> modal = plant.modal_form()
+        >>> modal.n_states, modal.n_inputs, modal.image_shape
+        (49, 1, (7, 7))
+        """
+        operator = self.operator_eigenvalues()
+        _, image_shape = self._output_indices(output)
+        return SymmetricModalSystem(
+            1.0 / operator, self._heaters_modal.T / operator[:, None],
+            self.output_matrix(output), self.dt, sine_grid=self.interior_shape,
+            image_shape=image_shape)

@@ -61,6 +61,7 @@ def test_actual_error_never_exceeds_the_bound(full_view, r, s):
     assert np.all(worse >= bound)
 
 
+@pytest.mark.slow
 def test_terms_shrink_with_r_s_and_m(full_view):
     by_s = [fit(full_view, 20, s)[1] for s in (25, 40, 60, 80)]
     assert all(a.M_s > b.M_s for a, b in zip(by_s, by_s[1:]))
@@ -209,3 +210,23 @@ def test_clear_errors(full_view, non_normal):
         terms.prediction_error(X[-1].ravel(), d.u[:2, :5])
     with pytest.raises(ValueError, match="k must"):
         terms.bound(10, X[-1].ravel(), d.u[:, :5])
+
+
+def test_terms_hold_numbers_and_pickle(non_normal):
+    import dataclasses
+    import pickle
+
+    d = non_normal
+    model = dc.fit_dmdc(d.X, d.U, r=5, s=7)
+    terms = error_bound_terms(d.A, d.B, model, d.X, d.U, rho_bar=0.97)
+    again = pickle.loads(pickle.dumps(terms))
+    for field in dataclasses.fields(terms):
+        if field.repr:
+            assert getattr(again, field.name) == getattr(terms, field.name), field.name
+    np.testing.assert_array_equal(again.bound_curve(d.X[:, -1], d.U[:, :20]),
+                                  terms.bound_curve(d.X[:, -1], d.U[:, :20]))
+    np.testing.assert_array_equal(again.prediction_error(d.X[:, -1], d.U[:, :20]),
+                                  terms.prediction_error(d.X[:, -1], d.U[:, :20]))
+    text = repr(terms)
+    assert f"M_s={terms.M_s!r}" in text and "lambda" not in text
+    assert "_system" not in text and "_model" not in text

@@ -126,6 +126,7 @@ def test_statespace_forced_response_matches_simulate(small_plant, rng):
     np.testing.assert_array_equal(full.C, np.eye(plant.n_states))
 
 
+@pytest.mark.slow
 def test_statespace_of_reference_plant_size(reference_plant):
     sys = reference_plant.to_statespace()
     assert (sys.nstates, sys.ninputs, sys.noutputs) == (4761, 36, 2500)

@@ -1,0 +1,377 @@
+"""Controllability, observability and output Gramians (discrete time).
+
+A system with a modal form (a plate, or any symmetric ``A``) gets the exact
+closed form in its eigenbasis (see the package docstring); other small
+systems a dense Lyapunov solver (SLICOT or SciPy); other large ones the
+low-rank Smith iteration, which only applies ``A`` to blocks of columns.
+"""
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+
+from .._linalg import as_dense
+from .._validation import integer_argument
+from ..systems import as_linear_system
+
+__all__ = ["controllability_gramian", "observability_gramian",
+           "controllability_gramian_factor", "output_controllability_gramian"]
+
+#: States above which ``method='auto'`` leaves the dense Lyapunov solvers.
+DENSE_LYAPUNOV_LIMIT = 1500
+
+_METHODS = ("auto", "modal", "slycot", "scipy", "smith")
+
+
+def _horizon(horizon):
+    return None if horizon is None else integer_argument(horizon, "horizon")
+
+
+def _require_stable(radius, name, horizon):
+    if horizon is None and not radius < 1.0:
+        raise ValueError(
+            f"{name} is not asymptotically stable (spectral radius "
+            f"{radius:.6g} >= 1): the infinite-horizon Gramian does not exist;"
+            f" pass horizon=N for the finite-horizon Gramian")
+
+
+def _modal_weights(eigenvalues, horizon, rows=slice(None)):
+    """``sum_{k<N} (l_i l_j)^k`` for the rows `rows` (N = inf if None)."""
+    product = eigenvalues[rows, None] * eigenvalues[None, :]
+    if horizon is None:
+        return 1.0 / (1.0 - product)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weights = (1.0 - product ** horizon) / (1.0 - product)
+    # l_i l_j = 1 exactly: the geometric sum is N.
+    return np.where(np.isclose(product, 1.0, rtol=0, atol=1e-14), float(horizon),
+                    weights)
+
+
+def _modal_gramian(gram, eigenvalues, horizon, block=512):
+    """``K = Q_m .* weights`` in place, in row blocks to bound temporaries."""
+    for start in range(0, gram.shape[0], block):
+        rows = slice(start, start + block)
+        gram[rows] *= _modal_weights(eigenvalues, horizon, rows)
+    return gram
+
+
+def _dense_lyapunov(a, q, horizon, method):
+    """Solve ``W = A W A' + Q`` (or its N-term sum) densely."""
+    if horizon is not None:
+        # Doubling: W_{2N} = W_N + A^N W_N A^N', W_{N+1} = A W_N A' + Q.
+        total = np.zeros_like(q)
+        power = np.eye(a.shape[0])
+        block, block_power, remaining = q.copy(), a.copy(), horizon
+        while remaining:
+            if remaining & 1:
+                total += power @ block @ power.T
+                power = power @ block_power
+            remaining >>= 1
+            if remaining:
+                block = block + block_power @ block @ block_power.T
+                block_power = block_power @ block_power
+        return 0.5 * (total + total.T)
+    if method == "slycot":
+        import control
+
+        solution = control.dlyap(a, q, method="slycot")
+    else:
+        solution = scipy.linalg.solve_discrete_lyapunov(a, q)
+    return 0.5 * (solution + solution.T)
+
+
+def _smith_factor(apply_a, start, horizon, tol, max_steps, compress_every=8):
+    """Low-rank Smith iteration: ``Z`` with ``Z Z' = sum_k A^k S S' A'^k``.
+
+    The factor is kept as ``Z = Q diag(sigma)`` with orthonormal ``Q``.  New
+    blocks ``A^k S`` are appended in batches (at least `compress_every`
+    blocks, and at least as many columns as the current rank): orthogonalised
+    against ``Q`` (block Gram-Schmidt, twice), QR'd, and the small core is
+    re-diagonalised by an SVD, dropping singular values below
+    ``sqrt(tol) * sigma_max`` (Gramian eigenvalues below ``tol *
+    lambda_max``).  Memory stays ``O(n * rank)``; each step costs one product
+    of ``A`` with ``q`` columns.  Infinite horizon: stop once three
+    successive blocks add at most ``tol`` (relative) to the Gramian,
+    ``||A^k S||_F^2 <= tol ||Z||_F^2``.
+    """
+    steps = max_steps if horizon is None else horizon
+    basis, weights = np.zeros((start.shape[0], 0)), np.zeros(0)
+    blocks, block, small = [], start, 0
+    for step in range(steps):
+        blocks.append(block)
+        pending = len(blocks) * start.shape[1]
+        if (len(blocks) >= compress_every and pending >= weights.size) or step == steps - 1:
+            basis, weights = _compress(basis, weights, np.hstack(blocks), tol)
+            blocks = []
+        if horizon is None:
+            scale = np.linalg.norm(weights) if weights.size else np.linalg.norm(start)
+            small = small + 1 if np.linalg.norm(block) ** 2 <= tol * scale ** 2 else 0
+            if small >= 3:
+                if blocks:
+                    basis, weights = _compress(basis, weights, np.hstack(blocks), tol)
+                return basis * weights
+        block = apply_a(block)
+    if horizon is None:
+        raise RuntimeError(f"Smith iteration did not converge in max_steps = "
+                           f"{max_steps} steps (||A^k B|| still above tol)")
+    return basis * weights
+
+
+def _compress(basis, weights, columns, tol):
+    """Orthonormal ``Q``, ``sigma`` of ``[Q diag(w), columns]``, truncated."""
+    coefficients = np.zeros((basis.shape[1], columns.shape[1]))
+    residual = columns
+    for _ in range(2):
+        step = basis.T @ residual
+        coefficients += step
+        residual = residual - basis @ step
+    new_basis, triangle = np.linalg.qr(residual)
+    k, m = weights.size, columns.shape[1]
+    core = np.zeros((k + new_basis.shape[1], k + m))
+    core[:k, :k] = np.diag(weights)
+    core[:k, k:] = coefficients
+    core[k:, k:] = triangle
+    left, singular, _ = np.linalg.svd(core, full_matrices=False)
+    if singular.size == 0 or singular[0] == 0:
+        return basis[:, :0], weights[:0]
+    keep = singular > np.sqrt(tol) * singular[0]
+    left = left[:, keep]
+    return basis @ left[:k] + new_basis @ left[k:], singular[keep]
+
+
+def controllability_gramian_factor(system, horizon=None, tol=1e-12,
+                                   max_steps=100000, output="window"):
+    """A low-rank factor ``Z`` of the controllability Gramian, ``W ~ Z Z'``.
+
+    Low-rank Smith iteration with recompression: for large stable systems
+    whose Gramian has low numerical rank, without any ``O(n^3)`` step and
+    without forming ``W``.  Each step costs one product of ``A`` with the
+    ``q`` input columns (a pair of fast transforms for a HeatPlant2D).
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or HeatPlant2D
+        A discrete-time system.
+    horizon : int, optional
+        ``None``: infinite horizon (requires ``rho(A) < 1``; iterate until
+        the new blocks are below `tol`); ``N``: exactly ``N`` terms.
+    tol : float, optional
+        Relative accuracy target of the Gramian: eigenvalues of ``Z Z'``
+        below ``tol * lambda_max`` are dropped, and the iteration stops once
+        new terms change the Gramian by less than `tol` (relative).
+    max_steps : int, optional
+        Iteration limit for the infinite horizon.
+    output : {'window', 'full'}, optional
+        Ignored (a plate's state Gramian does not depend on its outputs).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, k)
+        ``C Z`` is a factor of the output Gramian ``C W C'``.
+
+    Raises
+    ------
+    ValueError
+        For an unstable ``A`` with ``horizon=None``.
+    RuntimeError
+        If the iteration does not converge in `max_steps`.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5, 0.2], [0.0, 0.3]], [[1.0], [1.0]],
+    ...                  [[1.0, 0.0]], 0, 1.0)
+    >>> Z = dc.controllability_gramian_factor(sys)
+    >>> bool(abs(Z @ Z.T - dc.controllability_gramian(sys)).max() < 1e-12)
+    True
+    """
+    horizon = _horizon(horizon)
+    view = as_linear_system(system, output)
+    return _view_factor(view, view.apply_A, view.B, horizon, tol, max_steps)
+
+
+def _view_factor(view, apply_a, start, horizon, tol=1e-12, max_steps=100000):
+    if horizon is None:
+        _require_stable(view.spectral_radius, "system", horizon)
+    return _smith_factor(apply_a, start, horizon, tol, max_steps)
+
+
+def _gramian(system, kind, horizon, method, output, project=False):
+    """The state (or, `project`, output) Gramian of kind ``'c'`` or ``'o'``."""
+    horizon = _horizon(horizon)
+    if method not in _METHODS:
+        raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
+    view = as_linear_system(system, output)
+    if method == "auto" and view.modal is None and view.n_states > DENSE_LYAPUNOV_LIMIT:
+        method = "modal" if view.symmetric else "smith"
+    if method == "smith":
+        return _smith_gramian(view, kind, horizon, project)
+    if method == "modal" or (method == "auto" and view.modal is not None):
+        return _modal_gramian_of(view.symmetric_modal_form(), kind, horizon, project)
+    if method == "auto":
+        method = "slycot" if _slycot_available() else "scipy"
+    return _dense_gramian(view, kind, horizon, method, project)
+
+
+def _modal_gramian_of(modal, kind, horizon, project):
+    _require_stable(modal.spectral_radius, "system", horizon)
+    if kind == "c":
+        product = modal.input_modal @ modal.input_modal.T
+    elif sp.issparse(modal.output_matrix):
+        # C'C of a pixel selection is diagonal: two fast transforms give
+        # V'C'CV without forming the dense (p, n) matrix C V.
+        product = modal.modal_congruence(
+            (modal.output_matrix.T @ modal.output_matrix).toarray())
+    else:
+        rows = modal.output_modal()
+        product = rows.T @ rows
+    return modal.congruence(_modal_gramian(product, modal.eigenvalues, horizon),
+                            modal.output_matrix if project else None)
+
+
+def _dense_gramian(view, kind, horizon, method, project):
+    a = view.A
+    _require_stable(view.spectral_radius if horizon is None else 0.0,
+                    "system", horizon)
+    c = as_dense(view.C)
+    if kind == "c":
+        gramian = _dense_lyapunov(a, view.B @ view.B.T, horizon, method)
+        return c @ gramian @ c.T if project else gramian
+    return _dense_lyapunov(a.T, c.T @ c, horizon, method)
+
+
+def _smith_gramian(view, kind, horizon, project):
+    if kind == "o":
+        # The observability Gramian of (A, C) is the controllability Gramian
+        # of the dual pair (A', C').
+        factor = _view_factor(view, view.apply_At, as_dense(view.C).T, horizon)
+    else:
+        factor = _view_factor(view, view.apply_A, view.B, horizon)
+    if project:
+        rows = np.asarray(view.C @ factor)
+        return rows @ rows.T
+    return factor @ factor.T
+
+
+def _slycot_available():
+    try:
+        import slycot  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def controllability_gramian(system, horizon=None, method="auto", output="window"):
+    """The discrete controllability Gramian ``sum_k A^k B B' A'^k``.
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+        A discrete-time system (see :func:`~dmdctrl.systems.as_linear_system`).
+        For a DMD model this is the reduced ``r x r`` Gramian of ``(A~, B~)``.
+    horizon : int, optional
+        ``None`` (default): infinite horizon, the solution of
+        ``W = A W A' + B B'`` (requires ``rho(A) < 1``).  ``N``: the finite
+        sum over ``k = 0..N-1`` (any ``A``).
+    method : {'auto', 'modal', 'slycot', 'scipy', 'smith'}, optional
+        ``'modal'``: exact closed form in the eigenbasis of a symmetric ``A``
+        (DST-I for a plate, no dense cubic work); ``'slycot'``: SLICOT
+        ``SB03MD`` via ``control.dlyap``; ``'scipy'``:
+        ``scipy.linalg.solve_discrete_lyapunov``; ``'smith'``: low-rank Smith
+        iteration (see :func:`controllability_gramian_factor`).  A finite
+        horizon with a dense method is summed by doubling.  ``'auto'``: modal
+        for systems offering a modal form and for large symmetric ``A``,
+        smith for other large systems (more than ``DENSE_LYAPUNOV_LIMIT``
+        states), else slycot (scipy if slycot is missing).
+    output : {'window', 'full'}, optional
+        Output selection when `system` is a HeatPlant2D (irrelevant for the
+        state Gramian; kept for a uniform signature).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n)
+        Symmetric positive semidefinite Gramian.
+
+    Raises
+    ------
+    ValueError
+        For an unstable ``A`` with ``horizon=None``, a continuous-time system
+        or an asymmetric ``A`` with ``method='modal'``.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> float(dc.controllability_gramian(sys)[0, 0])  # 1 / (1 - 0.25)
+    1.3333333333333333
+    >>> float(dc.controllability_gramian(sys, horizon=2)[0, 0])  # 1 + 0.25
+    1.25
+    """
+    return _gramian(system, "c", horizon, method, output)
+
+
+def observability_gramian(system, horizon=None, method="auto", output="window"):
+    """The discrete observability Gramian ``sum_k A'^k C' C A^k``.
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+        A discrete-time system.
+    horizon : int, optional
+        ``None`` for the infinite horizon (``W = A' W A + C' C``), or ``N``
+        for the sum over ``k = 0..N-1``.
+    method : {'auto', 'modal', 'slycot', 'scipy', 'smith'}, optional
+        As in :func:`controllability_gramian`.
+    output : {'window', 'full'}, optional
+        Output selection when `system` is a HeatPlant2D.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, n)
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[2.0]], 0, 1.0)
+    >>> float(dc.observability_gramian(sys)[0, 0])  # 4 / (1 - 0.25)
+    5.333333333333333
+    """
+    return _gramian(system, "o", horizon, method, output)
+
+
+def output_controllability_gramian(system, horizon=None, method="auto",
+                                   output="window"):
+    """The output controllability Gramian ``C W C'``.
+
+    ``y' (C W C')^+ y`` is the least input energy that steers the output to
+    ``y`` (over `horizon` steps, or asymptotically).  For a plate with
+    ``output='window'`` this is the 2500 x 2500 Gramian of the camera pixels;
+    for a DMD model it is ``U_r W~ U_r'`` in pixel space.
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+        A discrete-time system.
+    horizon : int, optional
+        ``None`` (infinite) or the number of steps.
+    method : {'auto', 'modal', 'slycot', 'scipy', 'smith'}, optional
+        As in :func:`controllability_gramian`.
+    output : {'window', 'full'}, optional
+        Output selection when `system` is a HeatPlant2D.
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, p)
+
+    Examples
+    --------
+    >>> import dmdctrl as dc
+    >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3], [5, 5]],
+    ...                        window=((2, 7), (2, 7)))
+    >>> dc.output_controllability_gramian(plant).shape
+    (25, 25)
+    """
+    return _gramian(system, "c", horizon, method, output, project=True)

@@ -1,0 +1,230 @@
+"""The steady-state limit: the best steady state any controller can hold."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..systems import as_linear_system
+
+__all__ = ["SteadyStateLimit", "steady_state_limit", "steady_state_gain"]
+
+
+def steady_state_gain(system, output="window"):
+    """The DC gain ``C (I - A)^-1 B + D`` of a discrete system.
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or HeatPlant2D
+        A discrete-time system (a system with a modal form, such as a plate,
+        gets the gain entry by entry in its eigenbasis).
+    output : {'window', 'full'}, optional
+        Output selection when `system` is a HeatPlant2D.
+
+    Returns
+    -------
+    numpy.ndarray, shape (p, q)
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> float(dc.steady_state_gain(sys)[0, 0])
+    2.0
+    """
+    return as_linear_system(system, output).steady_state_gain()
+
+
+@dataclass(eq=False)
+class SteadyStateLimit:
+    """The best steady state any controller can hold under the bounds.
+
+    Attributes
+    ----------
+    error : float
+        ``||G u - y_ref||_2``, the least achievable steady-state error.
+    input : numpy.ndarray, shape (q,)
+        The optimal constant input.
+    field : numpy.ndarray
+        The steady output ``G u`` (image-shaped when `y_ref` was an image).
+    relative_error : float
+        ``error / ||y_ref||``.
+    status : str
+        PIQP status of the solve (``'PIQP_SOLVED'``).
+    iterations : int
+        Solver iterations.
+    active_input_bounds : int
+        Inputs at a bound (within 1e-6).
+    active_output_bounds : int
+        Outputs at a bound (within 1e-6).
+
+    Examples
+    --------
+    ``x+ = 0.5 x + u``, ``y = x`` has steady-state gain ``G = 1 / (1 - 0.5)
+    = 2``.  With ``u <= 1`` the steady output is at most 2, so a reference
+    of 3 is missed by 1, with the input at its bound:
+
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> limit = dc.steady_state_limit(sys, [3.0], u_min=0.0, u_max=1.0)
+    >>> round(limit.error, 6), round(float(limit.input[0]), 6)
+    (1.0, 1.0)
+    >>> round(float(limit.relative_error), 6), limit.active_input_bounds
+    (0.333333, 1)
+
+    An output bound ``y <= 2.5`` binds instead when ``u <= 2``:
+
+    >>> limit = dc.steady_state_limit(sys, [3.0], u_min=0.0, u_max=2.0, y_max=2.5)
+    >>> round(float(limit.field[0]), 6), round(float(limit.input[0]), 6)
+    (2.5, 1.25)
+    >>> limit.active_input_bounds, limit.active_output_bounds
+    (0, 1)
+    """
+
+    error: float
+    input: np.ndarray
+    field: np.ndarray
+    relative_error: float
+    status: str
+    iterations: int
+    active_input_bounds: int
+    active_output_bounds: int
+
+
+def _bound_vector(value, size, name, default):
+    if value is None:
+        return np.full(size, default)
+    value = np.asarray(value, dtype=float)
+    if value.ndim == 0:
+        return np.full(size, float(value))
+    value = value.ravel()
+    if value.size != size:
+        raise ValueError(f"{name} must be a scalar or have {size} entries, "
+                         f"got {value.size}")
+    return value
+
+
+def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
+                       output="window", eps=1e-10, max_iter=500):
+    """The controllability limit: the best steady-state tracking error.
+
+    With ``G`` the steady-state gain, solves the convex QP::
+
+        min_u ||G u - y_ref||^2  s.t.  u_min <= u <= u_max,
+                                       y_min <= G u <= y_max
+
+    with PIQP.  No controller can hold a steady state closer to `y_ref`
+    than this (a steady state of a stable plant under constant input ``u`` is
+    ``G u``).
+
+    Parameters
+    ----------
+    sys_or_gain : array_like or control.StateSpace or DMD model or HeatPlant2D
+        The gain ``G`` (p, q) itself, or a system to take it from.
+    y_ref : array_like
+        Target output, ``(p,)`` or an image.
+    u_min, u_max : float or array_like
+        Input bounds (scalars broadcast to all inputs).
+    y_min, y_max : float or array_like, optional
+        Output bounds (None = unbounded).
+    output : {'window', 'full'}, optional
+        Output selection when a HeatPlant2D is given.
+    eps : float, optional
+        PIQP absolute and relative tolerances.
+    max_iter : int, optional
+        PIQP iteration limit.
+
+    Returns
+    -------
+    SteadyStateLimit
+
+    Raises
+    ------
+    RuntimeError
+        If PIQP does not report ``PIQP_SOLVED`` (e.g. infeasible bounds).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> gain = np.array([[1.0, 0.0], [1.0, 1.0]])
+    >>> limit = dc.steady_state_limit(gain, [2.0, 1.0], u_min=0, u_max=10)
+    >>> round(limit.error, 6), np.round(limit.input, 6).tolist()
+    (0.707107, [1.5, 0.0])
+    """
+    if isinstance(sys_or_gain, (np.ndarray, list, tuple)):
+        gain = np.asarray(sys_or_gain, dtype=float)
+        if gain.ndim != 2:
+            raise ValueError(f"sys_or_gain as an array must be 2-D (p, q), got "
+                             f"shape {gain.shape}")
+    else:
+        gain = steady_state_gain(sys_or_gain, output=output)
+    n_outputs, n_inputs = gain.shape
+    reference = np.asarray(y_ref, dtype=float)
+    shape = reference.shape
+    reference = reference.ravel()
+    if reference.size != n_outputs:
+        raise ValueError(f"y_ref must have {n_outputs} entries (the outputs of "
+                         f"the gain), got shape {shape}")
+    bounds = (_bound_pair(u_min, u_max, n_inputs, "u")
+              + _bound_pair(y_min, y_max, n_outputs, "y"))
+    return _solve_limit(gain, reference, shape, bounds, eps, max_iter)
+
+
+def _bound_vector(value, size, name, default):
+    if value is None:
+        return np.full(size, default)
+    value = np.asarray(value, dtype=float)
+    if value.ndim == 0:
+        return np.full(size, float(value))
+    value = value.ravel()
+    if value.size != size:
+        raise ValueError(f"{name} must be a scalar or have {size} entries, "
+                         f"got {value.size}")
+    return value
+
+
+def _bound_pair(low, high, size, name):
+    lower = _bound_vector(low, size, f"{name}_min", -np.inf)
+    upper = _bound_vector(high, size, f"{name}_max", np.inf)
+    if np.any(lower > upper):
+        raise ValueError(f"{name}_min must not exceed {name}_max")
+    return lower, upper
+
+
+def _solve_limit(gain, reference, shape, bounds, eps, max_iter):
+    """PIQP on ``min ||G u - y_ref||^2`` under input and output bounds."""
+    import piqp
+
+    lower, upper, out_lower, out_upper = bounds
+    solver = piqp.DenseSolver()
+    solver.settings.eps_abs = eps
+    solver.settings.eps_rel = eps
+    solver.settings.max_iter = int(max_iter)
+    hessian = np.asfortranarray(gain.T @ gain)
+    linear = -(gain.T @ reference)
+    bounded = np.isfinite(out_lower) | np.isfinite(out_upper)
+    if bounded.any():
+        rows = np.asfortranarray(gain[bounded])
+        solver.setup(hessian, linear, None, None, rows, out_lower[bounded],
+                     out_upper[bounded], lower, upper)
+    else:
+        solver.setup(hessian, linear, None, None, None, None, None, lower, upper)
+    status = solver.solve()
+    if status != piqp.PIQP_SOLVED:
+        raise RuntimeError(f"steady_state_limit: PIQP returned {status.name} "
+                           "(check that the input and output bounds are "
+                           "compatible)")
+    u = np.array(solver.result.x)
+    steady = gain @ u
+    error = float(np.linalg.norm(steady - reference))
+    norm = np.linalg.norm(reference)
+    active_out = (np.abs(steady - out_lower) <= 1e-6) | (np.abs(steady - out_upper) <= 1e-6)
+    active_in = (np.abs(u - lower) <= 1e-6) | (np.abs(u - upper) <= 1e-6)
+    return SteadyStateLimit(
+        error=error, input=u, field=steady.reshape(shape),
+        relative_error=error / norm if norm > 0 else np.inf,
+        status=status.name, iterations=int(solver.result.info.iter),
+        active_input_bounds=int(active_in.sum()),
+        active_output_bounds=int(active_out.sum()))

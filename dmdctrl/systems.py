@@ -1,0 +1,407 @@
+"""One conversion from what a user hands in to what the algorithms use.
+
+:func:`as_linear_system` is the only place of the library that asks "what
+kind of system is this?".  It accepts
+
+- a discrete-time ``control.StateSpace`` or ``control.TransferFunction``
+  (converted with ``control.ss``),
+- a DMD model (anything with ``A``, ``B``, ``basis`` and ``ss``, such as
+  :class:`~dmdctrl.dmd.DMDcModel`): the reduced state space ``(A~, B~, U_r)``
+  whose outputs are the full field reconstructed through the DMD basis,
+- anything offering ``modal_form(output)``, such as a
+  :class:`~dmdctrl.plant.HeatPlant2D` (its exact sine eigenbasis) or a
+  :class:`~dmdctrl.modal.SymmetricModalSystem`,
+- a dense or sparse matrix or a SciPy ``LinearOperator`` ``A`` together with
+  an input matrix ``B`` (outputs = states),
+
+and returns a :class:`LinearSystemView`.  Algorithms branch on what the view
+offers (its size, a modal form, a reduced basis), never on concrete classes.
+"""
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ._linalg import as_dense, spectral_radius
+from ._validation import SYMMETRY_TOL, is_dmd_model, is_symmetric
+from .modal import SymmetricModalSystem
+
+__all__ = ["LinearSystemView", "as_linear_system", "symmetric_modal_form"]
+
+
+@dataclass(frozen=True, eq=False)
+class LinearSystemView:
+    """A discrete LTI system ``x+ = A x + B u``, ``y = C x + D u`` as algorithms see it.
+
+    Built by :func:`as_linear_system`.  ``A`` is applied through
+    :meth:`apply_A` / :meth:`apply_At` (fast transforms when a modal form is
+    present); its dense matrix :attr:`A`, the spectral radius and the
+    symmetry flag are computed on first use.  The view pickles.
+
+    Parameters
+    ----------
+    B : numpy.ndarray, shape (n, q)
+        Input matrix.
+    C : numpy.ndarray or scipy.sparse array, shape (p, n)
+        Output matrix.
+    D : numpy.ndarray, shape (p, q)
+        Feedthrough.
+    dt : float
+        Sampling time.
+    state_matrix : numpy.ndarray or scipy.sparse array or LinearOperator, optional
+        ``A`` itself; None when `modal` carries it.
+    modal : SymmetricModalSystem, optional
+        The system in the eigenbasis of its symmetric ``A`` (None if not
+        offered).
+    image_shape : (int, int), optional
+        Shape of an output image, when the outputs are one.
+    state_shape : (int, int), optional
+        Shape of the state as an image (a plate's interior grid).
+    reduced_basis : numpy.ndarray, shape (p, n), optional
+        For a DMD model, the orthonormal basis ``U_r = C`` that lifts the
+        reduced state to the field.
+
+    Attributes
+    ----------
+    n_states, n_inputs, n_outputs : int
+        ``n``, ``q`` and ``p``.
+    A : numpy.ndarray, shape (n, n)
+        Dense state matrix (formed on first use).
+    spectral_radius : float
+        ``rho(A)``.
+    symmetric : bool
+        Whether ``A`` is symmetric (always True with a modal form).
+    outputs_are_states : bool
+        Whether ``C`` is the identity.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> view = dc.as_linear_system(control.ss([[0.5]], [[1.0]], [[2.0]], 0, 1.0))
+    >>> view.n_states, view.n_inputs, view.n_outputs, view.spectral_radius
+    (1, 1, 1, 0.5)
+    >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+    ...                        window=((1, 8), (1, 8)))
+    >>> plate = dc.as_linear_system(plant)
+    >>> plate.modal is not None, plate.symmetric, plate.image_shape
+    (True, True, (7, 7))
+    """
+
+    B: np.ndarray
+    C: object
+    D: np.ndarray
+    dt: float
+    state_matrix: object = None
+    modal: SymmetricModalSystem = None
+    image_shape: tuple = None
+    state_shape: tuple = None
+    reduced_basis: np.ndarray = None
+    _statespace: object = None
+
+    def __post_init__(self):
+        if (self.state_matrix is None) == (self.modal is None):
+            raise ValueError("give exactly one of state_matrix and modal")
+
+    @property
+    def n_states(self):
+        """Number of states ``n``."""
+        return self.B.shape[0]
+
+    @property
+    def n_inputs(self):
+        """Number of inputs ``q``."""
+        return self.B.shape[1]
+
+    @property
+    def n_outputs(self):
+        """Number of outputs ``p``."""
+        return self.C.shape[0]
+
+    @functools.cached_property
+    def A(self):
+        """Dense state matrix ``A`` (formed on first use)."""
+        if self.modal is not None:
+            return self.modal.congruence(np.diag(self.modal.eigenvalues))
+        if isinstance(self.state_matrix, spla.LinearOperator):
+            return np.asarray(self.state_matrix @ np.eye(self.n_states), dtype=float)
+        return as_dense(self.state_matrix)
+
+    @functools.cached_property
+    def spectral_radius(self):
+        """``rho(A)``: closed form with a modal form, else eigenvalues or ARPACK."""
+        if self.modal is not None:
+            return self.modal.spectral_radius
+        return spectral_radius(self.state_matrix)
+
+    @functools.cached_property
+    def symmetric(self):
+        """Whether ``A`` is symmetric (to :data:`~dmdctrl._validation.SYMMETRY_TOL`)."""
+        if self.modal is not None:
+            return True
+        if isinstance(self.state_matrix, spla.LinearOperator):
+            return False
+        return is_symmetric(self.state_matrix)
+
+    @property
+    def outputs_are_states(self):
+        """Whether ``C`` is the identity (the outputs are the states)."""
+        n = self.n_states
+        if self.C.shape != (n, n):
+            return False
+        if not sp.issparse(self.C):
+            return bool(np.array_equal(self.C, np.eye(n)))
+        c = sp.csr_array(self.C)
+        c.sum_duplicates()
+        return bool(c.nnz == n and np.array_equal(c.indices, np.arange(n))
+                    and np.all(c.data == 1))
+
+    def apply_A(self, x):
+        """``A x`` for a vector or a block of columns.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (n,) or (n, k)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray
+            Same shape as `x`.
+        """
+        if self.modal is not None:
+            return self.modal.apply_state_matrix(x)
+        return self.state_matrix @ x
+
+    def apply_At(self, x):
+        """``A' x`` for a vector or a block of columns.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (n,) or (n, k)
+            States.
+
+        Returns
+        -------
+        numpy.ndarray
+            Same shape as `x`.
+        """
+        if self.modal is not None:
+            return self.modal.apply_state_matrix(x)
+        if isinstance(self.state_matrix, spla.LinearOperator):
+            return self.state_matrix.H @ x
+        return self.state_matrix.T @ x
+
+    def to_statespace(self):
+        """The system as a dense ``control.StateSpace``.
+
+        Returns
+        -------
+        control.StateSpace
+            The one the view was made from, if any.
+        """
+        if self._statespace is not None:
+            return self._statespace
+        import control
+
+        return control.StateSpace(self.A, self.B, as_dense(self.C), self.D, self.dt)
+
+    def symmetric_modal_form(self, symmetry_tol=SYMMETRY_TOL):
+        """The modal form: the offered one, else one dense ``eigh`` of a symmetric ``A``.
+
+        Parameters
+        ----------
+        symmetry_tol : float, optional
+            Relative tolerance ``max|A - A'| <= tol max|A|``.
+
+        Returns
+        -------
+        SymmetricModalSystem
+
+        Raises
+        ------
+        ValueError
+            If ``A`` is not symmetric.
+        """
+        if self.modal is not None:
+            return self.modal
+        return SymmetricModalSystem.from_matrices(
+            self.A, self.B, as_dense(self.C), self.dt, self.image_shape,
+            symmetry_tol)
+
+    def steady_state_gain(self):
+        """The DC gain ``C (I - A)^-1 B + D`` (entry by entry in a modal form).
+
+        Returns
+        -------
+        numpy.ndarray, shape (p, q)
+        """
+        if self.modal is not None:
+            modal = self.modal
+            inner = modal.to_state(modal.input_modal
+                                   / (1.0 - modal.eigenvalues)[:, None])
+            return np.asarray(modal.output_matrix @ inner) + self.D
+        inner = np.linalg.solve(np.eye(self.n_states) - self.A, self.B)
+        return as_dense(self.C) @ inner + self.D
+
+
+def as_linear_system(system, output="window", B=None, name="system"):
+    """Convert any accepted system to a :class:`LinearSystemView`.
+
+    Parameters
+    ----------
+    system : control.StateSpace or control.TransferFunction or DMD model or object with ``modal_form`` or array_like or scipy.sparse array or LinearOperator
+        A discrete-time system (see the module docstring); a matrix or
+        operator is the state matrix ``A`` and needs `B`.
+    output : {'window', 'full'}, optional
+        Passed to ``system.modal_form(output)`` when offered (a plate's
+        output selection); ignored otherwise.
+    B : array_like, shape (n, q), optional
+        Input matrix when `system` is a matrix or operator ``A`` (then the
+        outputs are the states and ``dt = 1``).
+    name : str, optional
+        Argument name used in error messages.
+
+    Returns
+    -------
+    LinearSystemView
+        `system` itself when it already is one.
+
+    Raises
+    ------
+    TypeError
+        For an unsupported type (including a matrix without `B`).
+    ValueError
+        For a continuous-time system, `B` given with a system that defines
+        its own, or inconsistent shapes.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> view = dc.as_linear_system(control.tf([1.0], [1.0, -0.5], 1.0))
+    >>> view.n_states, round(view.spectral_radius, 12)
+    (1, 0.5)
+    >>> dc.as_linear_system([[0.9, 0.0], [0.0, 0.1]], B=[[1.0], [0.0]]).outputs_are_states
+    True
+    """
+    if isinstance(system, LinearSystemView):
+        return system
+    if _is_matrix_like(system):
+        return _from_matrices(system, B, name)
+    if B is not None:
+        raise ValueError(f"B must be None when {name} is a system that defines "
+                         f"its own B (got a {type(system).__name__})")
+    if callable(getattr(system, "modal_form", None)):
+        return _from_modal(system.modal_form(output),
+                           getattr(system, "interior_shape", None))
+    if is_dmd_model(system):
+        state_space = _discrete_statespace(system.ss, name)
+        shape = getattr(system, "image_shape", None)
+        return _from_statespace(state_space, None if shape is None else tuple(shape),
+                                np.asarray(system.basis, dtype=float))
+    return _from_statespace(_discrete_statespace(system, name))
+
+
+def symmetric_modal_form(system, output="window", symmetry_tol=SYMMETRY_TOL):
+    """The modal (eigenbasis) form of a system with a symmetric ``A``.
+
+    Parameters
+    ----------
+    system : HeatPlant2D or control.StateSpace or DMD model or SymmetricModalSystem
+        A system offering ``modal_form(output)`` (a plate: exact DST-I
+        eigenbasis, no dense algebra), or any system accepted by
+        :func:`as_linear_system` whose ``A`` is symmetric (one dense ``eigh``).
+    output : {'window', 'full'}, optional
+        Output selection for a plate (see
+        :meth:`~dmdctrl.plant.HeatPlant2D.output_matrix`); ignored otherwise.
+    symmetry_tol : float, optional
+        Relative tolerance of the symmetry check ``max|A - A'| <= tol max|A|``.
+
+    Returns
+    -------
+    SymmetricModalSystem
+
+    Raises
+    ------
+    ValueError
+        If ``A`` is not symmetric or the system is not discrete-time.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5, 0.1], [0.1, 0.2]], [[1.0], [0.0]],
+    ...                  [[1.0, 1.0]], 0, 1.0)
+    >>> modal = dc.symmetric_modal_form(sys)
+    >>> [round(float(v), 4) for v in sorted(modal.eigenvalues)]
+    [0.1697, 0.5303]
+    """
+    return as_linear_system(system, output).symmetric_modal_form(symmetry_tol)
+
+
+def _is_matrix_like(obj):
+    return (isinstance(obj, (np.ndarray, list, tuple, spla.LinearOperator))
+            or sp.issparse(obj))
+
+
+def _from_matrices(A, B, name):
+    if B is None:
+        raise TypeError(
+            f"{name} must be a control.StateSpace, a control.TransferFunction, a "
+            "DMD model or a system offering modal_form(output) (such as "
+            f"HeatPlant2D); a matrix {name} is accepted only together with B, got "
+            f"{type(A).__name__}")
+    if isinstance(A, spla.LinearOperator):
+        operator = A
+    elif sp.issparse(A):
+        operator = sp.csr_array(A)
+    else:
+        operator = np.asarray(A, dtype=float)
+    n = operator.shape[0] if len(operator.shape) == 2 else -1
+    if operator.shape != (n, n):
+        raise ValueError(f"{name} must be a square matrix, got shape {operator.shape}")
+    B = np.asarray(B.toarray() if sp.issparse(B) else B, dtype=float)
+    if B.ndim != 2 or B.shape[0] != n:
+        raise ValueError(f"B must have shape (n, q) = ({n}, q), got {B.shape}")
+    return LinearSystemView(B=B, C=sp.eye_array(n, format="csr"),
+                            D=np.zeros((n, B.shape[1])), dt=1.0,
+                            state_matrix=operator)
+
+
+def _from_modal(modal, state_shape):
+    return LinearSystemView(
+        B=modal.to_state(modal.input_modal), C=modal.output_matrix,
+        D=np.zeros((modal.n_outputs, modal.n_inputs)), dt=float(modal.dt),
+        modal=modal, image_shape=modal.image_shape,
+        state_shape=None if state_shape is None else tuple(state_shape))
+
+
+def _discrete_statespace(system, name):
+    import control
+
+    if isinstance(system, control.TransferFunction):
+        system = control.ss(system)
+    if not isinstance(system, control.StateSpace):
+        raise TypeError(f"{name} must be a control.StateSpace, a "
+                        "control.TransferFunction, a DMD model, a system offering "
+                        "modal_form(output) (such as HeatPlant2D) or a "
+                        f"SymmetricModalSystem, got {type(system).__name__}")
+    if not system.isdtime(strict=True):
+        raise ValueError(f"{name} must be a discrete-time system (dt > 0 or "
+                         f"True), got dt = {system.dt!r}")
+    return system
+
+
+def _from_statespace(state_space, image_shape=None, reduced_basis=None):
+    dt = 1.0 if state_space.dt is True else float(state_space.dt)
+    return LinearSystemView(
+        B=np.asarray(state_space.B, dtype=float),
+        C=np.asarray(state_space.C, dtype=float),
+        D=np.asarray(state_space.D, dtype=float), dt=dt,
+        state_matrix=np.asarray(state_space.A, dtype=float),
+        image_shape=image_shape, reduced_basis=reduced_basis,
+        _statespace=state_space)
