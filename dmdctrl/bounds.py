@@ -411,7 +411,7 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
     A : array_like or scipy.sparse array or LinearOperator or system
         True state matrix (n, n), on the same state space as the snapshots,
         or a system accepted by :func:`~dmdctrl.systems.as_linear_system`
-        whose outputs are its states (e.g. a HeatPlant2D whose window is its
+        whose outputs are its states (e.g. a plate whose camera window is its
         whole interior: ``A = M^-1`` through its sine eigenbasis); then `B`
         must be None.
     B : array_like, shape (n, q) or None
@@ -467,15 +467,9 @@ def error_bound_terms(A, B, model, X, U, rho_bar=None, *, rho_bar_margin=0.25,
     """
     system = _true_system(A, B)
     factors = _fit_factors(model, X, U)
-    basis = np.asarray(model.basis, dtype=float)
-    _check_dimensions(system, model, factors, basis)
-    reduced = np.asarray(model.A, dtype=float)
+    basis, reduced = _check_model(system, model, factors, consistency_tol)
     model_radius = float(np.abs(np.linalg.eigvals(reduced)).max())
     rho_bar = _decay_rate(system.spectral_radius, model_radius, rho_bar, rho_bar_margin)
-    check = basis.T @ factors.G @ (factors.U1.T @ basis)
-    if np.linalg.norm(check - reduced) > consistency_tol * max(np.linalg.norm(reduced), 1e-300):
-        raise ValueError("model.A differs from U_r' A_hat U_r rebuilt from X, U "
-                         "and model.s: pass the data the model was fitted on")
     suprema = _suprema(system, factors, basis, reduced, rho_bar, max_power, dense_limit)
     b_hat = factors.B_hat
     return ErrorBoundTerms(
@@ -504,7 +498,9 @@ def _fit_factors(model, X, U):
                          "data") from error
 
 
-def _check_dimensions(system, model, factors, basis):
+def _check_model(system, model, factors, consistency_tol):
+    """``(U_r, A~)`` of a model that lives on the system's space and fits the data."""
+    basis = np.asarray(model.basis, dtype=float)
     n, q = system.n_states, system.n_inputs
     if factors.n_states != n or basis.shape[0] != n:
         raise ValueError(
@@ -515,6 +511,12 @@ def _check_dimensions(system, model, factors, basis):
     if factors.n_inputs != q or model.n_inputs != q:
         raise ValueError(f"B has {q} inputs but U has {factors.n_inputs} and the "
                          f"model {model.n_inputs}")
+    reduced = np.asarray(model.A, dtype=float)
+    check = basis.T @ factors.G @ (factors.U1.T @ basis)
+    if np.linalg.norm(check - reduced) > consistency_tol * max(np.linalg.norm(reduced), 1e-300):
+        raise ValueError("model.A differs from U_r' A_hat U_r rebuilt from X, U "
+                         "and model.s: pass the data the model was fitted on")
+    return basis, reduced
 
 
 def _decay_rate(radius, model_radius, rho_bar, margin):

@@ -4,7 +4,7 @@ Discrete time throughout.  Every function accepts what
 :func:`~dmdctrl.systems.as_linear_system` accepts: a discrete-time
 ``control.StateSpace`` or ``TransferFunction``, a DMD model (its state space
 ``(A~, B~, U_r)``, whose outputs are the full field reconstructed through the
-DMD basis), a :class:`~dmdctrl.plant.HeatPlant2D` (outputs chosen by
+DMD basis), a plate (anything offering ``modal_form(output)``, outputs chosen by
 ``output``) or a :class:`~dmdctrl.modal.SymmetricModalSystem`.
 
 A system offering a modal form ``A = V diag(l) V'`` (the plate: ``V`` is the

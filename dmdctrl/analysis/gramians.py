@@ -146,11 +146,11 @@ def controllability_gramian_factor(system, horizon=None, tol=1e-12,
     Low-rank Smith iteration with recompression: for large stable systems
     whose Gramian has low numerical rank, without any ``O(n^3)`` step and
     without forming ``W``.  Each step costs one product of ``A`` with the
-    ``q`` input columns (a pair of fast transforms for a HeatPlant2D).
+    ``q`` input columns (a pair of fast transforms for a plate in its sine eigenbasis).
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D
+    system : control.StateSpace or DMD model or plate
         A discrete-time system.
     horizon : int, optional
         ``None``: infinite horizon (requires ``rho(A) < 1``; iterate until
@@ -267,7 +267,7 @@ def controllability_gramian(system, horizon=None, method="auto", output="window"
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+    system : control.StateSpace or DMD model or plate or SymmetricModalSystem
         A discrete-time system (see :func:`~dmdctrl.systems.as_linear_system`).
         For a DMD model this is the reduced ``r x r`` Gramian of ``(A~, B~)``.
     horizon : int, optional
@@ -285,7 +285,7 @@ def controllability_gramian(system, horizon=None, method="auto", output="window"
         smith for other large systems (more than ``DENSE_LYAPUNOV_LIMIT``
         states), else slycot (scipy if slycot is missing).
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D (irrelevant for the
+        Output selection of a system offering ``modal_form(output)`` (irrelevant for the
         state Gramian; kept for a uniform signature).
 
     Returns
@@ -317,7 +317,7 @@ def observability_gramian(system, horizon=None, method="auto", output="window"):
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+    system : control.StateSpace or DMD model or plate or SymmetricModalSystem
         A discrete-time system.
     horizon : int, optional
         ``None`` for the infinite horizon (``W = A' W A + C' C``), or ``N``
@@ -325,7 +325,7 @@ def observability_gramian(system, horizon=None, method="auto", output="window"):
     method : {'auto', 'modal', 'slycot', 'scipy', 'smith'}, optional
         As in :func:`controllability_gramian`.
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D.
+        Output selection of a system offering ``modal_form(output)`` (a plate).
 
     Returns
     -------
@@ -353,14 +353,14 @@ def output_controllability_gramian(system, horizon=None, method="auto",
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+    system : control.StateSpace or DMD model or plate or SymmetricModalSystem
         A discrete-time system.
     horizon : int, optional
         ``None`` (infinite) or the number of steps.
     method : {'auto', 'modal', 'slycot', 'scipy', 'smith'}, optional
         As in :func:`controllability_gramian`.
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D.
+        Output selection of a system offering ``modal_form(output)`` (a plate).
 
     Returns
     -------

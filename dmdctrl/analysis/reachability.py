@@ -90,7 +90,7 @@ def minimum_energy(system, target, horizon, x0=None, output="window", tol=1e-8):
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+    system : control.StateSpace or DMD model or plate or SymmetricModalSystem
         A discrete-time system.  For a DMD model the outputs are the
         reconstructed field ``U_r x~``.
     target : array_like
@@ -101,7 +101,7 @@ def minimum_energy(system, target, horizon, x0=None, output="window", tol=1e-8):
         Initial state (default 0): the interior state of a plate, the reduced
         state ``x~`` of a DMD model.
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D.
+        Output selection of a system offering ``modal_form(output)`` (a plate).
     tol : float, optional
         Relative singular-value cut-off of the pseudo-inverse, and the
         relative residual below which the target counts as reachable.

@@ -194,7 +194,7 @@ def controllability_report(system, horizon=None, space="output", method="auto",
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D or SymmetricModalSystem
+    system : control.StateSpace or DMD model or plate or SymmetricModalSystem
         A discrete-time system: the full plate (outputs = window pixels) or a
         DMD model (outputs = the reconstructed field) alike.
     horizon : int, optional
@@ -204,7 +204,7 @@ def controllability_report(system, horizon=None, space="output", method="auto",
     method : str, optional
         Gramian method, see :func:`controllability_gramian`.
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D.
+        Output selection of a system offering ``modal_form(output)`` (a plate).
     rank_tolerances : sequence of float, optional
         Relative eigenvalue tolerances at which to count the rank.
     n_weakest : int, optional
@@ -355,7 +355,7 @@ def compare_controllability(full_system, model, horizon=None, n_directions=None,
 
     Parameters
     ----------
-    full_system : HeatPlant2D or control.StateSpace or SymmetricModalSystem
+    full_system : plate or control.StateSpace or SymmetricModalSystem
         The full plant; its outputs must be the pixels the model was fitted
         on (``model.basis`` has one row per output).
     model : DMD model
@@ -368,7 +368,7 @@ def compare_controllability(full_system, model, horizon=None, n_directions=None,
     method : str, optional
         Gramian method for the full plant.
     output : {'window', 'full'}, optional
-        Output selection when `full_system` is a HeatPlant2D.
+        Output selection of a `full_system` offering ``modal_form(output)``.
 
     Returns
     -------

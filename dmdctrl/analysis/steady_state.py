@@ -14,11 +14,11 @@ def steady_state_gain(system, output="window"):
 
     Parameters
     ----------
-    system : control.StateSpace or DMD model or HeatPlant2D
+    system : control.StateSpace or DMD model or plate
         A discrete-time system (a system with a modal form, such as a plate,
         gets the gain entry by entry in its eigenbasis).
     output : {'window', 'full'}, optional
-        Output selection when `system` is a HeatPlant2D.
+        Output selection of a system offering ``modal_form(output)`` (a plate).
 
     Returns
     -------
@@ -120,7 +120,7 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
 
     Parameters
     ----------
-    sys_or_gain : array_like or control.StateSpace or DMD model or HeatPlant2D
+    sys_or_gain : array_like or control.StateSpace or DMD model or plate
         The gain ``G`` (p, q) itself, or a system to take it from.
     y_ref : array_like
         Target output, ``(p,)`` or an image.
@@ -129,7 +129,7 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
     y_min, y_max : float or array_like, optional
         Output bounds (None = unbounded).
     output : {'window', 'full'}, optional
-        Output selection when a HeatPlant2D is given.
+        Output selection of a system offering ``modal_form(output)``.
     eps : float, optional
         PIQP absolute and relative tolerances.
     max_iter : int, optional
