@@ -7,6 +7,7 @@ import scipy.linalg
 
 import dmdctrl as dc
 from _analysis_helpers import explicit_sum, random_stable_system, relative
+from _analysis_helpers import plate15, plate15_ss  # noqa: F401  (fixtures)
 
 
 # ------------------------------------------------------------------ Gramians

@@ -6,6 +6,7 @@ import pytest
 
 import dmdctrl as dc
 from _analysis_helpers import explicit_sum, random_stable_system
+from _analysis_helpers import plate15, plate15_ss  # noqa: F401  (fixtures)
 
 
 # -------------------------------------------------------- minimum energy

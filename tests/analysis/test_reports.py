@@ -6,6 +6,7 @@ import pytest
 import scipy.linalg
 
 import dmdctrl as dc
+from _analysis_helpers import plate15, plate15_ss  # noqa: F401  (fixtures)
 
 
 # --------------------------------------------------------------- reports
