@@ -3,7 +3,7 @@
 A square (or rectangular) plate with Dirichlet boundary at 0, a handful of
 single-node heaters and a camera that sees a rectangular window of the grid.
 Time is discretised with backward Euler and space with the 5-point Laplacian,
-exactly as in the reference scripts (see ``REFERENCE.md``)::
+exactly as in the published reference scripts::
 
     (1 + 2 F_x + 2 F_y) x_ij - F_x (x_i,j-1 + x_i,j+1) - F_y (x_i-1,j + x_i+1,j)
         = x_ij(prev) + f_ij
@@ -340,18 +340,13 @@ class HeatPlant2D:
     # Callers inside dmdctrl that are not migrated to the new names yet (they
     # belong to the analysis refactor): a user of their public functions must
     # not be warned about a call they never wrote.  Remove when they are.
-    _UNMIGRATED_CALLERS = frozenset({"dmdctrl.analysis", "dmdctrl.bounds"})
-
-    @classmethod
-    def _warn_deprecated(cls, old, new, why):
-        import sys
+    @staticmethod
+    def _warn_deprecated(old, new, why):
         import warnings
 
-        caller = sys._getframe(2).f_globals.get("__name__", "")
-        if caller not in cls._UNMIGRATED_CALLERS:
-            warnings.warn(f"HeatPlant2D.{old} is deprecated and will be removed "
-                          f"in the next release; use HeatPlant2D.{new} ({why})",
-                          DeprecationWarning, stacklevel=3)
+        warnings.warn(f"HeatPlant2D.{old} is deprecated and will be removed "
+                      f"in the next release; use HeatPlant2D.{new} ({why})",
+                      DeprecationWarning, stacklevel=3)
 
     @property
     def courant(self):

@@ -10,7 +10,7 @@ import dmdctrl as dc
 def assemble_reference_operator(plant):
     """The backward-Euler matrix built node by node, independently of the plant."""
     ny, nx = plant.interior_shape
-    fy, fx = plant.courant
+    fy, fx = plant.fourier_number
     index = np.arange(ny * nx).reshape(ny, nx)
     rows, cols, vals = [], [], []
     for i in range(ny):
@@ -30,8 +30,8 @@ def test_reference_defaults(reference_plant):
     assert plant.n_states == 69 * 69 == 4761
     assert plant.image_shape == (50, 50)
     assert plant.n_inputs == 36
-    np.testing.assert_allclose(plant.courant, 5.95 / (40 / 70) ** 2)
-    np.testing.assert_allclose(plant.courant[0], 18.2219, atol=1e-4)
+    np.testing.assert_allclose(plant.fourier_number, 5.95 / (40 / 70) ** 2)
+    np.testing.assert_allclose(plant.fourier_number[0], 18.2219, atol=1e-4)
     lines = [15, 23, 31, 37, 45, 54]
     expected = np.array([(r, c) for r in lines for c in lines])
     np.testing.assert_array_equal(plant.heater_positions, expected)
@@ -44,7 +44,7 @@ def test_operator_eigenvalues_closed_form(small_plant):
     """Spectrum of M (and of A = M^-1) against the closed-form 5-point Laplacian."""
     plant = small_plant
     ny, nx = plant.interior_shape
-    fy, fx = plant.courant
+    fy, fx = plant.fourier_number
     i = np.arange(1, ny + 1)[:, None]
     j = np.arange(1, nx + 1)[None, :]
     closed_form = (1 + 4 * fy * np.sin(i * np.pi / (2 * (ny + 1))) ** 2
@@ -63,7 +63,7 @@ def test_reference_spectral_radius(reference_plant):
 
 
 def test_system_matrix_matches_node_by_node_assembly(small_plant):
-    difference = small_plant.system_matrix() - assemble_reference_operator(small_plant)
+    difference = small_plant.implicit_euler_matrix() - assemble_reference_operator(small_plant)
     assert abs(difference).max() < 1e-14
 
 
@@ -93,7 +93,7 @@ def test_reference_plant_round_off_against_sparse_lu(reference_plant):
     fields = plant.simulate(u)
     lu = spla.splu(assemble_reference_operator(plant))
     state = np.zeros(plant.n_states)
-    rhs_inputs = plant.input_matrix()
+    rhs_inputs = plant.implicit_euler_input_matrix()
     for k in range(120):
         state = lu.solve(state + rhs_inputs @ u[:, k])
     np.testing.assert_allclose(plant.grid_to_state(fields[-1]), state, atol=1e-13)
@@ -158,7 +158,7 @@ def test_steady_state_matches_direct_sparse_solve(small_plant, rng):
     plant = small_plant
     u = rng.uniform(0, 3, plant.n_inputs)
     operator = assemble_reference_operator(plant) - sp.identity(plant.n_states)
-    state = spla.spsolve(operator.tocsc(), plant.input_matrix() @ u)
+    state = spla.spsolve(operator.tocsc(), plant.implicit_euler_input_matrix() @ u)
     image = plant.observe(plant.state_to_grid(state)).ravel()
     np.testing.assert_allclose(plant.steady_state_gain() @ u, image, atol=1e-12)
     np.testing.assert_allclose(plant.steady_state_gain("full") @ u, state, atol=1e-12)
