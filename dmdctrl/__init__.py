@@ -25,6 +25,7 @@ from .analysis import (BalancedTruncation, ControllabilityComparison,
 from .bounds import ErrorBoundTerms, error_bound_terms
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
+from .mpc import MPCProblem, MPCSolverOptions
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
@@ -53,7 +54,7 @@ __all__ = [
     "ErrorBoundTerms", "error_bound_terms",
     # mpc, proxy, closedloop
     "MPC", "MPCSolveInfo", "SteadyStateTarget", "SparseQP", "MPCError",
-    "MPCInfeasibleError",
+    "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
     # case study

@@ -7,7 +7,7 @@ sampled at the sensors; weights, horizon and bounds are those of the
 DMD-MPC.  Only the model and the measurement differ, so it is the same
 :class:`~dmdctrl.mpc.MPC`.
 
-Rank of the identification (``REFERENCE.md``): with ``p = 36`` sensors and
+Rank of the identification (as in the reference scripts): with ``p = 36`` sensors and
 ``q = 36`` heaters, ``Omega = [X; U]`` has rank 72.  The default keeps it
 all (``rank='full'``: ``s = 72``, ``r = 36``, no reduction).  The reference
 script truncated ``Omega`` to rank 36 without projecting (``rank=
@@ -15,6 +15,11 @@ script truncated ``Omega`` to rank 36 without projecting (``rank=
 projected DMDc used here differs from the unprojected one only by the
 orthogonal change of coordinates ``U_r``, so it has the same input-output
 behaviour.
+
+Two things of the comparison live here rather than in the MPC: the sensor
+readout a proxy controller measures with (its ``measure``, used by
+:func:`~dmdctrl.closedloop.closed_loop`), and the reference script's target
+QP quirk, :func:`script_target_weight`.
 """
 
 import functools
@@ -22,6 +27,7 @@ import functools
 import numpy as np
 
 from .dmd import fit_dmdc
+from ._validation import integer_argument
 from .mpc import MPC
 from .signals import random_steps
 
@@ -78,9 +84,12 @@ def proxy_model(plant, steps=4000, hold=50, training_pairs=3000, rank="full",
     if rank not in ("full", "reference"):
         raise ValueError(f"rank must be 'full' or 'reference', got {rank!r}")
     positions = _sensor_positions(plant, positions)
-    if not isinstance(training_pairs, int) or not 0 < training_pairs <= steps:
-        raise ValueError(f"training_pairs must be an integer in 1..steps = "
-                         f"{steps}, got {training_pairs!r}")
+    why = f" in 1..steps = {steps}"
+    steps = integer_argument(steps, "steps")
+    training_pairs = integer_argument(training_pairs, "training_pairs", why=why)
+    if training_pairs > steps:
+        raise ValueError(f"training_pairs must be an integer{why}, got "
+                         f"{training_pairs!r}")
     inputs = random_steps(plant.n_inputs, steps, hold=hold, seed=seed)
     readings = plant.read_sensors(plant.simulate(inputs), positions)
     p = positions.shape[0]
@@ -126,6 +135,40 @@ def sensor_reference(plant, reference, positions=None):
     return reference[local[:, 0], local[:, 1]]
 
 
+def script_target_weight(n_states):
+    """The reference script's target-cost weights: the last coordinate left out.
+
+    The script's steady-state target QP sums ``(x_s - C^+ y_ref)_i^2`` over
+    all reduced coordinates but the last; ``MPC(...,
+    drop_last_target_coordinate=True)`` replays it with these weights (the
+    ``target_weight`` of :class:`~dmdctrl.mpc.MPCProblem`).
+
+    Parameters
+    ----------
+    n_states : int
+        Number of reduced coordinates ``r``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (r,)
+        Ones, with a zero last entry.
+
+    Examples
+    --------
+    >>> from dmdctrl.proxy import script_target_weight
+    >>> script_target_weight(4).tolist()
+    [1.0, 1.0, 1.0, 0.0]
+    """
+    weight = np.ones(integer_argument(n_states, "n_states"))
+    weight[-1] = 0.0
+    return weight
+
+
+def _sensor_readout(plant, positions):
+    """The proxy's measurement: the plate's temperatures at the sensors."""
+    return functools.partial(plant.read_sensors, positions=positions)
+
+
 def proxy_mpc(plant, reference, model=None, positions=None, **mpc_options):
     """The standard MPC: a sensor model tracking the sampled reference.
 
@@ -163,8 +206,7 @@ def proxy_mpc(plant, reference, model=None, positions=None, **mpc_options):
     positions = _sensor_positions(plant, positions)
     if model is None:
         model = proxy_model(plant, positions=positions)
-    mpc_options.setdefault("measure", functools.partial(plant.read_sensors,
-                                                        positions=positions))
+    mpc_options.setdefault("measure", _sensor_readout(plant, positions))
     controller = MPC(model, **mpc_options)
     controller.set_target(sensor_reference(plant, reference, positions))
     return controller

@@ -48,6 +48,7 @@ def test_limits_are_the_reference_numbers(limits):
     assert limits["sliced"] == pytest.approx(1.583, abs=2e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FIELDS)
 def test_dmd_mpc_reaches_the_controllability_limit(name, dmd_runs, limits):
     result = dmd_runs[name]
@@ -60,6 +61,7 @@ def test_dmd_mpc_reaches_the_controllability_limit(name, dmd_runs, limits):
     assert set(result.statuses) <= {"PIQP_SOLVED", "ACTIVE_SET_VERIFIED"}
 
 
+@pytest.mark.slow
 def test_closed_loop_record_is_consistent(reference_plant, dmd_runs):
     result = dmd_runs["gaussian"]
     # Replaying the applied inputs open loop reproduces the trajectory.
@@ -95,6 +97,7 @@ def test_sensor_reference_samples_the_image(reference_plant):
         dc.sensor_reference(reference_plant, image, positions=[[2, 2]])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["gaussian", "sliced"])
 def test_dmd_mpc_beats_the_proxy_mpc(name, reference_plant, proxy_sensor_model,
                                      dmd_runs):

@@ -1,0 +1,50 @@
+"""Model predictive control of a field on PIQP's sparse QP.
+
+:class:`MPC` steers the outputs ``y = C x`` of a discrete-time linear model
+``x+ = A x + B u`` (a :class:`~dmdctrl.dmd.DMDcModel` or any discrete
+``control.StateSpace``) towards a reference, as in the reference scripts
+(see the theory page of the documentation), with their quirks fixed:
+
+1. ``set_target(y_ref)`` solves the steady-state target QP
+   ``min ||x_s - C^+ y_ref||^2`` over ``(x_s, u_s)`` subject to
+   ``x_s = A x_s + B u_s``, ``u_min <= u_s <= u_max`` and
+   ``y_min <= C x_s <= y_max``.
+2. ``control(y)`` projects the measurement, ``x_0 = C^+ y``, and solves the
+   tracking QP over the horizon ``N``::
+
+       min  sum_{k<N} (x_k - x_s)' Q (x_k - x_s) + (u_k - u_s)' R (u_k - u_s)
+            + (x_N - x_s)' Q_N (x_N - x_s) + penalty * 1' (s+_k + s-_k)
+       s.t. x_{k+1} = A x_k + B u_k,  u_min <= u_k <= u_max,
+            y_min - s-_k <= C x_k <= y_max + s+_k,  s+-_k >= 0,  k = 1..N
+
+   and returns ``u_0`` (only in the soft QP the slack vectors ``s+-_k``,
+   one entry per output).  The variables are deviations from the target.
+
+The measurement is mapped to the model state by least squares,
+``x_0 = argmin ||C x - y||_2 = C^+ y``; for a DMDc model ``C`` is the
+orthonormal basis ``U_r`` and ``C^+ y = U_r' y``, the projection of the
+image.  The initial stage ``k = 0`` is data, not a decision, so its bounds
+are not QP rows; its violation is reported in
+:attr:`MPCSolveInfo.initial_violation`.
+
+How the QPs are solved is explained once, on the theory page of the
+documentation (section DMD-MPC): the output bounds are honoured exactly on
+a working set of rows (:ref:`mpc-working-set`), soft bounds are an exact
+L1 penalty tried only when the hard QP fails (:ref:`mpc-soft-bounds`), and
+the previous step's active set is tried first and kept only when the KKT
+conditions certify it (:ref:`mpc-active-set`).
+"""
+
+from ._controller import MPC
+from ._options import MPCProblem, MPCSolverOptions
+from ._results import (MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
+                       SteadyStateTarget)
+
+__all__ = ["MPC", "MPCProblem", "MPCSolverOptions", "MPCSolveInfo",
+           "SteadyStateTarget", "SparseQP", "MPCError", "MPCInfeasibleError"]
+
+# The public classes show (and pickle) as dmdctrl.mpc.X, where users import them.
+for _public in (MPC, MPCProblem, MPCSolverOptions, MPCSolveInfo,
+                SteadyStateTarget, SparseQP, MPCError, MPCInfeasibleError):
+    _public.__module__ = __name__
+del _public

@@ -1,0 +1,436 @@
+"""The MPC controller: checks, QP assembly, the step and the record."""
+
+import dataclasses
+import time
+
+import numpy as np
+import piqp
+
+from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
+from ._layout import _block_matrix, _model_matrices, _stage_layout
+from ._options import MPCProblem, MPCSolverOptions
+from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
+from ._working_set import KKT_SOLVERS, _OutputBoundQP, _SoftenedQP
+
+
+def _is_default(value, default):
+    try:
+        return type(value) is type(default) and bool(value == default)
+    except (TypeError, ValueError):      # arrays: never "the default"
+        return False
+
+
+def _grouped(cls, given, name, keywords):
+    """`given` (a `cls`), or a `cls` of the flat `keywords`; not both."""
+    if given is None:
+        return cls(**keywords)
+    if not isinstance(given, cls):
+        raise TypeError(f"{name} must be a {cls.__name__}, got "
+                        f"{type(given).__name__}")
+    defaults = {field.name: field.default for field in dataclasses.fields(cls)}
+    changed = sorted(key for key, value in keywords.items()
+                     if not _is_default(value, defaults[key]))
+    if changed:
+        raise ValueError(f"pass either {name}= or the keywords {changed}, "
+                         "not both")
+    return given
+
+
+def _step_result(solution, relaxed, states, inputs, objective=None,
+                 max_violation=None, polished=False, constant=0.0):
+    """The record of a PIQP solve (`objective`, `max_violation`: polished)."""
+    return StepResult(
+        status=solution.status, iterations=solution.iterations,
+        objective=(float(solution.objective + constant) if objective is None
+                   else objective),
+        solves=solution.solves, setups=solution.setups, rows=solution.rows,
+        max_violation=(solution.max_violation if max_violation is None
+                       else max_violation),
+        slack=solution.slack, relaxed=relaxed, polished=polished,
+        states=states, inputs=inputs)
+
+
+def _certified_result(certified):
+    return StepResult(
+        status="ACTIVE_SET_VERIFIED", iterations=0,
+        objective=certified.objective, solves=0, setups=0, rows=certified.rows,
+        max_violation=certified.max_violation, slack=0.0, relaxed=False,
+        polished=False, states=certified.states, inputs=certified.inputs)
+
+
+class MPC:
+    """Tracking MPC of a linear model's outputs on PIQP's sparse QP.
+
+    The QPs are stated in the ``dmdctrl.mpc`` package docstring; the
+    exact working set, soft bounds and the certified active-set prediction
+    are explained on the theory page (:ref:`mpc-working-set`,
+    :ref:`mpc-soft-bounds`, :ref:`mpc-active-set`).  The
+    problem and the solver knobs are two groups (:class:`MPCProblem`,
+    :class:`MPCSolverOptions`); the flat keywords below are the shortcut
+    for their fields, or pass the objects as `problem` and `solver`.
+
+    Parameters
+    ----------
+    model : DMDcModel or control.StateSpace
+        Discrete-time model; for a DMDc model ``C`` is its basis (outputs =
+        pixels), for a ``StateSpace`` its ``C`` (``D`` must be 0).
+    horizon, Q, QN, R, u_min, u_max, y_min, y_max, soft : optional
+        Fields of :class:`MPCProblem` (defaults 10, 1, 2, 0.1, 0, 10, 0, 1,
+        True).
+    penalty : float, optional
+        Field of :class:`MPCProblem` (default 1e5).
+    constraints, tolerance, carry_margin, kkt_solver : optional
+        Fields of :class:`MPCSolverOptions` (defaults 'lazy', 1e-9, 0.01,
+        'multistage').
+    solver_settings, max_rounds, active_set_prediction : optional
+        Fields of :class:`MPCSolverOptions` (defaults None, 50, True).
+    drop_last_target_coordinate : bool, optional
+        Replay the reference script's target QP, which leaves the last
+        reduced coordinate out of the target cost (default False; see
+        :mod:`dmdctrl.proxy`).
+    measure : callable, optional
+        Map from a full-grid plant field to this controller's measurement,
+        used by :func:`~dmdctrl.closedloop.closed_loop` (default there: the
+        camera image); :func:`~dmdctrl.proxy.proxy_mpc` sets the sensor
+        readout.
+    problem : MPCProblem, optional
+        The problem as one object (then leave its flat keywords alone).
+    solver : MPCSolverOptions, optional
+        The solver options as one object (then leave their keywords alone).
+
+    Attributes
+    ----------
+    problem : MPCProblem
+        The checked problem (weights as matrices, bounds as vectors); its
+        fields are also attributes of the controller (``mpc.Q``, ...).
+    solver_options : MPCSolverOptions
+        The solver options; their fields are also attributes.
+    target : SteadyStateTarget or None
+        Result of the last :meth:`set_target`.
+    y_ref : numpy.ndarray or None
+        The reference of the last :meth:`set_target` (flattened).
+    last : MPCSolveInfo or None
+        Record of the last :meth:`control` call.
+    A, B, C : numpy.ndarray
+        Model matrices.
+
+    Examples
+    --------
+    >>> import numpy as np, control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.9, 0.1], [0.0, 0.8]], [[1.0], [0.5]],
+    ...                  [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], 0, 1.0)
+    >>> mpc = dc.MPC(sys, horizon=5, u_max=1.0, y_max=2.0)
+    >>> target = mpc.set_target([1.0, 0.5, 1.5])
+    >>> u0 = mpc.control([0.0, 0.0, 0.0])
+    >>> u0.shape, mpc.last.status
+    ((1,), 'PIQP_SOLVED')
+    """
+
+    def __init__(self, model, horizon=10, Q=1.0, QN=2.0, R=0.1, u_min=0.0,
+                 u_max=10.0, y_min=0.0, y_max=1.0, soft=True, *,
+                 penalty=1e5, constraints="lazy", tolerance=1e-9,
+                 carry_margin=1e-2, drop_last_target_coordinate=False,
+                 measure=None, kkt_solver="multistage", solver_settings=None,
+                 max_rounds=50, active_set_prediction=True, problem=None,
+                 solver=None):
+        A, B, C, dt, image_shape = _model_matrices(model)
+        self.A, self.B, self.C = A, B, C
+        self.dt, self.image_shape = dt, image_shape
+        r, q = B.shape
+        p = C.shape[0]
+        self.n_states, self.n_inputs, self.n_outputs = r, q, p
+        problem = _grouped(MPCProblem, problem, "problem", dict(
+            horizon=horizon, Q=Q, QN=QN, R=R, u_min=u_min, u_max=u_max,
+            y_min=y_min, y_max=y_max, soft=soft, penalty=penalty))
+        if drop_last_target_coordinate:
+            from ..proxy import script_target_weight   # the quirk lives there
+            if problem.target_weight is not None:
+                raise ValueError("drop_last_target_coordinate and "
+                                 "target_weight exclude each other")
+            problem = dataclasses.replace(problem,
+                                          target_weight=script_target_weight(r))
+        self.problem = problem.sized(r, q, p)
+        self.solver_options = _grouped(MPCSolverOptions, solver, "solver", dict(
+            constraints=constraints, tolerance=tolerance,
+            carry_margin=carry_margin, kkt_solver=kkt_solver,
+            solver_settings=solver_settings, max_rounds=max_rounds,
+            active_set_prediction=active_set_prediction))
+        # The fields of both groups read as attributes (mpc.Q, mpc.tolerance).
+        for group in (self.problem, self.solver_options):
+            for field in dataclasses.fields(group):
+                setattr(self, field.name, getattr(group, field.name))
+        self.measure = measure
+        # Least-squares map from outputs to states (U_r' for an orthonormal
+        # basis): x_0 = C^+ y.
+        self._output_pinv = np.linalg.pinv(C)
+        self.target = self.y_ref = self.last = None
+        self._tracking = self._predictor = None
+
+    # ------------------------------------------------------------ inputs
+    def _as_output(self, y, name):
+        y = np.asarray(y, dtype=float)
+        if self.image_shape is not None and y.shape == tuple(self.image_shape):
+            y = y.ravel()
+        if y.shape != (self.n_outputs,):
+            expected = (f"an image {tuple(self.image_shape)} or "
+                        if self.image_shape is not None else "")
+            raise ValueError(f"{name} must be {expected}a vector of "
+                             f"{self.n_outputs} outputs, got shape {y.shape}")
+        if not np.all(np.isfinite(y)):
+            raise ValueError(f"{name} contains NaN or inf")
+        return y
+
+    def project(self, y):
+        """Least-squares state of a measurement, ``x = C^+ y``.
+
+        Parameters
+        ----------
+        y : array_like
+            Output vector ``(p,)`` or image.
+
+        Returns
+        -------
+        numpy.ndarray, shape (r,)
+        """
+        return self._output_pinv @ self._as_output(y, "y")
+
+    # ------------------------------------------------------ QP assembly
+    def _engine(self, P, layout, A_eq, offset_x, offset_u, soft, kkt):
+        """Engine for deviation variables around ``(offset_x, offset_u)``."""
+        x_l = np.full(layout.n, -np.inf)
+        x_u = np.full(layout.n, np.inf)
+        x_l[layout.u] = self.u_min - offset_u
+        x_u[layout.u] = self.u_max - offset_u
+        offset_y = self.C @ offset_x
+        return _OutputBoundQP(P, np.zeros(layout.n), A_eq, x_l, x_u, self.C,
+                              self.y_min - offset_y, self.y_max - offset_y,
+                              layout, self.penalty if soft else None,
+                              self.constraints == "lazy", kkt,
+                              self.solver_options)
+
+    def _target_engine(self, soft, x_ref):
+        r, q = self.n_states, self.n_inputs
+        layout = _stage_layout(r, q, 1, leading_input=False)
+        x, u = layout.x[0], layout.u[0]
+        P = _block_matrix([(x, x, 2 * np.diag(self.problem.target_weight))],
+                          (layout.n, layout.n))
+        A_eq = _block_matrix([(x, x, np.eye(r) - self.A), (x, u, -self.B)],
+                             (r, layout.n))
+        return self._engine(P, layout, A_eq, x_ref, np.zeros(q), soft,
+                            piqp.sparse_ldlt)
+
+    def _tracking_engine(self, soft):
+        r, q, N = self.n_states, self.n_inputs, self.horizon
+        layout = _stage_layout(r, q, N, leading_input=True)
+        blocks = [(layout.x[k], layout.x[k],
+                   2 * (self.QN if k == N - 1 else self.Q)) for k in range(N)]
+        blocks += [(cols, cols, 2 * self.R) for cols in layout.u]
+        P = _block_matrix(blocks, (layout.n, layout.n))
+        eye, eq = np.eye(r), []
+        for k in range(N):
+            rows = k * r + np.arange(r)
+            eq += [(rows, layout.x[k], eye), (rows, layout.u[k], -self.B)]
+            if k > 0:
+                eq.append((rows, layout.x[k - 1], -self.A))
+        A_eq = _block_matrix(eq, (N * r, layout.n))
+        # The rare soft fallback has one slack per working row, which does
+        # not fit PIQP's multistage blocks: it uses the general LDL' backend.
+        kkt = piqp.sparse_ldlt if soft else KKT_SOLVERS[self.kkt_solver]
+        return self._engine(P, layout, A_eq, self.target.x, self.target.u,
+                            soft, kkt)
+
+    # ------------------------------------------------------------ record
+    def _record(self, step, x0, offset_x, offset_u, initial, start):
+        """The one place an :class:`MPCSolveInfo` is made (`x0` None: the
+        target QP, whose states have no initial column)."""
+        states = (step.states + offset_x).T
+        if x0 is not None:
+            states = np.column_stack([x0, states])
+        return MPCSolveInfo(
+            status=step.status, iterations=step.iterations,
+            objective=step.objective, solve_time=time.perf_counter() - start,
+            solves=step.solves, setups=step.setups, rows=step.rows,
+            max_violation=step.max_violation, slack=step.slack,
+            initial_violation=initial, relaxed=step.relaxed,
+            states=states, inputs=(step.inputs + offset_u).T,
+            polished=step.polished)
+
+    # ------------------------------------------------------------ target
+    def set_target(self, y_ref):
+        """Solve the steady-state target QP for a reference output.
+
+        Parameters
+        ----------
+        y_ref : array_like
+            Reference outputs ``(p,)`` or image.
+
+        Returns
+        -------
+        SteadyStateTarget
+            Also stored as :attr:`target`; :attr:`y_ref` keeps the reference.
+
+        Raises
+        ------
+        MPCInfeasibleError
+            ``soft=False`` and no steady state satisfies the bounds.
+        MPCError
+            PIQP failed.
+        """
+        start = time.perf_counter()
+        y_ref = self._as_output(y_ref, "y_ref")
+        x_ref = self._output_pinv @ y_ref
+        problem = _SoftenedQP(lambda soft: self._target_engine(soft, x_ref),
+                              self.soft)
+        # Deviation d = x_s - x_ref: (I - A) d - B u_s = -(I - A) x_ref.
+        result = problem.solve(-(x_ref - self.A @ x_ref))
+        z, layout = result.solution.z, result.engine.layout
+        step = _step_result(result.solution, result.relaxed, z[layout.x],
+                            z[layout.u])
+        info = self._record(step, None, x_ref, 0.0, np.nan, start)
+        x_s, u_s = info.states[:, 0], info.inputs[:, 0]
+        y_s = self.C @ x_s
+        self.target = SteadyStateTarget(
+            x=x_s, u=u_s, y=y_s, y_ref=y_ref,
+            error=float(np.linalg.norm(y_s - y_ref)), info=info)
+        self.y_ref = y_ref
+        self._prepare_tracking()
+        return self.target
+
+    def _prepare_tracking(self):
+        """Tracking engines and predictor around the new target."""
+        x_s, u_s = self.target.x, self.target.u
+        self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
+        # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
+        # dynamics carry the residual so the model is not perturbed.
+        self._residual = self.A @ x_s + self.B @ u_s - x_s
+        self._predictor = None
+        if (self.active_set_prediction
+                and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
+            y_s = self.target.y
+            self._predictor = _ActiveSetPredictor(
+                self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
+                self.u_min - u_s, self.u_max - u_s, self.y_min - y_s,
+                self.y_max - y_s, self._residual, self.tolerance)
+
+    # ----------------------------------------------------------- control
+    def _initial(self, y):
+        if self._tracking is None:
+            raise RuntimeError("call set_target(y_ref) before control()")
+        x0 = self.project(y)
+        deviation = x0 - self.target.x
+        b = np.tile(self._residual, self.horizon)
+        b[:self.n_states] += self.A @ deviation
+        return x0, b, float(deviation @ self.Q @ deviation)
+
+    def _predicted_step(self, dx0):
+        """The step on the predicted active set, or None (PIQP needed)."""
+        if self._predictor is None:
+            return None
+        certified = self._predictor.solve(dx0)
+        if certified is None:
+            return None
+        self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin)
+        return _certified_result(certified)
+
+    def _piqp_step(self, dx0, b, initial_cost):
+        """The step solved by PIQP on the working set, then polished."""
+        result = self._tracking.solve(b)
+        solution, engine, relaxed = result.solution, result.engine, result.relaxed
+        z, layout = solution.z, engine.layout
+        self._tracking.carry(engine, z, 1, self.carry_margin)
+        polished = None
+        if self._predictor is not None:
+            self._predictor.forget()
+            if not relaxed:
+                # Polish: certify PIQP's active set exactly (this also sets
+                # the prediction for the next step).
+                self._predictor.predict_from(z[layout.u], engine.outputs(z),
+                                             shift=False)
+                polished = self._predictor.solve(dx0, rounds=2)
+        if polished is not None:
+            return _step_result(solution, relaxed, polished.states,
+                                polished.inputs, polished.objective,
+                                polished.max_violation, polished=True)
+        if self._predictor is not None and not relaxed:
+            self._predictor.predict_from(z[layout.u], engine.outputs(z))
+        return _step_result(solution, relaxed, z[layout.x], z[layout.u],
+                            constant=initial_cost)
+
+    def control(self, y):
+        """One MPC step: the first optimal input for measurement `y`.
+
+        Parameters
+        ----------
+        y : array_like
+            Measured outputs ``(p,)`` or image (e.g. the camera image).
+
+        Returns
+        -------
+        numpy.ndarray, shape (q,)
+            ``u_0``.  :attr:`last` records the solve.
+
+        Raises
+        ------
+        MPCInfeasibleError
+            ``soft=False`` and the QP is infeasible.
+        MPCError
+            PIQP failed or the working set did not converge.
+        """
+        start = time.perf_counter()
+        x0, b, initial_cost = self._initial(y)
+        y0 = self.C @ x0
+        initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
+                                   0).max(initial=0.0))
+        dx0 = x0 - self.target.x
+        step = (self._predicted_step(dx0)
+                or self._piqp_step(dx0, b, initial_cost))
+        self.last = self._record(step, x0, self.target.x, self.target.u,
+                                 initial, start)
+        return self.last.inputs[:, 0].copy()
+
+    def reset(self):
+        """Forget the carried working set and the active-set prediction.
+
+        For example after a disturbance; the target stays.
+        """
+        if self._tracking is not None:
+            self._tracking.reset()
+        if self._predictor is not None:
+            self._predictor.forget()
+
+    # ------------------------------------------------------------ export
+    def to_qp(self, y, soft=None):
+        """The tracking QP for measurement `y`, every output row included.
+
+        Parameters
+        ----------
+        y : array_like
+            Measured outputs ``(p,)`` or image.
+        soft : bool, optional
+            Export the soft (slack) or hard QP (default: this controller's
+            `soft`).
+
+        Returns
+        -------
+        SparseQP
+            In deviation variables ``x_k - x_s``, ``u_k - u_s``, ordered
+            ``[u_0 | x_1 u_1 | ... | x_N]`` (:meth:`variable_index` gives the
+            columns); the soft QP appends one slack per row of ``G``.
+        """
+        _, b, initial_cost = self._initial(y)
+        engine = self._tracking_engine(self.soft if soft is None else soft)
+        return engine.export(b, initial_cost)
+
+    def variable_index(self):
+        """Columns of the tracking QP variables (see :meth:`to_qp`).
+
+        Returns
+        -------
+        dict
+            ``'x'``: (N, r) columns of ``x_1..x_N``; ``'u'``: (N, q) of
+            ``u_0..u_{N-1}``.
+        """
+        layout = _stage_layout(self.n_states, self.n_inputs, self.horizon,
+                               leading_input=True)
+        return {"x": layout.x, "u": layout.u}

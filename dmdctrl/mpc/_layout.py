@@ -1,0 +1,103 @@
+"""The MPC's variables and checks: stage layout, sparse blocks, weights, model.
+
+Both QPs order their variables stage by stage (``[u_0 | x_1 u_1 | ... |
+x_N]`` for the tracking QP, ``[x_s u_s]`` for the target), which PIQP's
+multistage KKT backend exploits; :func:`_stage_layout` gives the columns.
+"""
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Column indices of a stage-ordered QP: states and inputs per stage."""
+
+    x: np.ndarray        # (stages, r)
+    u: np.ndarray        # (stages, q)
+    n: int
+
+
+def _stage_layout(r, q, stages, leading_input):
+    """``[u_0 | x_1 u_1 | ... | x_N]`` (tracking, `leading_input`) or
+    ``[x u]`` (target, one stage)."""
+    width = r + q
+    lead = q if leading_input else 0
+    base = lead + width * np.arange(stages)
+    x = base[:, None] + np.arange(r)
+    if leading_input:
+        u = np.vstack([np.arange(q)[None, :], base[:-1, None] + r + np.arange(q)])
+        n = lead + width * (stages - 1) + r
+    else:
+        u = base[:, None] + r + np.arange(q)
+        n = width * stages
+    return _Layout(x=x, u=u, n=int(n))
+
+
+def _block_matrix(blocks, shape):
+    """Sparse matrix from ``(row_indices, col_indices, dense_block)`` triples."""
+    rows, cols, values = [], [], []
+    for row_index, col_index, block in blocks:
+        block = np.asarray(block, dtype=float)
+        rr, cc = np.meshgrid(row_index, col_index, indexing="ij")
+        keep = block != 0
+        rows.append(rr[keep])
+        cols.append(cc[keep])
+        values.append(block[keep])
+    return sp.csc_array((np.concatenate(values),
+                         (np.concatenate(rows), np.concatenate(cols))),
+                        shape=shape)
+
+
+def _weight(value, size, name, positive):
+    """A scalar, vector (diagonal) or matrix weight as a dense (size, size)."""
+    array = np.asarray(value, dtype=float) if not isinstance(value, bool) else None
+    if array is None or not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be a finite scalar, vector or matrix, "
+                         f"got {value!r}")
+    if array.ndim == 0:
+        array = float(array) * np.eye(size)
+    elif array.ndim == 1 and array.shape == (size,):
+        array = np.diag(array)
+    elif array.shape != (size, size):
+        raise ValueError(f"{name} must be a scalar, a ({size},) vector or a "
+                         f"({size}, {size}) matrix, got shape {array.shape}")
+    if not np.allclose(array, array.T, rtol=0, atol=1e-12 * max(1.0, np.abs(array).max())):
+        raise ValueError(f"{name} must be symmetric")
+    smallest = np.linalg.eigvalsh(array).min()
+    if positive and smallest <= 0:
+        raise ValueError(f"{name} must be positive definite, smallest "
+                         f"eigenvalue {smallest:.3g}")
+    if not positive and smallest < -1e-12 * max(1.0, np.abs(array).max()):
+        raise ValueError(f"{name} must be positive semidefinite, smallest "
+                         f"eigenvalue {smallest:.3g}")
+    return 0.5 * (array + array.T)
+
+
+def _model_matrices(model):
+    """``(A, B, C, dt, image_shape)`` of a DMDcModel or discrete StateSpace."""
+    if hasattr(model, "basis") and hasattr(model, "A") and hasattr(model, "B"):
+        A, B, C = model.A, model.B, model.basis
+        dt, image_shape = getattr(model, "dt", 1.0), getattr(model, "image_shape", None)
+    elif all(hasattr(model, name) for name in ("A", "B", "C", "D", "dt")):
+        if model.dt is None or model.dt == 0:
+            raise ValueError("model must be a discrete-time system (dt > 0 or "
+                             f"True), got dt = {model.dt!r}")
+        if np.any(np.asarray(model.D) != 0):
+            raise ValueError("model must have D = 0 (outputs must not depend "
+                             "on the input applied in the same step)")
+        A, B, C, dt, image_shape = model.A, model.B, model.C, model.dt, None
+    else:
+        raise TypeError("model must be a DMDcModel (A, B, basis) or a discrete "
+                        f"control.StateSpace, got {type(model).__name__}")
+    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
+    r = A.shape[0]
+    if A.shape != (r, r) or B.ndim != 2 or B.shape[0] != r or C.ndim != 2 \
+            or C.shape[1] != r:
+        raise ValueError(f"model matrices have inconsistent shapes A {A.shape}, "
+                         f"B {B.shape}, C {C.shape}")
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
+        raise ValueError("model matrices contain NaN or inf")
+    return A, B, C, dt, image_shape

@@ -1,0 +1,183 @@
+"""The MPC's two groups of settings: the problem and the solver knobs.
+
+:class:`~dmdctrl.mpc.MPC` takes them as flat keywords (the documented
+shortcut) or as the objects ``problem=`` and ``solver=``.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from .._validation import bound_vector, integer_argument, real_scalar
+from ._layout import _weight
+from ._working_set import KKT_SOLVERS
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MPCProblem:
+    """The optimal-control problem of an MPC: horizon, weights, bounds.
+
+    The two QPs: the ``dmdctrl.mpc`` package docstring (in these names) and
+    the theory page (:ref:`mpc-theory`).  Scalars for the weights mean
+    multiples of the identity; vectors are diagonals; matrices are used as
+    given.  Bounds are scalars or per-element arrays (``inf`` = no bound).
+    :attr:`MPC.problem <dmdctrl.MPC>` holds the checked problem, with every
+    weight a matrix and every bound a vector of the model's sizes.
+
+    Parameters
+    ----------
+    horizon : int, optional
+        Prediction horizon ``N`` (default 10).
+    Q, QN, R : float or array_like, optional
+        Stage, terminal and input weights (defaults 1, 2, 0.1).
+    u_min, u_max : float or array_like, optional
+        Input bounds (defaults 0 and 10).
+    y_min, y_max : float, array_like or None, optional
+        Output bounds on ``C x_k``, ``k = 1..N``, and on ``C x_s`` (defaults
+        0 and 1); None means unbounded.
+    soft : bool, optional
+        Soft output bounds with an exact L1 penalty (default) or hard ones.
+    penalty : float, optional
+        Price per unit of slack of the soft QP (default 1e5; it must exceed
+        the hard QP's bound multipliers, so that a feasible problem returns
+        the hard solution).
+    target_weight : array_like or None, optional
+        Non-negative weights ``w`` of the reduced coordinates in the target
+        cost ``sum_i w_i (x_s - C^+ y_ref)_i^2`` (default None: all 1).
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> problem = dc.MPCProblem(horizon=3, u_max=1.0)
+    >>> mpc = dc.MPC(sys, problem=problem)
+    >>> mpc.horizon, mpc.problem.u_max.tolist(), mpc.problem.R.tolist()
+    (3, [1.0], [[0.1]])
+    """
+
+    horizon: int = 10
+    Q: object = 1.0
+    QN: object = 2.0
+    R: object = 0.1
+    u_min: object = 0.0
+    u_max: object = 10.0
+    y_min: object = 0.0
+    y_max: object = 1.0
+    soft: bool = True
+    penalty: float = 1e5
+    target_weight: object = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "horizon", integer_argument(self.horizon, "horizon"))
+        if not isinstance(self.soft, (bool, np.bool_)):
+            raise TypeError(f"soft must be True or False, got {self.soft!r}")
+        object.__setattr__(self, "soft", bool(self.soft))
+        penalty = real_scalar(self.penalty, "penalty")
+        if penalty <= 0:
+            raise ValueError(f"penalty must be positive, got {penalty!r}")
+        object.__setattr__(self, "penalty", penalty)
+
+    def sized(self, n_states, n_inputs, n_outputs):
+        """This problem checked against a model's sizes, as arrays.
+
+        Parameters
+        ----------
+        n_states, n_inputs, n_outputs : int
+            ``r``, ``q`` and ``p`` of the model.
+
+        Returns
+        -------
+        MPCProblem
+            Weights as symmetric ``(r, r)`` / ``(q, q)`` matrices, bounds as
+            vectors, `target_weight` as an ``(r,)`` vector.
+        """
+        r, q, p = n_states, n_inputs, n_outputs
+        bounds = dict(u_min=bound_vector(self.u_min, q, "u_min", -np.inf),
+                      u_max=bound_vector(self.u_max, q, "u_max", np.inf),
+                      y_min=bound_vector(self.y_min, p, "y_min", -np.inf),
+                      y_max=bound_vector(self.y_max, p, "y_max", np.inf))
+        for name in ("u", "y"):
+            if np.any(bounds[f"{name}_min"] > bounds[f"{name}_max"]):
+                raise ValueError(f"{name}_min must not exceed {name}_max")
+        weight = np.ones(r) if self.target_weight is None else np.asarray(
+            self.target_weight, dtype=float)
+        if (weight.shape != (r,) or not np.all(np.isfinite(weight))
+                or np.any(weight < 0)):
+            raise ValueError(f"target_weight must be None or {r} non-negative "
+                             f"numbers, got {self.target_weight!r}")
+        return dataclasses.replace(
+            self, Q=_weight(self.Q, r, "Q", positive=False),
+            QN=_weight(self.QN, r, "QN", positive=False),
+            R=_weight(self.R, q, "R", positive=True), target_weight=weight,
+            **bounds)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MPCSolverOptions:
+    """How an MPC solves its QPs: constraint scheme, tolerances, PIQP knobs.
+
+    The schemes are explained on the theory page (:ref:`mpc-working-set`,
+    :ref:`mpc-active-set`); none of these options changes the solution beyond
+    the tolerances.
+
+    Parameters
+    ----------
+    constraints : {'lazy', 'all'}, optional
+        Working-set output bounds (default) or every row handed to PIQP.
+    tolerance : float, optional
+        A row counts as violated when it exceeds its bound (plus slack) by
+        more than this (default 1e-9, in output units).
+    carry_margin : float, optional
+        Rows within this distance of their bound are carried to the next
+        step (default 0.01).
+    kkt_solver : {'multistage', 'ldlt'}, optional
+        PIQP KKT backend of the tracking QP (default 'multistage', which
+        exploits the stage structure).
+    solver_settings : dict, optional
+        Extra PIQP settings (attribute names of ``piqp.Settings``); the
+        defaults here are ``eps_abs = 1e-9``, ``eps_rel = 1e-10`` and
+        ``eps_duality_gap_abs = eps_duality_gap_rel = 1e-10``.
+    max_rounds : int, optional
+        Working-set rounds before giving up (default 50).
+    active_set_prediction : bool, optional
+        Try the previous step's active set, certified by the KKT check,
+        before calling PIQP (default True).  Used only when ``horizon * q <=
+        2000``: it works with the dense condensed Hessian of size ``N q``.
+
+    Examples
+    --------
+    >>> import control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> options = dc.MPCSolverOptions(constraints="all", kkt_solver="ldlt")
+    >>> mpc = dc.MPC(sys, horizon=3, solver=options)
+    >>> mpc.solver_options.constraints, mpc.constraints
+    ('all', 'all')
+    """
+
+    constraints: str = "lazy"
+    tolerance: float = 1e-9
+    carry_margin: float = 1e-2
+    kkt_solver: str = "multistage"
+    solver_settings: dict = None
+    max_rounds: int = 50
+    active_set_prediction: bool = True
+
+    def __post_init__(self):
+        tolerance = real_scalar(self.tolerance, "tolerance")
+        if tolerance <= 0:
+            raise ValueError(f"tolerance must be positive, got {tolerance!r}")
+        if self.constraints not in ("lazy", "all"):
+            raise ValueError("constraints must be 'lazy' or 'all', got "
+                             f"{self.constraints!r}")
+        if self.kkt_solver not in KKT_SOLVERS:
+            raise ValueError("kkt_solver must be one of "
+                             f"{sorted(KKT_SOLVERS)}, got {self.kkt_solver!r}")
+        for name, value in (
+                ("tolerance", tolerance),
+                ("carry_margin", real_scalar(self.carry_margin, "carry_margin")),
+                ("max_rounds", integer_argument(self.max_rounds, "max_rounds")),
+                ("solver_settings", dict(self.solver_settings or {})),
+                ("active_set_prediction", bool(self.active_set_prediction))):
+            object.__setattr__(self, name, value)

@@ -1,0 +1,340 @@
+"""The exact working-set scheme for the output-bound rows, on PIQP.
+
+:class:`_OutputBoundQP` holds one stage-structured QP and solves it on a
+working set of its output-bound rows; :class:`_SoftenedQP` pairs the hard
+QP with its exact-penalty soft twin.  Why the scheme is exact and when the
+soft QP is used: the theory page, :ref:`mpc-working-set` and
+:ref:`mpc-soft-bounds`.
+"""
+
+import numpy as np
+import piqp
+import scipy.sparse as sp
+
+from ._results import MPCError, MPCInfeasibleError, QPSolution, SoftenedSolution, SparseQP
+
+#: PIQP KKT backends by the name :class:`~dmdctrl.mpc.MPC` accepts.
+KKT_SOLVERS = {"multistage": piqp.sparse_multistage, "ldlt": piqp.sparse_ldlt}
+
+#: Most violated rows added per stage and working-set round.
+_ROWS_PER_ROUND = 32
+
+
+def _round_capacity(count):
+    """Slots for `count` rows: 50 % headroom, a multiple of 8 (0 for 0)."""
+    return int(8 * np.ceil(1.5 * count / 8))
+
+
+def _piqp_settings(solver, kkt_solver, options):
+    settings = solver.settings
+    settings.verbose = False
+    settings.eps_abs = 1e-9
+    settings.eps_rel = 1e-10
+    settings.eps_duality_gap_abs = 1e-10
+    settings.eps_duality_gap_rel = 1e-10
+    settings.kkt_solver = kkt_solver
+    for key, value in (options or {}).items():
+        if not hasattr(settings, key):
+            raise ValueError(f"solver_settings: unknown PIQP setting {key!r}")
+        setattr(settings, key, value)
+
+
+class _OutputBoundQP:
+    """A stage-structured QP plus the rows ``y_min <= C x_j <= y_max``.
+
+    The base QP ``min 1/2 z'Pz + c'z, A z = b, x_l <= z <= x_u`` has, for
+    each constrained stage ``j``, the state block ``layout.x[j]``.  Row ``i``
+    of stage ``j`` on the upper side is ``C_i x_j <= y_max_i``, on the lower
+    side ``-C_i x_j <= -y_min_i``.  Soft (`penalty` given): every row handed
+    to PIQP gets its own slack ``s >= 0`` (``C_i x_j - s <= y_max_i``)
+    priced ``penalty * s``.  Both the tracking and the target QP use this
+    one engine.
+
+    The working rows sit in slots of fixed sparsity: each stage has
+    ``capacity[0]`` upper-side and ``capacity[1]`` lower-side slots, each
+    slot with its slack column (after the base variables); an unused slot is
+    the row ``0 <= 1``.  Changing rows is then a PIQP ``update``; only a
+    capacity change needs a new ``setup``.
+    """
+
+    def __init__(self, P, c, A, x_l, x_u, C, y_min, y_max, layout, penalty,
+                 lazy, kkt_solver, options):
+        self.P = sp.csc_array(sp.triu(P))
+        self.c = np.asarray(c, dtype=float)
+        self.A, self.x_l, self.x_u = sp.csc_array(A), x_l, x_u
+        self.n_base = self.P.shape[0]
+        self.C = np.ascontiguousarray(C)
+        self.y_min, self.y_max = y_min, y_max
+        self.layout = layout
+        self.state_columns = np.asarray(layout.x[:, 0], dtype=np.int64)
+        self.penalty = penalty
+        self.lazy, self.kkt_solver = lazy, kkt_solver
+        self.tolerance, self.max_rounds = options.tolerance, options.max_rounds
+        self.solver_settings = options.solver_settings
+        self.n_stages = len(self.state_columns)
+        self.n_outputs = self.C.shape[0]
+        # Columns 0..p-1 of a stage's row mask are upper-side rows, p..2p-1
+        # lower-side rows.  Rows with an infinite bound never bind.
+        self.finite = np.concatenate([np.isfinite(y_max), np.isfinite(y_min)])
+        self.bound = np.concatenate([y_max, -y_min])
+        self.signed_C = np.vstack([self.C, -self.C])
+        self.members = np.zeros((self.n_stages, 2 * self.n_outputs), dtype=bool)
+        if not lazy:
+            self.members[:] = self.finite
+        self.solver = None
+        self.capacity = (0, 0)
+        self._loaded = None
+
+    # -- the working set
+    def add_rows(self, members):
+        """Add the rows of the mask `members` (n_stages, 2 p) to the set."""
+        self.members |= members
+
+    def set_rows(self, members):
+        """Replace the working set by (a copy of) the mask `members`."""
+        self.members = members.copy()
+
+    def carry(self, z, shift, margin):
+        """Working set for the next solve: every row within `margin` of
+        binding at `z` (in the working set or not), `shift` stages on.
+
+        Stage ``j`` inherits the rows of stage ``j + shift``; the last stages
+        repeat the last one (the new end of the horizon looks like the old).
+        Rows that were far from binding leave the set, so it cannot grow
+        without bound.
+        """
+        self.carry_excess(self.excess(z), shift, margin)
+
+    def carry_excess(self, excess, shift, margin):
+        """:meth:`carry` from row excesses ``(n_stages, 2 p)``."""
+        if not self.lazy:
+            return
+        active = self.finite & (excess > -margin)
+        if shift:
+            active = np.concatenate([active[shift:],
+                                     np.repeat(active[-1:], shift, axis=0)])
+        self.members = active
+
+    def reset(self):
+        """Forget the working set (lazy mode)."""
+        if self.lazy:
+            self.members[:] = False
+
+    # -- slots
+    @staticmethod
+    def _counts(members, p):
+        return (int(members[:, :p].sum(axis=1).max(initial=0)),
+                int(members[:, p:].sum(axis=1).max(initial=0)))
+
+    def _slot_matrix(self, members, capacity):
+        """The slot rows ``G`` (CSC, explicit zeros kept) and ``h_u``."""
+        r, p = self.C.shape[1], self.n_outputs
+        per_stage = sum(capacity)
+        total = self.n_stages * per_stage
+        soft = self.penalty is not None
+        width = r + soft
+        data = np.zeros((total, width))
+        cols = np.empty((total, width), dtype=np.int64)
+        cols[:, :r] = (np.repeat(self.state_columns, per_stage)[:, None]
+                       + np.arange(r))
+        if soft:
+            cols[:, r] = self.n_base + np.arange(total)
+        h_u = np.ones(total)
+        for j in range(self.n_stages):
+            rows = np.flatnonzero(members[j])
+            for ids, offset in ((rows[rows < p], 0),
+                                (rows[rows >= p], capacity[0])):
+                slots = j * per_stage + offset + np.arange(ids.size)
+                data[slots, :r] = self.signed_C[ids]
+                h_u[slots] = self.bound[ids]
+                if soft:
+                    data[slots, r] = -1.0
+        G = sp.csc_array((data.ravel(), (np.repeat(np.arange(total), width),
+                                         cols.ravel())),
+                         shape=(total, self.n_base + soft * total))
+        return G, h_u
+
+    def _problem(self, slots):
+        """``(P, c, A, x_l, x_u)`` with `slots` slot slacks appended (soft)."""
+        if self.penalty is None:
+            return self.P, self.c, self.A, self.x_l, self.x_u
+        return (sp.csc_array(sp.block_diag([self.P, sp.csc_array((slots, slots))])),
+                np.concatenate([self.c, np.full(slots, self.penalty)]),
+                sp.csc_array(sp.hstack([self.A, sp.csc_array((self.A.shape[0], slots))])),
+                np.concatenate([self.x_l, np.zeros(slots)]),
+                np.concatenate([self.x_u, np.full(slots, np.inf)]))
+
+    def _load(self, b):
+        """Hand the current rows and vectors to PIQP; True if it set up."""
+        upper, lower = self._counts(self.members, self.n_outputs)
+        if (self.solver is not None and upper <= self.capacity[0]
+                and lower <= self.capacity[1]):
+            if np.array_equal(self._loaded, self.members):
+                self.solver.update(b=b)
+            else:
+                G, h_u = self._slot_matrix(self.members, self.capacity)
+                self.solver.update(b=b, G=G, h_u=h_u)
+                self._loaded = self.members.copy()
+            return False
+        # Headroom (lazy mode) so that a few new rows do not force a set-up.
+        self.capacity = ((_round_capacity(upper), _round_capacity(lower))
+                         if self.lazy else (upper, lower))
+        G, h_u = self._slot_matrix(self.members, self.capacity)
+        P, c, A, x_l, x_u = self._problem(G.shape[0])
+        self.solver = piqp.SparseSolver()
+        _piqp_settings(self.solver, self.kkt_solver, self.solver_settings)
+        if G.shape[0]:
+            self.solver.setup(P, c, A, b, G, None, h_u, x_l, x_u)
+        else:
+            self.solver.setup(P, c, A, b, x_l=x_l, x_u=x_u)
+        self._loaded = self.members.copy()
+        return True
+
+    def export(self, b, constant):
+        """The QP with every finite output row, as a :class:`SparseQP`."""
+        members = np.broadcast_to(self.finite, self.members.shape)
+        capacity = self._counts(members, self.n_outputs)
+        G, h_u = self._slot_matrix(members, capacity)
+        P, c, A, x_l, x_u = self._problem(G.shape[0])
+        return SparseQP(P=sp.csc_array(P + sp.triu(P, k=1).T), c=c.copy(), A=A,
+                        b=b, G=G, h_l=np.full(G.shape[0], -np.inf), h_u=h_u,
+                        x_l=x_l.copy(), x_u=x_u.copy(), constant=constant)
+
+    # -- solving
+    def outputs(self, z):
+        """Outputs ``C x_j`` of every constrained stage, shape (p, n_stages)."""
+        r = self.C.shape[1]
+        return self.C @ z[self.state_columns[:, None] + np.arange(r)].T
+
+    def violations(self, outputs):
+        """Bound violations (positive = violated), shape (n_stages, 2 p)."""
+        return np.concatenate([outputs - self.y_max[:, None],
+                               self.y_min[:, None] - outputs]).T
+
+    def excess(self, z):
+        """Bound violations of the outputs at `z`, (n_stages, 2 p)."""
+        return self.violations(self.outputs(z))
+
+    def _piqp_solve(self):
+        """One PIQP solve; raises unless PIQP reports solved."""
+        status = self.solver.solve()
+        if status != piqp.PIQP_SOLVED:
+            if status == piqp.PIQP_PRIMAL_INFEASIBLE and self.penalty is None:
+                raise MPCInfeasibleError(
+                    "the hard-constrained QP is infeasible (PIQP status "
+                    f"{status.name}); use soft=True to relax the output "
+                    "bounds")
+            raise MPCError(f"PIQP did not solve the QP: status {status.name}"
+                           f" after {self.solver.result.info.iter} iterations")
+        return status
+
+    def _grow(self, excess, new):
+        """Let the most violated rows of each stage join the working set.
+
+        At most as many join as the stage already has (and at least
+        _ROWS_PER_ROUND): the QPs stay small when a field is far outside its
+        bounds and thousands of rows are violated at once, and a stage that
+        does need thousands gets them in a few doubling rounds.  With
+        per-row slacks every violated row has to join anyway.
+        """
+        limit = np.maximum(self.members.sum(axis=1), _ROWS_PER_ROUND)
+        if self.penalty is not None:
+            limit[:] = new.shape[1]
+        for j in np.flatnonzero(new.sum(axis=1) > limit):
+            keep = np.argpartition(-excess[j], limit[j])[:limit[j]]
+            new[j] = False
+            new[j, keep] = True
+        self.members |= new
+
+    def solve(self, b):
+        """Solve on the working set until every row holds.
+
+        Returns
+        -------
+        QPSolution
+        """
+        setups = solves = iterations = 0
+        for _ in range(self.max_rounds):
+            setups += self._load(b)
+            status = self._piqp_solve()
+            solves += 1
+            iterations += self.solver.result.info.iter
+            solution = np.array(self.solver.result.x)
+            z, slack = solution[:self.n_base], solution[self.n_base:]
+            # Rows outside the working set have no slack: any violation counts.
+            excess = np.where(self.finite & ~self.members, self.excess(z), -np.inf)
+            new = excess > self.tolerance
+            if not new.any():
+                break
+            self._grow(excess, new)
+        else:
+            raise MPCError(f"the working set did not converge in "
+                           f"{self.max_rounds} rounds; raise max_rounds")
+        violation = self.violations(self.outputs(z))[:, self.finite]
+        return QPSolution(
+            z=z, status=status.name, iterations=iterations, solves=solves,
+            setups=setups, rows=int(self.members.sum()),
+            max_violation=float(np.maximum(violation, 0).max(initial=0)),
+            slack=float(slack.max(initial=0.0)),
+            objective=float(self.solver.result.info.primal_obj))
+
+
+class _SoftenedQP:
+    """Hard QP first; the exact-penalty soft QP only when the hard one fails.
+
+    `build(soft)` makes an :class:`_OutputBoundQP`; the soft one is built on
+    first need.  Both engines share one working set.
+    """
+
+    def __init__(self, build, soft):
+        self._build, self.soft = build, soft
+        self.hard = build(False)
+        self.relaxed = None
+        # After a step that needed slack, the next one most likely does too:
+        # go to the soft QP directly until a soft solution uses no slack.
+        self.prefer_soft = False
+
+    def engines(self):
+        """The engines built so far (hard first)."""
+        return [self.hard] + ([self.relaxed] if self.relaxed is not None else [])
+
+    def solve(self, b):
+        """Solve, falling back on the soft QP (if `soft`).
+
+        Returns
+        -------
+        SoftenedSolution
+        """
+        if not self.prefer_soft:
+            try:
+                return SoftenedSolution(self.hard.solve(b), self.hard, False)
+            except MPCError:
+                if not self.soft:
+                    raise
+        if self.relaxed is None:
+            self.relaxed = self._build(True)
+        self.relaxed.add_rows(self.hard.members)
+        solution = self.relaxed.solve(b)
+        self.prefer_soft = solution.slack > self.relaxed.tolerance
+        return SoftenedSolution(solution, self.relaxed, True)
+
+    def carry(self, engine, z, shift, margin):
+        """:meth:`_OutputBoundQP.carry` on `engine`, shared with the other."""
+        engine.carry(z, shift, margin)
+        self._share(engine)
+
+    def carry_outputs(self, outputs, shift, margin):
+        """Carry the rows near binding at the stage outputs (p, N) (a
+        solution found without PIQP), for every engine."""
+        self.hard.carry_excess(self.hard.violations(outputs), shift, margin)
+        self._share(self.hard)
+
+    def reset(self):
+        """Forget the working set of every engine."""
+        for engine in self.engines():
+            engine.reset()
+
+    def _share(self, engine):
+        for other in self.engines():
+            if other is not engine:
+                other.set_rows(engine.members)

@@ -1,0 +1,96 @@
+"""Shared helpers of the MPC tests: test systems and independent solutions
+(cvxpy/Clarabel) of the MPC's QPs."""
+
+import control
+import cvxpy as cp
+import numpy as np
+
+import dmdctrl as dc
+
+CLARABEL = dict(solver="CLARABEL", tol_gap_abs=1e-11, tol_gap_rel=1e-11,
+                tol_feas=1e-11, max_iter=500)
+
+
+def random_system(seed, r=4, q=2, p=30):
+    """A stable discrete system with orthonormal-column C (like a POD basis)."""
+    rng = np.random.default_rng(seed)
+    basis = np.linalg.qr(rng.standard_normal((r, r)))[0]
+    A = basis @ np.diag(rng.uniform(0.5, 0.95, r)) @ basis.T
+    B = rng.standard_normal((r, q))
+    C = np.linalg.qr(rng.standard_normal((p, r)))[0]
+    return control.ss(A, B, C, 0, 1.0)
+
+
+def cvxpy_target(mpc, y_ref):
+    """The steady-state target QP stated directly in the original variables."""
+    A, B, C = mpc.A, mpc.B, mpc.C
+    x, u = cp.Variable(mpc.n_states), cp.Variable(mpc.n_inputs)
+    x_ref = np.linalg.lstsq(C, y_ref, rcond=None)[0]
+    constraints = [x == A @ x + B @ u, u >= mpc.u_min, u <= mpc.u_max,
+                   C @ x <= mpc.y_max, C @ x >= mpc.y_min]
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(x - x_ref)), constraints)
+    problem.solve(**CLARABEL)
+    assert problem.status == "optimal"
+    return x.value, u.value, problem.value
+
+
+def cvxpy_tracking(mpc, y, x_s, u_s):
+    """The tracking QP (hard bounds) stated directly in x_k, u_k."""
+    A, B, C, N = mpc.A, mpc.B, mpc.C, mpc.horizon
+    x0 = np.linalg.lstsq(C, np.ravel(y), rcond=None)[0]
+    x = cp.Variable((mpc.n_states, N + 1))
+    u = cp.Variable((mpc.n_inputs, N))
+    constraints = [x[:, 0] == x0, x[:, 1:] == A @ x[:, :-1] + B @ u]
+    for low, high, value in ((mpc.u_min, mpc.u_max, u),
+                             (mpc.y_min, mpc.y_max, C @ x[:, 1:])):
+        if np.all(np.isfinite(low)):
+            constraints.append(value >= low[:, None])
+        if np.all(np.isfinite(high)):
+            constraints.append(value <= high[:, None])
+    cost = sum(cp.quad_form(x[:, k] - x_s, mpc.Q) + cp.quad_form(u[:, k] - u_s, mpc.R)
+               for k in range(N))
+    cost += cp.quad_form(x[:, N] - x_s, mpc.QN)
+    problem = cp.Problem(cp.Minimize(cost), constraints)
+    problem.solve(**CLARABEL)
+    assert problem.status == "optimal"
+    return u.value[:, 0], problem.value
+
+
+def cvxpy_sparse_qp(qp):
+    """Solve an exported SparseQP with Clarabel."""
+    z = cp.Variable(qp.P.shape[0])
+    P = qp.P.toarray()
+    constraints = [qp.A @ z == qp.b, qp.G @ z <= qp.h_u]
+    for bound, sign in ((qp.x_l, 1), (qp.x_u, -1)):
+        finite = np.isfinite(bound)
+        constraints.append(sign * z[finite] >= sign * bound[finite])
+    problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, cp.psd_wrap(P))
+                                     + qp.c @ z), constraints)
+    problem.solve(**CLARABEL)
+    assert problem.status == "optimal"
+    return z.value, problem.value + qp.constant
+
+
+BOUNDED = dict(horizon=8, u_min=-1.0, u_max=1.0, y_min=-0.5, y_max=0.8)
+
+
+def controllers(system, reference, *variants, **common):
+    """One MPC per dict of options in `variants`, targets set."""
+    built = []
+    for options in variants:
+        mpc = dc.MPC(system, **{**common, **options})
+        mpc.set_target(reference)
+        built.append(mpc)
+    return built
+
+
+def drifting_closed_loop(mpc, steps=25):
+    """Measurements of the model plus a small unmodelled drift under `mpc`,
+    so that the active constraints keep moving; yields each measurement
+    after `mpc` has acted on it."""
+    x = 1.1 * mpc.target.x
+    for k in range(steps):
+        y = mpc.C @ x
+        u = mpc.control(y)
+        yield y
+        x = mpc.A @ x + mpc.B @ u + 0.01 * np.sin(k)
