@@ -18,20 +18,34 @@ Printed: per-step medians (of `--repeats` closed-loop runs for our
 controller), worst step, rows and solves per step, ratios, and the largest
 objective / input differences against the peers.
 
-BLAS is limited to one thread: the products here are small, and on a
-loaded two-core machine threaded BLAS only adds contention (same setting for
-every solver compared).
+BLAS is limited to one thread for that comparison: the products here are
+small, and on a loaded two-core machine threaded BLAS only adds contention
+(same setting for every solver compared).
+
+First, the threading table (issue 15): the README's loop
+``closed_loop(plant, mpc, steps=30)``, median step (``mpc.control``) and
+loop time per step, in three settings side by side -- the process's default
+BLAS threads on an idle machine, the same with one busy background process
+(a CPU-burning child started and stopped here), and pinned (the whole
+process at one BLAS thread, as ``OPENBLAS_NUM_THREADS=1`` does) -- each for
+the MPC's default ``blas_threads=1`` and for ``blas_threads=None`` (the
+caller's threads, the behaviour before).  Target: busy median within 1.3x
+of pinned.  Also printed: the cost of entering the threading limit once.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_mpc.py [--reference gaussian]``
 """
 
 import argparse
+import contextlib
+import multiprocessing
+import os
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import threadpool_info, threadpool_limits
 
 import dmdctrl as dc
+from dmdctrl._threads import limited_blas
 
 
 def reference_model():
@@ -84,23 +98,91 @@ def replay(make_controller, images, steps, repeats=1):
     return np.median(walls, axis=0), np.median(cpus, axis=0), *result
 
 
-def main():
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--reference", default="gaussian",
-                        choices=list(dc.REFERENCE_FIELDS))
-    parser.add_argument("--steps", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--peer-steps", type=int, default=10,
-                        help="steps (evenly spaced) at which the slow peers solve")
-    parser.add_argument("--cvxpy-steps", type=int, default=3,
-                        help="steps (evenly spaced) solved by cvxpy (slow)")
-    parser.add_argument("--tight-steps", type=int, default=2,
-                        help="steps re-solved with all rows at tight tolerances")
-    parser.add_argument("--cvxpy-solver", default=None,
-                        help="cvxpy solver name (default: cvxpy's choice)")
-    args = parser.parse_args()
+def _burn(deadline):
+    """The busy background process: spin until `deadline` (time.time())."""
+    count = 0
+    while time.time() < deadline:
+        count += 1
 
-    plant, model = reference_model()
+
+@contextlib.contextmanager
+def busy_background(seconds):
+    """One CPU-burning child process, for at most `seconds`, stopped on exit."""
+    process = multiprocessing.get_context("spawn").Process(
+        target=_burn, args=(time.time() + seconds,), daemon=True)
+    process.start()
+    time.sleep(0.5)                 # let it start burning
+    try:
+        yield
+    finally:
+        process.terminate()
+        process.join()
+
+
+def loop_step_times(plant, model, reference, repeats, blas_threads):
+    """Median ``control`` time and loop time per step of the README loop."""
+    steps, loops = [], []
+    for _ in range(repeats):
+        mpc = dc.MPC(model, horizon=10, blas_threads=blas_threads)
+        mpc.set_target(reference)
+        start = time.perf_counter()
+        run = dc.closed_loop(plant, mpc, steps=30,
+                             blas_threads=blas_threads)
+        loops.append((time.perf_counter() - start) / 30)
+        steps.extend(run.solve_times)
+    return np.median(steps), np.median(loops)
+
+
+def enter_cost(context, repeats):
+    """Median seconds to enter and leave `context()` once."""
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        with context():
+            pass
+        times.append(time.perf_counter() - start)
+    return np.median(times)
+
+
+def threading_table(plant, model, reference, repeats):
+    """Step medians with the process's BLAS threads, busy or not, and pinned."""
+    blas = sorted({info["num_threads"] for info in threadpool_info()
+                   if info["user_api"] == "blas"})
+    print(f"threading: the process's BLAS threads {blas}, {os.cpu_count()} "
+          f"cores, load average {os.getloadavg()[0]:.2f}")
+    settings = {}
+    variants = (("blas_threads=1 (default)", 1), ("blas_threads=None", None))
+    for name, threads in variants:
+        settings["default threads, idle", name] = loop_step_times(
+            plant, model, reference, repeats, threads)
+    with busy_background(seconds=600):
+        for name, threads in variants:
+            settings["default threads, busy", name] = loop_step_times(
+                plant, model, reference, repeats, threads)
+        with threadpool_limits(1):
+            for name, threads in variants:
+                settings["pinned, busy", name] = loop_step_times(
+                    plant, model, reference, repeats, threads)
+    header = f"{'setting':28s}" + "".join(f"{name:>38s}" for name, _ in variants)
+    print(header)
+    print(f"{'':28s}" + f"{'step ms   loop ms/step':>38s}" * len(variants))
+    for setting in ("default threads, idle", "default threads, busy", "pinned, busy"):
+        print(f"{setting:28s}" + "".join(
+            f"{1e3 * settings[setting, name][0]:>26.2f}{1e3 * settings[setting, name][1]:>12.2f}"
+            for name, _ in variants))
+    for name, _ in variants:
+        ratio = settings["default threads, busy", name][0] / settings["pinned, busy", name][0]
+        print(f"{name}: busy / pinned step median {ratio:.2f}x "
+              f"({'within' if ratio <= 1.3 else 'NOT within'} 1.3x)")
+    ours = enter_cost(lambda: limited_blas(1), 2000)
+    fresh = enter_cost(lambda: threadpool_limits(1), 200)
+    print(f"entering the limit once: {1e6 * ours:.1f} us (one ThreadpoolController, "
+          f".limit), vs {1e6 * fresh:.0f} us for a fresh threadpool_limits(1); "
+          f"per step (control + plant step) {2e6 * ours:.1f} us")
+    print()
+
+
+def main(args, plant, model):
     reference = dc.reference_field(args.reference)
 
     def make(**options):
@@ -212,6 +294,31 @@ def main():
           f"wall time)")
 
 
+def parse_args():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reference", default="gaussian",
+                        choices=list(dc.REFERENCE_FIELDS))
+    parser.add_argument("--steps", type=int, default=30)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--peer-steps", type=int, default=10,
+                        help="steps (evenly spaced) at which the slow peers solve")
+    parser.add_argument("--cvxpy-steps", type=int, default=3,
+                        help="steps (evenly spaced) solved by cvxpy (slow)")
+    parser.add_argument("--tight-steps", type=int, default=2,
+                        help="steps re-solved with all rows at tight tolerances")
+    parser.add_argument("--cvxpy-solver", default=None,
+                        help="cvxpy solver name (default: cvxpy's choice)")
+    parser.add_argument("--threading-repeats", type=int, default=3,
+                        help="closed loops per threading setting (0: no table)")
+    return parser.parse_args()
+
+
 if __name__ == "__main__":
+    arguments = parse_args()
+    reference_plant, reference_dmdc = reference_model()
+    if arguments.threading_repeats > 0:
+        threading_table(reference_plant, reference_dmdc,
+                        dc.reference_field(arguments.reference),
+                        arguments.threading_repeats)
     with threadpool_limits(1):
-        main()
+        main(arguments, reference_plant, reference_dmdc)

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from ._threads import blas_threads_argument, limited_blas
 from ._validation import integer_argument
 
 __all__ = ["closed_loop", "ClosedLoopResult"]
@@ -115,7 +116,8 @@ def _bounds(controller, y_min, y_max, size):
 
 
 def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
-                measure=None, y_min=None, y_max=None, progress=False):
+                measure=None, y_min=None, y_max=None, progress=False,
+                blas_threads=1):
     """Run `plant` under `controller` for `steps` steps.
 
     Each step: measure the current field (camera image by default), ask the
@@ -145,6 +147,11 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
         when they are window-sized or uniform, as for a sensor-based MPC).
     progress : bool, optional
         Show a tqdm progress bar (default False).
+    blas_threads : int or None, optional
+        BLAS threads of the plant step (default 1; None keeps the caller's
+        setting).  The controller chooses its own (an :class:`~dmdctrl.MPC`
+        by its ``blas_threads``; why one thread: the ``dmdctrl.mpc`` package
+        docstring).
 
     Returns
     -------
@@ -165,6 +172,7 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
     ((4, 5, 5), (1, 3), (4,))
     """
     steps = integer_argument(steps, "steps")
+    blas_threads = blas_threads_argument(blas_threads)
     if not callable(getattr(controller, "control", None)):
         raise TypeError("controller must have a control(measurement) method, "
                         f"got {type(controller).__name__}")
@@ -195,7 +203,8 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
         info = getattr(controller, "last", None)
         infos.append(info)
         statuses.append(getattr(info, "status", "n/a"))
-        fields[k + 1] = plant.step(fields[k], u)
+        with limited_blas(blas_threads):
+            fields[k + 1] = plant.step(fields[k], u)
 
     images = plant.observe(fields)
     flat = images.reshape(steps + 1, -1)

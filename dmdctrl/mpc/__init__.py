@@ -33,6 +33,22 @@ a working set of rows (:ref:`mpc-working-set`), soft bounds are an exact
 L1 penalty tried only when the hard QP fails (:ref:`mpc-soft-bounds`), and
 the previous step's active set is tried first and kept only when the KKT
 conditions certify it (:ref:`mpc-active-set`).
+
+BLAS threads
+------------
+The step's products are small (``2500 x 40`` and smaller), so BLAS threads
+only add hand-off and spin-wait cost, and far more when the cores are
+shared with other processes (the normal case on a laptop or a control PC):
+on two cores with one busy background process a step took about six times
+as long with OpenBLAS's two threads as with one.  The per-step hot paths
+therefore choose their own threading: :meth:`MPC.control` and
+:meth:`MPC.set_target` run with ``blas_threads`` BLAS threads (default 1),
+as does the plant step of :func:`~dmdctrl.closedloop.closed_loop`; the
+limit is entered per call (about 10 microseconds, through one
+``threadpoolctl.ThreadpoolController`` made on first use) and the caller's
+setting is restored on return.  ``blas_threads=None`` keeps the caller's
+setting (e.g. to manage threads around a whole loop).  Large one-off work
+(fits, Gramians) keeps all threads.
 """
 
 from ._controller import MPC

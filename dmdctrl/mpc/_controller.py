@@ -6,6 +6,7 @@ import time
 import numpy as np
 import piqp
 
+from .._threads import limited_blas
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _model_matrices, _stage_layout
 from ._options import MPCProblem, MPCSolverOptions
@@ -82,8 +83,9 @@ class MPC:
     constraints, tolerance, carry_margin, kkt_solver : optional
         Fields of :class:`MPCSolverOptions` (defaults 'lazy', 1e-9, 0.01,
         'multistage').
-    solver_settings, max_rounds, active_set_prediction : optional
-        Fields of :class:`MPCSolverOptions` (defaults None, 50, True).
+    solver_settings, max_rounds, active_set_prediction, blas_threads : optional
+        Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
+        one BLAS thread inside the step, None keeps the caller's setting).
     drop_last_target_coordinate : bool, optional
         Replay the reference script's target QP, which leaves the last
         reduced coordinate out of the target cost (default False; see
@@ -132,8 +134,8 @@ class MPC:
                  penalty=1e5, constraints="lazy", tolerance=1e-9,
                  carry_margin=1e-2, drop_last_target_coordinate=False,
                  measure=None, kkt_solver="multistage", solver_settings=None,
-                 max_rounds=50, active_set_prediction=True, problem=None,
-                 solver=None):
+                 max_rounds=50, active_set_prediction=True, blas_threads=1,
+                 problem=None, solver=None):
         A, B, C, dt, image_shape = _model_matrices(model)
         self.A, self.B, self.C = A, B, C
         self.dt, self.image_shape = dt, image_shape
@@ -155,7 +157,8 @@ class MPC:
             constraints=constraints, tolerance=tolerance,
             carry_margin=carry_margin, kkt_solver=kkt_solver,
             solver_settings=solver_settings, max_rounds=max_rounds,
-            active_set_prediction=active_set_prediction))
+            active_set_prediction=active_set_prediction,
+            blas_threads=blas_threads))
         # The fields of both groups read as attributes (mpc.Q, mpc.tolerance).
         for group in (self.problem, self.solver_options):
             for field in dataclasses.fields(group):
@@ -277,6 +280,10 @@ class MPC:
         MPCError
             PIQP failed.
         """
+        with limited_blas(self.blas_threads):
+            return self._set_target(y_ref)
+
+    def _set_target(self, y_ref):
         start = time.perf_counter()
         y_ref = self._as_output(y_ref, "y_ref")
         x_ref = self._output_pinv @ y_ref
@@ -378,6 +385,12 @@ class MPC:
             PIQP failed or the working set did not converge.
         """
         start = time.perf_counter()
+        with limited_blas(self.blas_threads):
+            self.last = self._step(y, start)
+        return self.last.inputs[:, 0].copy()
+
+    def _step(self, y, start):
+        """The record of one step (:meth:`control` without the threading)."""
         x0, b, initial_cost = self._initial(y)
         y0 = self.C @ x0
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
@@ -385,9 +398,8 @@ class MPC:
         dx0 = x0 - self.target.x
         step = (self._predicted_step(dx0)
                 or self._piqp_step(dx0, b, initial_cost))
-        self.last = self._record(step, x0, self.target.x, self.target.u,
-                                 initial, start)
-        return self.last.inputs[:, 0].copy()
+        return self._record(step, x0, self.target.x, self.target.u, initial,
+                            start)
 
     def reset(self):
         """Forget the carried working set and the active-set prediction.

@@ -8,6 +8,7 @@ import dataclasses
 
 import numpy as np
 
+from .._threads import blas_threads_argument
 from .._validation import bound_vector, integer_argument, real_scalar
 from ._layout import _weight
 from ._working_set import KKT_SOLVERS
@@ -144,6 +145,10 @@ class MPCSolverOptions:
         Try the previous step's active set, certified by the KKT check,
         before calling PIQP (default True).  Used only when ``horizon * q <=
         2000``: it works with the dense condensed Hessian of size ``N q``.
+    blas_threads : int or None, optional
+        BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
+        (default 1; None keeps the caller's setting).  Why: the ``dmdctrl.mpc``
+        package docstring, "BLAS threads".
 
     Examples
     --------
@@ -163,6 +168,7 @@ class MPCSolverOptions:
     solver_settings: dict = None
     max_rounds: int = 50
     active_set_prediction: bool = True
+    blas_threads: int = 1
 
     def __post_init__(self):
         tolerance = real_scalar(self.tolerance, "tolerance")
@@ -179,5 +185,6 @@ class MPCSolverOptions:
                 ("carry_margin", real_scalar(self.carry_margin, "carry_margin")),
                 ("max_rounds", integer_argument(self.max_rounds, "max_rounds")),
                 ("solver_settings", dict(self.solver_settings or {})),
-                ("active_set_prediction", bool(self.active_set_prediction))):
+                ("active_set_prediction", bool(self.active_set_prediction)),
+                ("blas_threads", blas_threads_argument(self.blas_threads))):
             object.__setattr__(self, name, value)
