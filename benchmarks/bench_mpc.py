@@ -315,7 +315,8 @@ def parse_args():
 
 if __name__ == "__main__":
     arguments = parse_args()
-    reference_plant, reference_dmdc = reference_model()
+    with threadpool_limits(1):      # the same model, to the bit, as before
+        reference_plant, reference_dmdc = reference_model()
     if arguments.threading_repeats > 0:
         threading_table(reference_plant, reference_dmdc,
                         dc.reference_field(arguments.reference),
