@@ -26,6 +26,7 @@ from .bounds import ErrorBoundTerms, error_bound_terms
 from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
+from .mpc import MPCProblem, MPCSolverOptions
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
@@ -56,7 +57,7 @@ __all__ = [
     "ErrorBoundTerms", "error_bound_terms",
     # mpc, proxy, closedloop
     "MPC", "MPCSolveInfo", "SteadyStateTarget", "SparseQP", "MPCError",
-    "MPCInfeasibleError",
+    "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
     # case study

@@ -2,6 +2,8 @@
 
 import numbers
 
+import numpy as np
+
 
 def integer_argument(value, name, minimum=1, why=""):
     """Return ``int(value)``; raise ``ValueError`` naming `name` otherwise.
@@ -16,13 +18,12 @@ def integer_argument(value, name, minimum=1, why=""):
     return int(value)
 
 
-# --- analysis ---
 #: Relative tolerance ``max|A - A'| <= SYMMETRY_TOL max|A|`` under which a
 #: state matrix counts as symmetric (and its eigenbasis as orthogonal).
 SYMMETRY_TOL = 1e-10
 
 #: What makes an object a reduced (DMD) model: ``x ~ basis z``, ``z+ = A z + B u``.
-DMD_MODEL_ATTRIBUTES = ("A", "B", "basis", "ss")
+DMD_MODEL_ATTRIBUTES = ("A", "B", "basis")
 
 
 def is_dmd_model(obj):
@@ -50,3 +51,37 @@ def check_symmetric(matrix, name, tol=SYMMETRY_TOL):
     if not asymmetry <= tol:
         raise ValueError(f"{name}: A is not symmetric (relative asymmetry "
                          f"{asymmetry:.2e} > symmetry_tol = {tol:g})")
+
+
+def real_scalar(value, name, allow_inf=False):
+    """Return ``float(value)`` for a real (finite unless `allow_inf`) number.
+
+    Booleans and NaN are refused; the ``ValueError`` names `name`.
+    """
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or np.isnan(value) or (not allow_inf and not np.isfinite(value))):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    return float(value)
+
+
+def bound_vector(value, size, name, default, flatten=False):
+    """A scalar or per-element bound as a new ``(size,)`` float array.
+
+    None means `default` everywhere (e.g. ``-inf`` for no lower bound);
+    ``inf`` entries are kept, NaN and booleans are refused.  With `flatten`,
+    any array of `size` entries is accepted (e.g. an image of pixel bounds).
+    """
+    if value is None:
+        return np.full(size, default)
+    array = np.asarray(value, dtype=float) if not isinstance(value, bool) else None
+    if array is None or np.any(np.isnan(array)):
+        raise ValueError(f"{name} must be a real scalar or a ({size},) array, "
+                         f"got {value!r}")
+    if array.ndim == 0:
+        return np.full(size, float(array))
+    if flatten:
+        array = array.ravel()
+    if array.shape != (size,):
+        raise ValueError(f"{name} must be a scalar or a ({size},) array, got "
+                         f"shape {array.shape}")
+    return array.copy()

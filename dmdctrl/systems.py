@@ -19,6 +19,7 @@ offers (its size, a modal form, a reduced basis), never on concrete classes.
 """
 
 import functools
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -299,10 +300,7 @@ def as_linear_system(system, output="window", B=None, name="system"):
         return _from_modal(system.modal_form(output),
                            getattr(system, "interior_shape", None))
     if is_dmd_model(system):
-        state_space = _discrete_statespace(system.ss, name)
-        shape = getattr(system, "image_shape", None)
-        return _from_statespace(state_space, None if shape is None else tuple(shape),
-                                np.asarray(system.basis, dtype=float))
+        return _from_reduced_model(system, name)
     return _from_statespace(_discrete_statespace(system, name))
 
 
@@ -394,6 +392,23 @@ def _discrete_statespace(system, name):
         raise ValueError(f"{name} must be a discrete-time system (dt > 0 or "
                          f"True), got dt = {system.dt!r}")
     return system
+
+
+def _from_reduced_model(model, name):
+    # built from the parts (not model.ss), so that any (A, B, basis) object works
+    A, B, basis = (np.asarray(getattr(model, part), dtype=float)
+                   for part in ("A", "B", "basis"))
+    dt = getattr(model, "dt", 1.0)
+    if not (dt is True or (isinstance(dt, numbers.Real) and not isinstance(dt, bool)
+                           and np.isfinite(dt) and dt > 0)):
+        raise ValueError(f"{name} must be a discrete-time model (dt > 0 or "
+                         f"True), got dt = {dt!r}")
+    shape = getattr(model, "image_shape", None)
+    return LinearSystemView(
+        B=B, C=basis, D=np.zeros((basis.shape[0], B.shape[1] if B.ndim == 2 else 0)),
+        dt=1.0 if dt is True else float(dt), state_matrix=A,
+        image_shape=None if shape is None else tuple(shape), reduced_basis=basis,
+        _statespace=getattr(model, "ss", None))
 
 
 def _from_statespace(state_space, image_shape=None, reduced_basis=None):

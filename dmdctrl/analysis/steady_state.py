@@ -4,6 +4,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validation import bound_vector
 from ..systems import as_linear_system
 
 __all__ = ["SteadyStateLimit", "steady_state_limit", "steady_state_gain"]
@@ -92,19 +93,6 @@ class SteadyStateLimit:
     active_output_bounds: int
 
 
-def _bound_vector(value, size, name, default):
-    if value is None:
-        return np.full(size, default)
-    value = np.asarray(value, dtype=float)
-    if value.ndim == 0:
-        return np.full(size, float(value))
-    value = value.ravel()
-    if value.size != size:
-        raise ValueError(f"{name} must be a scalar or have {size} entries, "
-                         f"got {value.size}")
-    return value
-
-
 def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
                        output="window", eps=1e-10, max_iter=500):
     """The controllability limit: the best steady-state tracking error.
@@ -172,22 +160,9 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
     return _solve_limit(gain, reference, shape, bounds, eps, max_iter)
 
 
-def _bound_vector(value, size, name, default):
-    if value is None:
-        return np.full(size, default)
-    value = np.asarray(value, dtype=float)
-    if value.ndim == 0:
-        return np.full(size, float(value))
-    value = value.ravel()
-    if value.size != size:
-        raise ValueError(f"{name} must be a scalar or have {size} entries, "
-                         f"got {value.size}")
-    return value
-
-
 def _bound_pair(low, high, size, name):
-    lower = _bound_vector(low, size, f"{name}_min", -np.inf)
-    upper = _bound_vector(high, size, f"{name}_max", np.inf)
+    lower = bound_vector(low, size, f"{name}_min", -np.inf, flatten=True)
+    upper = bound_vector(high, size, f"{name}_max", np.inf, flatten=True)
     if np.any(lower > upper):
         raise ValueError(f"{name}_min must not exceed {name}_max")
     return lower, upper
