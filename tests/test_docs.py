@@ -345,3 +345,24 @@ def test_readme_usage_example_runs(tmp_path):
     final, limit = errors.split()
     assert abs(float(radius) - 0.931) < 1e-3
     assert abs(float(final) - 1.607) < 1e-3 and abs(float(limit) - 1.609) < 1e-3
+
+
+# ---------------------------------------------------------- architecture.rst
+def test_architecture_page_names_every_module():
+    # the contributors' map must match the package: every module or
+    # subpackage is named, and nothing that does not exist
+    text = (ROOT / "docs" / "architecture.rst").read_text()
+    package = ROOT / "dmdctrl"
+    shipped = {f"dmdctrl/{path.relative_to(package).parts[0]}"
+               + ("/" if path.parent != package else "")
+               for path in package.rglob("*.py") if "__pycache__" not in path.parts}
+    shipped.discard("dmdctrl/__init__.py")
+    named = set(re.findall(r"``(dmdctrl/[\w/.]+)``", text))
+    missing = sorted(shipped - named)
+    assert not missing, f"docs/architecture.rst does not name {missing}"
+    inner = sorted(f"{path.parent.name}/{path.name}"
+                   for path in package.glob("*/*.py")
+                   if path.name != "__init__.py" and f"``{path.name}``" not in text)
+    assert not inner, f"docs/architecture.rst does not name the modules {inner}"
+    stale = sorted(name for name in named if not (ROOT / name).exists())
+    assert not stale, f"docs/architecture.rst names missing files {stale}"
