@@ -29,6 +29,7 @@ from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
 from .mpc import MPCProblem, MPCSolverOptions
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
+from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
                         format_table, run_case_study, write_case_study)
 from .plotting import (plot_energy, plot_field, plot_fields, plot_final_fields,
@@ -60,6 +61,8 @@ __all__ = [
     "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
+    # estimation
+    "KalmanFilter", "NoiseEstimate", "noise_from_residuals",
     # case study
     "CaseStudyConfig", "CaseStudyResult", "ControllerRun", "run_case_study",
     "write_case_study", "format_table",

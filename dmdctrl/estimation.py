@@ -1,0 +1,546 @@
+"""State estimation on the reduced state of a model: a Kalman filter for cameras.
+
+:class:`KalmanFilter` estimates the reduced state ``x`` of a discrete model
+``x+ = A x + B u``, ``y = C x + v`` (a :class:`~dmdctrl.dmd.DMDcModel`, whose
+``C`` is the orthonormal basis ``U_r``, or a discrete ``control.StateSpace``
+whose ``C`` has full column rank) from camera images, optionally together
+with a constant disturbance for offset-free tracking (Pannocchia and
+Rawlings, 2003):
+
+- ``disturbance="input"``: unknown constant heater offsets ``d`` (one per
+  input), ``x+ = A x + B (u + d)``, ``y = C x``;
+- ``disturbance="output"``: a constant offset ``d`` of the field in the
+  reduced coordinates, ``x+ = A x + B u``, ``y = C (x + d)``;
+- ``None``: no disturbance.
+
+The disturbance is a random walk driven by ``disturbance_std``.  In both
+cases the augmented state ``[x; d]`` is seen through ``y = C H [x; d]`` with
+a small ``H`` (``[I 0]`` or ``[I I]``), so every pixel-sized product is
+``C' W C`` (``r x r``, ``W = R^-1``) or ``C' W y`` (``r``): the filter never
+forms a ``p x p`` matrix.  With a scalar ``measurement_std`` ``sigma`` and an
+orthonormal ``C``, ``C' W C = I / sigma^2``; per-pixel stds give
+``(C * w[:, None]).T @ C`` once.  The pixel measurement is then equivalent
+to the reduced measurement ``(C'WC)^-1 C'W y = H [x; d] + e`` with
+covariance ``(C'WC)^-1``, which is what the Riccati equation sees.
+
+Missing pixels (NaN or inf in the image, or ``mask=False``) drop their rows:
+``C' W C`` loses their rank-one terms (a downdate over the missing rows
+only) and the update is the information-form update on the remaining rows,
+i.e. weighted least squares on the valid pixels combined with the prior.  A
+measurement whose valid rows do not determine the state (fewer than ``r``,
+or rank deficient) raises a ``ValueError``.
+"""
+
+import dataclasses
+
+import numpy as np
+import scipy.linalg
+
+from ._threads import blas_threads_argument, limited_blas
+from ._validation import real_scalar
+from .systems import as_linear_system
+
+__all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
+
+#: Disturbance models accepted by :class:`KalmanFilter`.
+DISTURBANCE_MODELS = (None, "input", "output")
+
+#: Relative size of the smallest eigenvalue of ``C' W C`` below which the
+#: valid rows of a measurement no longer determine the state.
+_RANK_TOL = 1e-10
+
+
+def _std_vector(value, size, name, allow_zero=False):
+    """A positive scalar or ``(size,)`` standard deviation as a vector."""
+    array = np.asarray(value, dtype=float) if not isinstance(value, bool) else None
+    if array is not None and array.ndim == 0:
+        array = np.full(size, float(array))
+    if array is not None and array.size == size:
+        array = array.ravel()
+    if (array is None or array.shape != (size,) or not np.all(np.isfinite(array))
+            or np.any(array < 0) or (not allow_zero and np.any(array == 0))):
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{name} must be a {kind} finite scalar or {size} such "
+                         f"numbers, got {value!r}")
+    return array
+
+
+def _model_parts(model):
+    """Dense ``(A, B, C, image_shape)`` of a discrete model with D = 0."""
+    view = as_linear_system(model, name="model")
+    if view.modal is not None or not isinstance(view.state_matrix, np.ndarray):
+        raise TypeError("model must be a DMDcModel or a discrete control."
+                        f"StateSpace with dense matrices, got {type(model).__name__}")
+    if np.any(np.asarray(view.D) != 0):
+        raise ValueError("model must have D = 0")
+    A, B, C = (np.asarray(M, dtype=float) for M in (view.state_matrix, view.B, view.C))
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
+        raise ValueError("model matrices contain NaN or inf")
+    return A, B, C, view.image_shape
+
+
+def disturbance_matrices(A, B, disturbance):
+    """``(B_d, C_d)`` of a disturbance model in the reduced coordinates.
+
+    ``x+ = A x + B u + B_d d`` and the measured reduced state ``x + C_d d``.
+    """
+    r, q = B.shape
+    if disturbance == "input":
+        return B.copy(), np.zeros((r, q))
+    if disturbance == "output":
+        return np.zeros((r, r)), np.eye(r)
+    return np.zeros((r, 0)), np.zeros((r, 0))
+
+
+def check_detectable(A, B_d, C_d, n_outputs):
+    """Raise ``ValueError`` unless the disturbance model keeps ``[x; d]`` detectable.
+
+    Pannocchia and Rawlings (2003): with ``(A, C)`` observable (here ``C``
+    has full column rank), the augmented model is detectable iff ``n_d <= p``
+    and ``rank [[I - A, -B_d], [I, C_d]] = r + n_d`` (in the reduced
+    coordinates, where the output matrix is ``I``).
+    """
+    r, n_d = B_d.shape
+    if n_d == 0:
+        return
+    if n_d > n_outputs:
+        raise ValueError(f"disturbance: {n_d} disturbances cannot be detected "
+                         f"from {n_outputs} outputs (n_d <= p is required)")
+    test = np.block([[np.eye(r) - A, -B_d], [np.eye(r), C_d]])
+    rank = np.linalg.matrix_rank(test)
+    if rank < r + n_d:
+        raise ValueError(
+            "disturbance: the augmented model is not detectable (rank "
+            f"[[I - A, -B_d], [C, C_d]] = {rank} < n + n_d = {r + n_d}); for "
+            "'input' B must have full column rank, for 'output' A must have no "
+            "eigenvalue 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseEstimate:
+    """Noise levels identified from a fit's residuals (:func:`noise_from_residuals`).
+
+    Attributes
+    ----------
+    measurement_std : numpy.ndarray, shape (p,)
+        Per-pixel std of the part of the images the model's basis does not
+        represent, ``(I - C C^+) y``.
+    process_std : numpy.ndarray, shape (r,)
+        Per-coordinate std of the one-step residuals ``C^+ y_{t+1} - A C^+ y_t
+        - B u_t`` in the reduced coordinates.
+
+    Examples
+    --------
+    >>> import numpy as np, control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0], [0.0]], 0, 1.0)
+    >>> noise = dc.NoiseEstimate(measurement_std=np.array([0.1, 0.1]),
+    ...                          process_std=np.array([0.01]))
+    >>> kf = dc.KalmanFilter(sys, **noise.as_kwargs())
+    >>> kf.n_states
+    1
+    """
+
+    measurement_std: np.ndarray
+    process_std: np.ndarray
+
+    def as_kwargs(self):
+        """The two stds as keyword arguments of :class:`KalmanFilter`.
+
+        Returns
+        -------
+        dict
+            ``{'measurement_std': ..., 'process_std': ...}``.
+        """
+        return {"measurement_std": self.measurement_std,
+                "process_std": self.process_std}
+
+
+def noise_from_residuals(model, X, U, floor=1e-3):
+    """Measurement and process noise levels from the one-step residuals of a fit.
+
+    Parameters
+    ----------
+    model : DMDcModel or control.StateSpace
+        The fitted model (``C`` of full column rank).
+    X : array_like, shape (m + 1, H, W) or (p, m + 1)
+        Snapshots (images or columns), e.g. the training or validation data.
+    U : array_like, shape (q, m)
+        Inputs between the snapshots.
+    floor : float, optional
+        Smallest measurement std, relative to their root mean square
+        (default 1e-3): pixels the basis represents exactly would otherwise
+        get an infinite weight.
+
+    Returns
+    -------
+    NoiseEstimate
+
+    Examples
+    --------
+    Data of the model itself plus pixel noise of std 0.05 on 2 pixels beyond
+    the model's one state:
+
+    >>> import numpy as np, control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.5]], [[1.0]], [[1.0], [0.0], [0.0]], 0, 1.0)
+    >>> rng = np.random.default_rng(0)
+    >>> u = rng.standard_normal((1, 4000))
+    >>> x = np.zeros(4001)
+    >>> for t in range(4000):
+    ...     x[t + 1] = 0.5 * x[t] + u[0, t]
+    >>> Y = np.vstack([x, np.zeros((2, 4001))]) + 0.05 * rng.standard_normal((3, 4001))
+    >>> noise = dc.noise_from_residuals(sys, Y, u)
+    >>> np.round(noise.measurement_std[1:], 2).tolist()
+    [0.05, 0.05]
+    """
+    A, B, C, _ = _model_parts(model)
+    p, r = C.shape
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 3:
+        X = X.reshape(X.shape[0], -1).T
+    U = np.asarray(U, dtype=float)
+    if U.ndim == 1:
+        U = U[None, :]
+    if X.ndim != 2 or X.shape[0] != p or X.shape[1] < 3:
+        raise ValueError(f"X must be at least 3 snapshots of {p} outputs "
+                         f"(images or columns), got shape {np.shape(X)}")
+    if U.shape != (B.shape[1], X.shape[1] - 1):
+        raise ValueError(f"U must have shape ({B.shape[1]}, {X.shape[1] - 1}), "
+                         f"got {U.shape}")
+    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
+        raise ValueError("X and U must be finite")
+    floor = real_scalar(floor, "floor")
+    Z = np.linalg.lstsq(C, X, rcond=None)[0]
+    process = Z[:, 1:] - A @ Z[:, :-1] - B @ U
+    outside = X - C @ Z
+    measurement = outside.std(axis=1)
+    rms = np.sqrt(np.mean(measurement ** 2))
+    measurement = np.maximum(measurement, floor * rms if rms > 0 else 1e-12)
+    return NoiseEstimate(measurement_std=measurement,
+                         process_std=np.maximum(process.std(axis=1), 1e-12))
+
+
+class KalmanFilter:
+    """Kalman filter on the reduced state of a model, with a disturbance model.
+
+    The model, the disturbance models, the information-form update on the
+    valid pixels and why no ``p x p`` matrix is formed: the
+    :mod:`dmdctrl.estimation` module docstring.  Each :meth:`update` is a
+    prediction with the input applied since the last image, then the
+    correction with the new image.
+
+    Parameters
+    ----------
+    model : DMDcModel or control.StateSpace
+        Discrete-time model with ``D = 0`` and ``C`` of full column rank.
+    measurement_std : float or array_like, optional
+        Camera noise std, scalar or per pixel (default 0.01).
+    process_std : float or array_like, optional
+        Std of the process noise on each reduced coordinate (default 0.01;
+        it also stands for the model error).
+    disturbance : {None, 'input', 'output'}, optional
+        Disturbance model (default None).
+    disturbance_std : float or array_like, optional
+        Std of the disturbance's random walk per step (default
+        `process_std`'s mean); larger tracks offsets faster, noisier.
+    steady_state : bool, optional
+        Use the steady-state gain from the discrete algebraic Riccati
+        equation (default); False propagates the covariance every step
+        (time-varying gain).
+    x0 : array_like, optional
+        Initial reduced state estimate; default: the least-squares state of
+        the first image (disturbance 0).
+    blas_threads : int or None, optional
+        BLAS threads inside :meth:`update` (default 1; None keeps the
+        caller's setting; why: the ``dmdctrl.mpc`` package docstring).
+
+    Attributes
+    ----------
+    A, B, C : numpy.ndarray
+        Model matrices.
+    disturbance_input, disturbance_output : numpy.ndarray
+        ``B_d`` (r, n_d) and ``C_d`` (r, n_d): ``x+ = A x + B u + B_d d``,
+        ``y = C (x + C_d d)``.
+    state : numpy.ndarray, shape (r + n_d,)
+        Current estimate ``[x; d]`` (after the last correction).
+    covariance : numpy.ndarray, shape (r + n_d, r + n_d)
+        Its error covariance.
+    steady_covariance : numpy.ndarray
+        A-priori steady-state covariance (the DARE solution).
+    valid_pixels : int or None
+        Valid pixels of the last image.
+
+    Examples
+    --------
+    A constant heater offset ``d = 0.3`` on a 2-state model seen by 3 pixels:
+    the input-disturbance filter finds it.
+
+    >>> import numpy as np, control
+    >>> import dmdctrl as dc
+    >>> C = np.linalg.qr(np.random.default_rng(0).standard_normal((3, 2)))[0]
+    >>> sys = control.ss([[0.8, 0.1], [0.0, 0.7]], [[1.0], [0.5]], C, 0, 1.0)
+    >>> kf = dc.KalmanFilter(sys, measurement_std=0.01, process_std=1e-4,
+    ...                      disturbance="input", disturbance_std=0.01)
+    >>> x, u = np.zeros(2), np.array([1.0])
+    >>> for _ in range(200):
+    ...     x = sys.A @ x + sys.B @ (u + 0.3)
+    ...     _ = kf.update(C @ x, u)
+    >>> round(float(kf.disturbance[0]), 3)
+    0.3
+
+    A dead pixel (NaN) is skipped; two of three dead pixels leave too few
+    rows for the 2 states:
+
+    >>> _ = kf.update(np.array([np.nan, *(C @ x)[1:]]), u)
+    >>> kf.valid_pixels
+    2
+    >>> kf.update(np.array([np.nan, np.nan, 1.0]), u)
+    Traceback (most recent call last):
+    ...
+    ValueError: y: 1 valid pixels cannot determine the 2 states ...
+    """
+
+    def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
+                 disturbance=None, disturbance_std=None, steady_state=True,
+                 x0=None, blas_threads=1):
+        A, B, C, image_shape = _model_parts(model)
+        self.A, self.B, self.C, self.image_shape = A, B, C, image_shape
+        p, r = C.shape
+        self.n_states, self.n_inputs, self.n_outputs = r, B.shape[1], p
+        if disturbance not in DISTURBANCE_MODELS:
+            raise ValueError("disturbance must be None, 'input' or 'output', "
+                             f"got {disturbance!r}")
+        self.disturbance_model = disturbance
+        B_d, C_d = disturbance_matrices(A, B, disturbance)
+        self.disturbance_input, self.disturbance_output = B_d, C_d
+        n_d = B_d.shape[1]
+        self.n_disturbances = n_d
+        self.blas_threads = blas_threads_argument(blas_threads)
+        self.steady_state = bool(steady_state)
+        self._sigma = _std_vector(measurement_std, p, "measurement_std")
+        process = _std_vector(process_std, r, "process_std")
+        if disturbance_std is None:
+            disturbance_std = float(process.mean())
+        d_std = _std_vector(disturbance_std, n_d, "disturbance_std") if n_d else np.zeros(0)
+        self._weights = 1.0 / self._sigma ** 2
+        self._information = self._full_information()
+        if np.linalg.eigvalsh(self._information).min() <= _RANK_TOL * np.abs(
+                self._information).max():
+            raise ValueError("model: C must have full column rank (the state "
+                             "must be determined by one image)")
+        check_detectable(A, B_d, C_d, p)
+        # Augmented model [x; d]: d is a random walk; y = C H [x; d].
+        self.A_aug = np.block([[A, B_d], [np.zeros((n_d, r)), np.eye(n_d)]])
+        self.B_aug = np.vstack([B, np.zeros((n_d, B.shape[1]))])
+        self.H = np.hstack([np.eye(r), C_d])
+        self.process_covariance = np.diag(np.concatenate([process, d_std]) ** 2)
+        self.steady_covariance = scipy.linalg.solve_discrete_are(
+            self.A_aug.T, self.H.T, self.process_covariance,
+            np.linalg.inv(self._information))
+        self._steady_gain = self._reduced_gain(self.steady_covariance,
+                                               self._information)
+        self._x0 = None if x0 is None else self._initial_state(x0)
+        self.reset()
+
+    # ----------------------------------------------------------- set-up
+    def _full_information(self):
+        """``C' W C`` with all pixels: ``I / sigma^2`` for an orthonormal C."""
+        C, w = self.C, self._weights
+        if np.all(w == w[0]) and np.allclose(C.T @ C, np.eye(C.shape[1]),
+                                             rtol=0, atol=1e-10):
+            return w[0] * np.eye(C.shape[1])
+        return (C * w[:, None]).T @ C
+
+    def _reduced_gain(self, prior, information):
+        """``G`` with ``x = x_bar + G (C'Wy - C'WC H x_bar)`` (push-through form
+        of ``(P^-1 + H' M H)^-1 H'``, no inverse of P or M needed)."""
+        HP = self.H @ prior                                  # (r, n_a)
+        inner = np.eye(self.n_states) + information @ (HP @ self.H.T)
+        return np.linalg.solve(inner.T, HP).T
+
+    def _initial_state(self, x0):
+        x0 = np.asarray(x0, dtype=float).ravel()
+        if x0.shape not in ((self.n_states,), (self.n_states + self.n_disturbances,)):
+            raise ValueError(f"x0 must have {self.n_states} (or "
+                             f"{self.n_states + self.n_disturbances}) entries, got "
+                             f"shape {x0.shape}")
+        if not np.all(np.isfinite(x0)):
+            raise ValueError("x0 must be finite")
+        return np.concatenate([x0, np.zeros(self.n_states + self.n_disturbances
+                                            - x0.size)])
+
+    def reset(self, x0=None):
+        """Restart the filter (the state from `x0`, or from the next image).
+
+        Parameters
+        ----------
+        x0 : array_like, optional
+            Reduced state (or ``[x; d]``); default the constructor's `x0`.
+        """
+        start = self._x0 if x0 is None else self._initial_state(x0)
+        self.state = None if start is None else start.copy()
+        self.covariance = self.steady_covariance.copy()
+        self.valid_pixels = None
+
+    # ----------------------------------------------------------- access
+    @property
+    def x(self):
+        """Reduced state estimate ``x`` (None before the first image)."""
+        return None if self.state is None else self.state[:self.n_states].copy()
+
+    @property
+    def disturbance(self):
+        """Disturbance estimate ``d`` (empty without a disturbance model)."""
+        return (np.zeros(self.n_disturbances) if self.state is None
+                else self.state[self.n_states:].copy())
+
+    @property
+    def measured_state(self):
+        """``x + C_d d``: the reduced state the image shows (x for 'input')."""
+        return None if self.state is None else self.H @ self.state
+
+    @property
+    def gain(self):
+        """Steady-state gain on the pixel innovation, shape (r + n_d, p).
+
+        ``[x; d] = [x; d]_prior + gain (y - C H [x; d]_prior)``, the standard
+        ``P H'C' (C H P H'C' + R)^-1``; formed here on request only.
+        """
+        return self._steady_gain @ (self.C * self._weights[:, None]).T
+
+    # --------------------------------------------------------- stepping
+    def _as_measurement(self, y, mask):
+        y = np.asarray(y, dtype=float)
+        if y.size != self.n_outputs:
+            raise ValueError(f"y must have {self.n_outputs} pixels (an image or "
+                             f"a vector), got shape {y.shape}")
+        y = y.ravel()
+        valid = np.isfinite(y)
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.dtype != bool or mask.size != self.n_outputs:
+                raise ValueError(f"mask must be a boolean array of {self.n_outputs}"
+                                 f" pixels (True = valid), got {mask.dtype} of "
+                                 f"shape {mask.shape}")
+            valid &= mask.ravel()
+        return y, valid
+
+    def _information_of(self, valid):
+        """``C' W C`` over the valid rows: a downdate by the missing rows."""
+        missing = np.flatnonzero(~valid)
+        if missing.size == 0:
+            return self._information
+        count = self.n_outputs - missing.size
+        if count < self.n_states:
+            raise ValueError(f"y: {count} valid pixels cannot determine the "
+                             f"{self.n_states} states (at least {self.n_states} "
+                             "needed)")
+        if missing.size < count:
+            Cm = self.C[missing]
+            M = self._information - (Cm * self._weights[missing, None]).T @ Cm
+        else:
+            Cv = self.C[valid]
+            M = (Cv * self._weights[valid, None]).T @ Cv
+        M = 0.5 * (M + M.T)
+        values = np.linalg.eigvalsh(M)
+        if values.min() <= _RANK_TOL * values.max():
+            raise ValueError(f"y: the {count} valid pixels do not determine the "
+                             f"{self.n_states} states (C on the valid rows is rank"
+                             " deficient)")
+        return M
+
+    def predict(self, u):
+        """Time update with the input `u` applied since the last image.
+
+        Parameters
+        ----------
+        u : array_like, shape (q,)
+            The applied input.
+        """
+        if self.state is None:
+            raise RuntimeError("predict() before the first image: call "
+                               "update(y) first (or give x0)")
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n_inputs,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be {self.n_inputs} finite inputs, got "
+                             f"{u!r}")
+        self.state = self.A_aug @ self.state + self.B_aug @ u
+        if not self.steady_state:
+            self.covariance = (self.A_aug @ self.covariance @ self.A_aug.T
+                               + self.process_covariance)
+
+    def correct(self, y, mask=None):
+        """Measurement update with image `y` (missing pixels skipped).
+
+        Parameters
+        ----------
+        y : array_like
+            Image or ``(p,)`` vector; NaN/inf pixels count as missing.
+        mask : array_like of bool, optional
+            True where a pixel is valid (default all).
+
+        Returns
+        -------
+        numpy.ndarray, shape (r + n_d,)
+            The estimate ``[x; d]``.
+        """
+        y, valid = self._as_measurement(y, mask)
+        return self._correct(y, valid, self._information_of(valid))
+
+    def _correct(self, y, valid, M):
+        weighted = np.where(valid, y, 0.0) * self._weights
+        b = self.C.T @ weighted                                # C'W y, valid rows
+        self.valid_pixels = int(valid.sum())
+        if self.state is None:
+            # First image without a prior: the weighted least-squares state,
+            # disturbance 0.
+            self.state = np.concatenate([np.linalg.solve(M, b),
+                                         np.zeros(self.n_disturbances)])
+            return self.state.copy()
+        prior = self.covariance if not self.steady_state else self.steady_covariance
+        if self.steady_state and M is self._information:
+            G = self._steady_gain
+        else:
+            G = self._reduced_gain(prior, M)
+        self.state = self.state + G @ (b - M @ (self.H @ self.state))
+        if not self.steady_state:
+            P = prior - G @ (M @ (self.H @ prior))
+            self.covariance = 0.5 * (P + P.T)
+        return self.state.copy()
+
+    def update(self, y, u=None, mask=None):
+        """Predict with `u` (the input applied since the last image), then correct.
+
+        Parameters
+        ----------
+        y : array_like
+            The new image (or ``(p,)`` vector); NaN/inf pixels are missing.
+        u : array_like, shape (q,), optional
+            Input applied since the previous image; None on the first call
+            (no prediction).
+        mask : array_like of bool, optional
+            True where a pixel is valid.
+
+        Returns
+        -------
+        numpy.ndarray, shape (r + n_d,)
+            The estimate ``[x; d]``.
+
+        Raises
+        ------
+        ValueError
+            Bad shapes, or too few valid pixels for the state.
+        """
+        with limited_blas(self.blas_threads):
+            return self._update(y, u, mask)
+
+    def _update(self, y, u=None, mask=None):
+        """:meth:`update` without the threading (the MPC enters its own)."""
+        # The image is checked before the prediction: a refused image leaves
+        # the filter as it was.
+        y, valid = self._as_measurement(y, mask)
+        M = self._information_of(valid)
+        if u is not None and self.state is not None:
+            self.predict(u)
+        return self._correct(y, valid, M)

@@ -1,0 +1,229 @@
+"""The Kalman filter on the reduced state: gain, missing pixels, disturbances."""
+
+import control
+import numpy as np
+import pytest
+
+import dmdctrl as dc
+
+
+def _system(seed=0, r=3, q=2, p=8):
+    """A stable discrete system with an orthonormal-column C (a POD basis)."""
+    rng = np.random.default_rng(seed)
+    A = np.diag(rng.uniform(0.5, 0.9, r)) + 0.05 * rng.standard_normal((r, r))
+    B = rng.standard_normal((r, q))
+    C = np.linalg.qr(rng.standard_normal((p, r)))[0]
+    return control.ss(A, B, C, 0, 1.0)
+
+
+def _augmented(sys, disturbance):
+    """The augmented model written out independently of the module."""
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    r, q = B.shape
+    if disturbance == "input":
+        return (np.block([[A, B], [np.zeros((q, r)), np.eye(q)]]),
+                np.hstack([C, np.zeros((C.shape[0], q))]))
+    if disturbance == "output":
+        return np.block([[A, np.zeros((r, r))], [np.zeros((r, r)), np.eye(r)]]), \
+            np.hstack([C, C])
+    return A, C
+
+
+@pytest.mark.parametrize("disturbance", [None, "input", "output"])
+@pytest.mark.parametrize("per_pixel", [False, True])
+def test_steady_gain_matches_dlqe(disturbance, per_pixel):
+    sys = _system()
+    p, r = sys.C.shape
+    sigma = (np.linspace(0.01, 0.05, p) if per_pixel else 0.02)
+    process = np.array([0.01, 0.02, 0.03])
+    kf = dc.KalmanFilter(sys, measurement_std=sigma, process_std=process,
+                         disturbance=disturbance, disturbance_std=0.005)
+    A_aug, C_aug = _augmented(sys, disturbance)
+    n_d = A_aug.shape[0] - r
+    Qw = np.diag(np.concatenate([process, np.full(n_d, 0.005)]) ** 2)
+    R = np.diag(np.broadcast_to(sigma, (p,)) ** 2)
+    L, P, _ = control.dlqe(A_aug, np.eye(A_aug.shape[0]), C_aug, Qw, R)
+    np.testing.assert_allclose(kf.steady_covariance, P, rtol=1e-7, atol=1e-12)
+    # dlqe's L is the predictor gain A K of the filter gain K.
+    dense_gain = P @ C_aug.T @ np.linalg.inv(C_aug @ P @ C_aug.T + R)
+    np.testing.assert_allclose(kf.gain, dense_gain, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(A_aug @ kf.gain, L, rtol=1e-6, atol=1e-10)
+
+
+def _dense_update(prior_x, prior_P, C_aug, R_diag, y, valid):
+    """The textbook Kalman update on the valid rows, with the full covariance."""
+    Cv, Rv = C_aug[valid], np.diag(R_diag[valid])
+    K = prior_P @ Cv.T @ np.linalg.inv(Cv @ prior_P @ Cv.T + Rv)
+    return prior_x + K @ (y[valid] - Cv @ prior_x), prior_P - K @ Cv @ prior_P
+
+
+@pytest.mark.parametrize("steady_state", [True, False])
+@pytest.mark.parametrize("disturbance", [None, "input"])
+def test_missing_pixel_update_matches_dense_update(steady_state, disturbance):
+    sys = _system(seed=1, p=10)
+    p, r = sys.C.shape
+    sigma = np.linspace(0.01, 0.04, p)
+    kf = dc.KalmanFilter(sys, measurement_std=sigma, process_std=0.02,
+                         disturbance=disturbance, disturbance_std=0.01,
+                         steady_state=steady_state)
+    A_aug, C_aug = _augmented(sys, disturbance)
+    rng = np.random.default_rng(3)
+    kf.update(sys.C @ rng.standard_normal(r))
+    x, P = kf.state.copy(), kf.covariance.copy()
+    Qw = kf.process_covariance
+    for step in range(6):
+        u = rng.standard_normal(sys.ninputs)
+        y = sys.C @ rng.standard_normal(r) + 0.01 * rng.standard_normal(p)
+        valid = np.ones(p, dtype=bool)
+        valid[rng.choice(p, size=step % 4 + 1, replace=False)] = False
+        # Dead pixels as NaN on even steps, as a mask on odd ones.
+        measured = np.where(valid, y, np.nan) if step % 2 == 0 else y
+        mask = None if step % 2 == 0 else valid
+        estimate = kf.update(measured, u, mask=mask)
+        prior_x = A_aug @ x + np.concatenate([sys.B @ u, np.zeros(A_aug.shape[0] - r)])
+        prior_P = kf.steady_covariance if steady_state else A_aug @ P @ A_aug.T + Qw
+        x, P = _dense_update(prior_x, prior_P, C_aug, sigma ** 2, y, valid)
+        np.testing.assert_allclose(estimate, x, rtol=1e-9, atol=1e-11)
+        if not steady_state:
+            np.testing.assert_allclose(kf.covariance, P, rtol=1e-8, atol=1e-13)
+        assert kf.valid_pixels == valid.sum()
+        x = estimate          # both follow the same trajectory from here
+
+
+def test_first_image_is_weighted_least_squares_on_valid_rows():
+    sys = _system(seed=2, p=9)
+    sigma = np.linspace(0.01, 0.09, 9)
+    kf = dc.KalmanFilter(sys, measurement_std=sigma)
+    rng = np.random.default_rng(0)
+    y = rng.standard_normal(9)
+    y[[1, 4]] = np.nan
+    valid = np.isfinite(y)
+    W = np.diag(1 / sigma[valid] ** 2)
+    Cv = np.asarray(sys.C)[valid]
+    expected = np.linalg.solve(Cv.T @ W @ Cv, Cv.T @ W @ y[valid])
+    np.testing.assert_allclose(kf.update(y), expected, rtol=1e-10)
+
+
+def test_constant_input_disturbance_is_estimated():
+    sys = _system(seed=4, r=4, q=2, p=12)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    d = np.array([0.25, -0.15])
+    kf = dc.KalmanFilter(sys, measurement_std=0.005, process_std=1e-3,
+                         disturbance="input", disturbance_std=0.01)
+    rng = np.random.default_rng(5)
+    x = np.zeros(4)
+    u = None
+    for _ in range(400):
+        kf.update(C @ x + 0.005 * rng.standard_normal(12), u)
+        u = rng.uniform(-1, 1, 2)
+        x = A @ x + B @ (u + d)
+    kf.update(C @ x, u)
+    np.testing.assert_allclose(kf.disturbance, d, atol=0.01)
+    # The state estimate follows the true state.
+    np.testing.assert_allclose(kf.x, x, atol=0.02)
+
+
+def test_constant_output_disturbance_is_estimated_exactly_without_noise():
+    sys = _system(seed=6, r=3, q=2, p=7)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    d = np.array([0.1, -0.2, 0.05])
+    kf = dc.KalmanFilter(sys, measurement_std=0.01, process_std=1e-3,
+                         disturbance="output", disturbance_std=0.01)
+    rng = np.random.default_rng(1)
+    x, u = np.zeros(3), None
+    for _ in range(500):
+        kf.update(C @ (x + d), u)
+        u = rng.uniform(-1, 1, 2)
+        x = A @ x + B @ u
+    np.testing.assert_allclose(kf.disturbance, d, atol=1e-6)
+    kf.update(C @ (x + d), u)
+    np.testing.assert_allclose(kf.x, x, atol=1e-6)
+    np.testing.assert_allclose(kf.measured_state, x + d, atol=1e-6)
+
+
+def test_time_varying_covariance_converges_to_steady_one():
+    sys = _system(seed=7)
+    kf = dc.KalmanFilter(sys, measurement_std=0.02, process_std=0.01,
+                         disturbance="input", disturbance_std=0.01,
+                         steady_state=False, x0=np.zeros(3))
+    for _ in range(300):
+        kf.update(np.zeros(8), np.zeros(2))
+    # After a correction the covariance is the posterior of the steady prior.
+    kf.predict(np.zeros(2))
+    np.testing.assert_allclose(kf.covariance, kf.steady_covariance, rtol=1e-6,
+                               atol=1e-12)
+
+
+def test_too_few_or_degenerate_valid_pixels_raise_and_leave_the_state():
+    sys = _system(seed=8, r=3, p=6)
+    kf = dc.KalmanFilter(sys)
+    kf.update(np.zeros(6))
+    before = kf.state.copy()
+    y = np.full(6, np.nan)
+    y[:2] = 0.1
+    with pytest.raises(ValueError, match="2 valid pixels cannot determine the 3"):
+        kf.update(y, np.zeros(2))
+    np.testing.assert_array_equal(kf.state, before)
+    # Three valid rows that are rank deficient: C on rows where one basis
+    # vector vanishes.
+    C = np.zeros((6, 3))
+    C[:3] = np.eye(3)
+    C[3:, :2] = np.linalg.qr(np.ones((3, 2)) + np.eye(3)[:, :2])[0]
+    C = np.linalg.qr(C)[0]
+    degenerate = control.ss(np.diag([0.5, 0.6, 0.7]), np.eye(3)[:, :2], C, 0, 1.0)
+    kf = dc.KalmanFilter(degenerate)
+    dead = np.abs(C[:, 2]) > 1e-12
+    with pytest.raises(ValueError, match="rank deficient"):
+        kf.update(np.zeros(6), mask=~dead)
+
+
+def test_detectability_and_argument_checks():
+    A = np.diag([1.0, 0.5])           # an integrator: no output disturbance
+    sys = control.ss(A, [[1.0], [1.0]], np.eye(2), 0, 1.0)
+    with pytest.raises(ValueError, match="not detectable"):
+        dc.KalmanFilter(sys, disturbance="output")
+    dc.KalmanFilter(sys, disturbance="input")
+    twin = control.ss(np.diag([0.5, 0.6]), [[1.0, 1.0], [0.0, 0.0]], np.eye(2), 0, 1.0)
+    with pytest.raises(ValueError, match="not detectable"):
+        dc.KalmanFilter(twin, disturbance="input")
+    wide = control.ss(np.diag([0.5, 0.6]), np.eye(2), [[1.0, 0.0]], 0, 1.0)
+    with pytest.raises(ValueError, match="full column rank"):
+        dc.KalmanFilter(wide)
+    good = _system()
+    with pytest.raises(ValueError, match="disturbance must be"):
+        dc.KalmanFilter(good, disturbance="state")
+    with pytest.raises(ValueError, match="measurement_std"):
+        dc.KalmanFilter(good, measurement_std=[0.1, 0.2])
+    with pytest.raises(ValueError, match="process_std"):
+        dc.KalmanFilter(good, process_std=0.0)
+    kf = dc.KalmanFilter(good)
+    with pytest.raises(ValueError, match="mask"):
+        kf.update(np.zeros(8), mask=np.ones(8))
+    with pytest.raises(ValueError, match="y must have 8"):
+        kf.update(np.zeros(7))
+    with pytest.raises(RuntimeError, match="first image"):
+        kf.predict(np.zeros(2))
+
+
+def test_noise_from_residuals_recovers_the_noise_levels():
+    r, p = 2, 6
+    rng = np.random.default_rng(11)
+    C = np.linalg.qr(rng.standard_normal((p, r)))[0]
+    A, B = np.diag([0.8, 0.6]), np.array([[1.0], [0.5]])
+    sys = control.ss(A, B, C, 0, 1.0)
+    m = 20000
+    u = rng.standard_normal((1, m))
+    z = np.zeros((r, m + 1))
+    for t in range(m):
+        z[:, t + 1] = A @ z[:, t] + B @ u[:, t] + np.array([0.02, 0.04]) * rng.standard_normal(r)
+    # Pixel noise only outside the basis: the in-basis part is process noise.
+    outside = np.eye(p) - C @ C.T
+    X = C @ z + outside @ (0.03 * rng.standard_normal((p, m + 1)))
+    noise = dc.noise_from_residuals(sys, X, u)
+    np.testing.assert_allclose(noise.process_std, [0.02, 0.04], rtol=0.03)
+    expected = 0.03 * np.sqrt(np.diag(outside))
+    np.testing.assert_allclose(noise.measurement_std, expected, rtol=0.03)
+    kf = dc.KalmanFilter(sys, **noise.as_kwargs())
+    assert kf.steady_covariance.shape == (2, 2)
+    with pytest.raises(ValueError, match="U must have shape"):
+        dc.noise_from_residuals(sys, X, u[:, 1:])
