@@ -27,6 +27,7 @@ from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
 from .mpc import MPCProblem, MPCSolverOptions
+from .mpc import ConstraintMargins, constraint_margins
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
 from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
@@ -59,6 +60,7 @@ __all__ = [
     # mpc, proxy, closedloop
     "MPC", "MPCSolveInfo", "SteadyStateTarget", "SparseQP", "MPCError",
     "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
+    "constraint_margins", "ConstraintMargins",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
     # estimation

@@ -52,15 +52,18 @@ setting (e.g. to manage threads around a whole loop).  Large one-off work
 """
 
 from ._controller import MPC
+from ._margins import ConstraintMargins, constraint_margins
 from ._options import MPCProblem, MPCSolverOptions
 from ._results import (MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                        SteadyStateTarget)
 
 __all__ = ["MPC", "MPCProblem", "MPCSolverOptions", "MPCSolveInfo",
-           "SteadyStateTarget", "SparseQP", "MPCError", "MPCInfeasibleError"]
+           "SteadyStateTarget", "SparseQP", "MPCError", "MPCInfeasibleError",
+           "ConstraintMargins", "constraint_margins"]
 
 # The public classes show (and pickle) as dmdctrl.mpc.X, where users import them.
 for _public in (MPC, MPCProblem, MPCSolverOptions, MPCSolveInfo,
-                SteadyStateTarget, SparseQP, MPCError, MPCInfeasibleError):
+                SteadyStateTarget, SparseQP, MPCError, MPCInfeasibleError,
+                ConstraintMargins, constraint_margins):
     _public.__module__ = __name__
 del _public

@@ -9,6 +9,8 @@ import piqp
 from .._threads import limited_blas
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _model_matrices, _stage_layout
+from ._margins import tightened_bounds
+from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import KKT_SOLVERS, _OutputBoundQP, _SoftenedQP
@@ -99,6 +101,21 @@ class MPC:
         The problem as one object (then leave its flat keywords alone).
     solver : MPCSolverOptions, optional
         The solver options as one object (then leave their keywords alone).
+    estimator : KalmanFilter, optional
+        Offset-free tracking (:mod:`dmdctrl.mpc._offset_free`): each
+        :meth:`control` updates the estimator with the last input and the
+        image (which may then have NaN pixels), re-solves the target with
+        the estimated disturbance and tracks from the estimate (default
+        None: the projection ``C^+ y``, no disturbance).
+    disturbance : {None, 'input', 'output'}, optional
+        Build a :class:`~dmdctrl.estimation.KalmanFilter` with this
+        disturbance model and its default noise levels as `estimator`.
+    output_margin : ConstraintMargins or float or array_like, optional
+        Tighten the output bounds of the tracking and the target QP to
+        ``y_min + lower <= C x <= y_max - upper`` (a
+        :func:`constraint_margins` result: its per-pixel margins, the
+        largest over the stages; a number or ``(p,)`` array: both sides).
+        :attr:`problem` keeps the given bounds.
 
     Attributes
     ----------
@@ -113,6 +130,8 @@ class MPC:
         The reference of the last :meth:`set_target` (flattened).
     last : MPCSolveInfo or None
         Record of the last :meth:`control` call.
+    estimator : KalmanFilter or None
+        The estimator of offset-free tracking.
     A, B, C : numpy.ndarray
         Model matrices.
 
@@ -135,7 +154,8 @@ class MPC:
                  carry_margin=1e-2, drop_last_target_coordinate=False,
                  measure=None, kkt_solver="multistage", solver_settings=None,
                  max_rounds=50, active_set_prediction=True, blas_threads=1,
-                 problem=None, solver=None):
+                 problem=None, solver=None, estimator=None, disturbance=None,
+                 output_margin=None):
         A, B, C, dt, image_shape = _model_matrices(model)
         self.A, self.B, self.C = A, B, C
         self.dt, self.image_shape = dt, image_shape
@@ -163,6 +183,14 @@ class MPC:
             for field in dataclasses.fields(group):
                 setattr(self, field.name, getattr(group, field.name))
         self.measure = measure
+        # Bounds of the QP rows (tightened by output_margin); problem keeps
+        # the given ones.
+        self._y_bounds = tightened_bounds(self.y_min, self.y_max, output_margin, p)
+        self.estimator = offset_free_estimator(self, estimator, disturbance)
+        self._offset_free = (None if self.estimator is None
+                             else OffsetFreeTracking(self, self.estimator))
+        # Model drift e of the estimated disturbance (x+ = A x + B u + e).
+        self._drift = np.zeros(r)
         # Least-squares map from outputs to states (U_r' for an orthonormal
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)
@@ -205,8 +233,9 @@ class MPC:
         x_l[layout.u] = self.u_min - offset_u
         x_u[layout.u] = self.u_max - offset_u
         offset_y = self.C @ offset_x
+        y_low, y_high = self._y_bounds
         return _OutputBoundQP(P, np.zeros(layout.n), A_eq, x_l, x_u, self.C,
-                              self.y_min - offset_y, self.y_max - offset_y,
+                              y_low - offset_y, y_high - offset_y,
                               layout, self.penalty if soft else None,
                               self.constraints == "lazy", kkt,
                               self.solver_options)
@@ -288,20 +317,26 @@ class MPC:
         x_ref = self._output_pinv @ y_ref
         problem = _SoftenedQP(lambda soft: self._target_engine(soft, x_ref),
                               self.soft)
-        # Deviation d = x_s - x_ref: (I - A) d - B u_s = -(I - A) x_ref.
-        result = problem.solve(-(x_ref - self.A @ x_ref))
+        # Kept: the offset-free MPC re-solves it every step (new b only).
+        self._target_qp = problem
+        self.target = self._solve_target(problem, x_ref, y_ref, start)
+        self.y_ref = y_ref
+        self._prepare_tracking()
+        return self.target
+
+    def _solve_target(self, problem, x_ref, y_ref, start):
+        # Deviation d = x_s - x_ref: (I - A) d - B u_s = -(I - A) x_ref + e
+        # (e = 0 without an estimator).
+        result = problem.solve(-(x_ref - self.A @ x_ref) + self._drift)
         z, layout = result.solution.z, result.engine.layout
         step = _step_result(result.solution, result.relaxed, z[layout.x],
                             z[layout.u])
         info = self._record(step, None, x_ref, 0.0, np.nan, start)
         x_s, u_s = info.states[:, 0], info.inputs[:, 0]
         y_s = self.C @ x_s
-        self.target = SteadyStateTarget(
+        return SteadyStateTarget(
             x=x_s, u=u_s, y=y_s, y_ref=y_ref,
             error=float(np.linalg.norm(y_s - y_ref)), info=info)
-        self.y_ref = y_ref
-        self._prepare_tracking()
-        return self.target
 
     def _prepare_tracking(self):
         """Tracking engines and predictor around the new target."""
@@ -309,21 +344,22 @@ class MPC:
         self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
-        self._residual = self.A @ x_s + self.B @ u_s - x_s
+        self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
         self._predictor = None
         if (self.active_set_prediction
                 and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
             y_s = self.target.y
+            y_low, y_high = self._y_bounds
             self._predictor = _ActiveSetPredictor(
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
-                self.u_min - u_s, self.u_max - u_s, self.y_min - y_s,
-                self.y_max - y_s, self._residual, self.tolerance)
+                self.u_min - u_s, self.u_max - u_s, y_low - y_s,
+                y_high - y_s, self._residual, self.tolerance)
 
     # ----------------------------------------------------------- control
-    def _initial(self, y):
+    def _initial(self, y, x0=None):
         if self._tracking is None:
             raise RuntimeError("call set_target(y_ref) before control()")
-        x0 = self.project(y)
+        x0 = self.project(y) if x0 is None else x0
         deviation = x0 - self.target.x
         b = np.tile(self._residual, self.horizon)
         b[:self.n_states] += self.A @ deviation
@@ -385,12 +421,18 @@ class MPC:
         """
         start = time.perf_counter()
         with limited_blas(self.blas_threads):
-            self.last = self._step(y, start)
-        return self.last.inputs[:, 0].copy()
+            x0 = (None if self._offset_free is None
+                  else self._offset_free.observe(self, y))
+            self.last = self._step(y, start, x0)
+        u = self.last.inputs[:, 0].copy()
+        if self._offset_free is not None:
+            self._offset_free.applied(u)
+        return u
 
-    def _step(self, y, start):
-        """The record of one step (:meth:`control` without the threading)."""
-        x0, b, initial_cost = self._initial(y)
+    def _step(self, y, start, x0=None):
+        """The record of one step (:meth:`control` without the threading;
+        `x0`: the estimator's state instead of the projection of `y`)."""
+        x0, b, initial_cost = self._initial(y, x0)
         y0 = self.C @ x0
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
                                    0).max(initial=0.0))

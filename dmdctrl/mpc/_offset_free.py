@@ -1,0 +1,255 @@
+"""Offset-free tracking: the MPC's estimator hook (Pannocchia and Rawlings).
+
+With an estimator (:class:`~dmdctrl.estimation.KalmanFilter` with a
+disturbance model ``x+ = A x + B u + B_d d``, measured reduced state
+``x + C_d d``), every :meth:`MPC.control <dmdctrl.MPC.control>` call
+
+1. updates the estimator with the input applied last and the new image;
+2. re-solves the steady-state target with the estimated disturbance: in the
+   measured coordinates ``xt = x + C_d d`` the model is ``xt+ = A xt + B u
+   + e`` with the drift ``e = B_d d + (I - A) C_d d``, so the target QP
+   ``min ||xt_s - x_ref||^2`` s.t. ``(I - A) xt_s - B u_s = e`` and the
+   bounds on ``C xt_s`` keeps its matrices: only its right-hand side moves,
+   and its active set repeats from step to step.  It is solved first on
+   the previous step's active set (:class:`_TargetActiveSet`: condensed to
+   the inputs, equality-constrained, kept only if the KKT conditions
+   certify it, as the tracking QP's prediction), else by PIQP with an
+   ``update(b)`` of the target QP set up by ``set_target`` (no new set-up);
+3. re-centres the tracking QP on the new target without rebuilding it: the
+   deviation variables' input bounds ``u_min - u_s``, output bounds
+   ``y_min - C xt_s`` and the model residual are vectors of the PIQP
+   problem (``update``) and of the active-set predictor, whose cached
+   factorisations depend only on the model and the active set;
+4. solves the tracking QP from the estimate ``xt_0 = x + C_d d``.
+
+Without an estimator none of this runs and the MPC is unchanged.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+import scipy.linalg
+
+from ..estimation import KalmanFilter
+from ._results import StepResult
+
+
+def offset_free_estimator(mpc, estimator, disturbance):
+    """The checked estimator of `mpc` (one built with defaults for
+    `disturbance`), or None."""
+    if estimator is None:
+        if disturbance is None:
+            return None
+        return KalmanFilter(_model_view(mpc), disturbance=disturbance,
+                            blas_threads=None)
+    if not isinstance(estimator, KalmanFilter):
+        raise TypeError("estimator must be a dmdctrl.KalmanFilter, got "
+                        f"{type(estimator).__name__}")
+    if disturbance is not None and disturbance != estimator.disturbance_model:
+        raise ValueError(f"disturbance={disturbance!r} but the estimator's "
+                         f"disturbance model is {estimator.disturbance_model!r}")
+    for name in ("A", "B", "C"):
+        mine, theirs = getattr(mpc, name), getattr(estimator, name)
+        if mine.shape != theirs.shape or not np.allclose(mine, theirs, rtol=1e-12,
+                                                         atol=0):
+            raise ValueError(f"estimator was built on another model (its {name} "
+                             "differs from the MPC's)")
+    return estimator
+
+
+def _model_view(mpc):
+    import control
+
+    return control.ss(mpc.A, mpc.B, mpc.C, 0, mpc.dt)
+
+
+class OffsetFreeTracking:
+    """The per-step work of an MPC with an estimator (module docstring)."""
+
+    def __init__(self, mpc, estimator):
+        self.estimator = estimator
+        A = mpc.A
+        self._drift_matrix = (estimator.disturbance_input
+                              + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output)
+        self.last_input = None
+        self._active_set = _TargetActiveSet(mpc)
+
+    def drift(self):
+        """``e = B_d d + (I - A) C_d d`` of the current disturbance estimate."""
+        return self._drift_matrix @ self.estimator.disturbance
+
+    def observe(self, mpc, y):
+        """Steps 1-3 of the module docstring; returns ``xt_0``."""
+        if mpc._tracking is None:
+            raise RuntimeError("call set_target(y_ref) before control()")
+        self.estimator._update(y, self.last_input)
+        mpc._drift = self.drift()
+        start = time.perf_counter()
+        x_ref = mpc._output_pinv @ mpc.y_ref
+        step = self._active_set.solve(x_ref, mpc._drift)
+        if step is None:
+            target = mpc._solve_target(mpc._target_qp, x_ref, mpc.y_ref, start)
+            self._active_set.predict_from(target, x_ref)
+        else:
+            info = mpc._record(step, None, x_ref, 0.0, np.nan, start)
+            x_s, u_s = info.states[:, 0], info.inputs[:, 0]
+            target = dataclasses.replace(
+                mpc.target, x=x_s, u=u_s, y=mpc.C @ x_s,
+                error=float(np.linalg.norm(mpc.C @ x_s - mpc.y_ref)), info=info)
+        mpc.target = target
+        recenter(mpc)
+        return self.estimator.measured_state
+
+    def applied(self, u):
+        """Remember the input sent to the plant (the next prediction's)."""
+        self.last_input = np.array(u, dtype=float)
+
+
+def recenter(mpc):
+    """Move the tracking QP (PIQP problems and predictor) to ``mpc.target``.
+
+    Equal to the QP :meth:`MPC._prepare_tracking` would build around the
+    target, without a new PIQP set-up or predictor: only vectors change.
+    """
+    x_s, u_s = mpc.target.x, mpc.target.u
+    mpc._residual = mpc.A @ x_s + mpc.B @ u_s - x_s + mpc._drift
+    low, high = mpc._y_bounds
+    y_s = mpc.C @ x_s
+    for engine in mpc._tracking.engines():
+        inputs = engine.layout.u
+        engine.x_l[inputs] = mpc.u_min - u_s
+        engine.x_u[inputs] = mpc.u_max - u_s
+        engine.y_min, engine.y_max = low - y_s, high - y_s
+        engine.bound = np.concatenate([engine.y_max, -engine.y_min])
+        # The slot rows' right-hand sides changed: reload them on the next
+        # solve; the variable bounds go to PIQP now.
+        engine._loaded = None
+        if engine.solver is not None:
+            slots = (engine.n_stages * sum(engine.capacity)
+                     if engine.penalty is not None else 0)
+            engine.solver.update(
+                x_l=np.concatenate([engine.x_l, np.zeros(slots)]),
+                x_u=np.concatenate([engine.x_u, np.full(slots, np.inf)]))
+    predictor = mpc._predictor
+    if predictor is not None:
+        N, r = mpc.horizon, mpc.n_states
+        predictor.du_min = np.tile(mpc.u_min - u_s, N)
+        predictor.du_max = np.tile(mpc.u_max - u_s, N)
+        predictor.y_min, predictor.y_max = low - y_s, high - y_s
+        # drift_k = sum_{i <= k} A^i residual, the predictor's D.
+        drift = np.empty(N * r)
+        accumulated = np.zeros(r)
+        for k in range(N):
+            accumulated = mpc.A @ accumulated + mpc._residual
+            drift[k * r:(k + 1) * r] = accumulated
+        predictor.D = drift
+
+
+#: Back-off of the per-step target from the output bounds, in tolerances.
+#: A target exactly on a bound makes that row weakly active at every stage
+#: of the tracking QP (zero multiplier, inside the predictor's 1e3
+#: tolerance band), and the active-set prediction then needs three rounds
+#: per step to drop the degenerate rows; 2e3 tolerances (2e-6 by default)
+#: keep them out of the band at no measurable cost.
+_BACKOFF = 2e3
+
+
+class _TargetActiveSet:
+    """The target QP on a predicted active set, certified by its KKT conditions.
+
+    Eliminating ``xt_s = (I - A)^-1 (B u_s + e)`` leaves a QP in ``u_s``
+    alone: ``min ||G u + h - x_ref||_W^2`` (``G = (I - A)^-1 B``, ``h = (I -
+    A)^-1 e``) with the input box and the rows ``y_low <= C G u + C h <=
+    y_high``.  With the active inputs fixed and the active rows as
+    equalities it is one linear solve; the answer is the QP's optimum when
+    every row and input holds and every multiplier has the right sign
+    (the argument of :ref:`mpc-active-set`).  The factorisations depend on
+    the active set only, so a repeated set costs two triangular solves and
+    one ``p x q`` product.
+    """
+
+    def __init__(self, mpc):
+        r = mpc.n_states
+        self.lu = scipy.linalg.lu_factor(np.eye(r) - mpc.A)
+        self.G = scipy.linalg.lu_solve(self.lu, mpc.B)
+        self.C, self.CG = mpc.C, mpc.C @ self.G
+        self.weight = mpc.problem.target_weight
+        self.H = 2 * self.G.T @ (self.weight[:, None] * self.G)
+        self.u_min, self.u_max = mpc.u_min, mpc.u_max
+        low, high = mpc._y_bounds
+        backoff = _BACKOFF * mpc.tolerance
+        self.low, self.high = low + np.where(high - low > 2 * backoff, backoff, 0.0), high - np.where(high - low > 2 * backoff, backoff, 0.0)
+        self.tolerance = mpc.tolerance
+        self.active = None
+        self._factors = {}
+
+    def predict_from(self, target, x_ref):
+        """The active set of a PIQP target (None if it needed slack)."""
+        if target.info.relaxed:
+            self.active = None
+            return
+        tol = 1e3 * self.tolerance
+        side = np.zeros(self.u_min.size, dtype=np.int8)
+        side[target.u <= self.u_min + tol] = -1
+        side[target.u >= self.u_max - tol] = 1
+        self.active = (side, np.flatnonzero(target.y >= self.high - tol),
+                       np.flatnonzero(target.y <= self.low + tol))
+
+    def _factor(self, side, upper, lower):
+        key = (side.tobytes(), upper.tobytes(), lower.tobytes())
+        if key not in self._factors:
+            if len(self._factors) > 32:
+                self._factors.clear()
+            free = side == 0
+            E = np.vstack([self.CG[upper], -self.CG[lower]])
+            try:
+                chol = scipy.linalg.cho_factor(self.H[np.ix_(free, free)])
+                W = scipy.linalg.cho_solve(chol, E[:, free].T)
+                chol_S = (scipy.linalg.cho_factor(E[:, free] @ W)
+                          if E.shape[0] else None)
+                self._factors[key] = (free, E, chol, W, chol_S)
+            except np.linalg.LinAlgError:
+                self._factors[key] = None
+        return self._factors[key]
+
+    def solve(self, x_ref, e):
+        """A :class:`StepResult` of the target (deviations from `x_ref`), or None."""
+        if self.active is None:
+            return None
+        side, upper, lower = self.active
+        factor = self._factor(side, upper, lower)
+        if factor is None:
+            return None
+        free, E, chol, W, chol_S = factor
+        fixed = ~free
+        h = scipy.linalg.lu_solve(self.lu, e)
+        base = h - x_ref                                  # deviation at u = 0
+        f = 2 * self.G.T @ (self.weight * base)
+        Ch = self.C @ h
+        u = np.where(side > 0, self.u_max, np.where(side < 0, self.u_min, 0.0))
+        rhs = np.concatenate([self.high[upper] - Ch[upper], Ch[lower] - self.low[lower]])
+        rhs = rhs - E[:, fixed] @ u[fixed]
+        u_free = -scipy.linalg.cho_solve(chol, f[free] + self.H[np.ix_(free, fixed)]
+                                         @ u[fixed])
+        lam = np.zeros(0)
+        if E.shape[0]:
+            lam = scipy.linalg.cho_solve(chol_S, E[:, free] @ u_free - rhs)
+            u_free = u_free - W @ lam
+        u[free] = u_free
+        mu = -side[fixed] * (self.H[fixed] @ u + f[fixed] + E[:, fixed].T @ lam)
+        y = self.CG @ u + Ch
+        tol = self.tolerance
+        scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
+        excess = np.maximum(y - self.high, self.low - y)
+        if (excess.max(initial=0.0) > tol or np.any(u < self.u_min - tol)
+                or np.any(u > self.u_max + tol) or np.any(lam < -tol * scale)
+                or np.any(mu < -tol * scale)):
+            return None
+        z = self.G @ u + base
+        return StepResult(
+            status="ACTIVE_SET_VERIFIED", iterations=0,
+            objective=float(z @ (self.weight * z)), solves=0, setups=0,
+            rows=int(E.shape[0]), max_violation=float(max(excess.max(), 0.0)),
+            slack=0.0, relaxed=False, polished=False, states=z[None, :],
+            inputs=u[None, :])
