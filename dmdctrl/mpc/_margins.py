@@ -140,7 +140,7 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
         ``q``-quantile over all windows.
     settle : int, optional
         Steps of constant input before a window counts as steady (default
-        ``3 N``).
+        ``N``).
 
     Returns
     -------
@@ -180,7 +180,7 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     p, q = C.shape[0], B.shape[1]
     horizon = integer_argument(horizon, "horizon")
     statistic = _statistic(statistic)
-    settle = 3 * horizon if settle is None else integer_argument(settle, "settle",
+    settle = horizon if settle is None else integer_argument(settle, "settle",
                                                                  minimum=0)
     Y, U = _data(images, inputs, p, q)
     m = U.shape[1]
