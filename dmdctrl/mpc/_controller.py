@@ -102,7 +102,7 @@ class MPC:
     solver : MPCSolverOptions, optional
         The solver options as one object (then leave their keywords alone).
     estimator : KalmanFilter, optional
-        Offset-free tracking (:mod:`dmdctrl.mpc._offset_free`): each
+        Offset-free tracking (:ref:`mpc-offset-free`): each
         :meth:`control` updates the estimator with the last input and the
         image (which may then have NaN pixels), re-solves the target with
         the estimated disturbance and tracks from the estimate (default

@@ -150,12 +150,19 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
 
     Notes
     -----
-    Measured on the reference plate (model r = 40, s = 50 fitted on 3000
+    Measured on the reference plate (model r = 40, s = 50 on the first 3000
     steps, margins from the 1000 validation steps, Gaussian reference, 100
-    closed-loop steps; the plain MPC exceeds ``y_max = 1`` by 0.0036 at
-    steady state): ``'steady'`` tightens at most by the model's steady
-    error at the heater pixels and brings the violation to zero at +0.2 %
-    final error; ``'max'`` (0.09 at the heaters) costs about +17 %.
+    closed-loop steps, error over the steady-state limit; the plain MPC
+    ends at 0.9985 and exceeds ``y_max = 1`` by 0.0032 on the heater pixels
+    the model misses): ``'steady'`` (the default, ``settle = N``; at most
+    0.008, above 1e-3 on about half the pixels) gives zero violation at
+    1.0057 (+0.7 %); the 0.99-quantile zero at 1.0148 (+1.6 %); ``'max'``
+    (0.07) zero at 1.089 (+9 %).  With the offset-free MPC
+    (``disturbance='input'``) the steady margins give zero steady violation
+    at 1.0046 under heater gains x0.8, x1 and x1.2 (benchmarks/
+    bench_estimation.py).  The data's inputs should span the closed loop's:
+    errors grow with the input, and margins from smaller excitation than
+    the loop uses are too small.
 
     Examples
     --------

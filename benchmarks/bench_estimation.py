@@ -1,0 +1,124 @@
+"""Benchmark: the camera Kalman filter and offset-free, tightened MPC.
+
+1. One :class:`~dmdctrl.KalmanFilter` update on the reference model (r = 40,
+   p = 2500 pixels, input disturbance: 76 states), all pixels valid and with
+   25 dead pixels, against the naive dense Kalman update that works with the
+   pixel covariance ``C P C' + R`` (2500 x 2500), as a ratio; the two
+   estimates are compared.
+2. The gain-mismatch scenarios of issue 10 on the reference plate: the
+   model fitted on the nominal plate, the true plant's heaters delivering
+   0.8 / 1.0 / 1.2 times the command, 100 closed-loop steps to the Gaussian
+   reference; final error over the TRUE plant's steady-state limit, the
+   largest violation of ``y_max = 1`` on the true plate (over the run and
+   over the last 20 steps) and the median / worst ``mpc.control`` time, for
+   the plain MPC, the plain MPC with steady margins, the offset-free MPC
+   (``disturbance='input'``) and both together.  The steady-state limit of
+   the true plant is the nominal limit with ``u_max`` scaled by the gain.
+
+Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100]``
+"""
+
+import argparse
+import os
+
+import numpy as np
+
+import dmdctrl as dc
+from _timing import timed
+
+
+class GainPlant(dc.HeatPlant2D):
+    """The reference plate whose heaters deliver `gain` times the command."""
+
+    def __init__(self, gain, **options):
+        super().__init__(**options)
+        object.__setattr__(self, "_gain", gain)
+
+    def step(self, x, u):
+        return super().step(x, self._gain * np.asarray(u))
+
+
+def reference_data():
+    plant = dc.HeatPlant2D()
+    inputs = dc.random_steps(36, 4000, hold=50, seed=0)
+    images = plant.observe(plant.simulate(inputs))
+    model = dc.fit_dmdc(images[:3001], inputs[:, :3000], r=40, s=50)
+    return model, images, inputs
+
+
+def dense_update(x, P, C_aug, sigma, y):
+    """The textbook update with the p x p innovation covariance."""
+    S = C_aug @ P @ C_aug.T + sigma ** 2 * np.eye(C_aug.shape[0])
+    K = np.linalg.solve(S, C_aug @ P).T
+    return x + K @ (y - C_aug @ x)
+
+
+def bench_update(model, images, repeats):
+    kf = dc.KalmanFilter(model, disturbance="input")
+    C_aug = np.hstack([kf.C, np.zeros((kf.n_outputs, kf.n_disturbances))])
+    y = images[3100].ravel()
+    kf.update(images[3099].ravel())
+    prior = kf.state.copy()
+    u = np.zeros(kf.n_inputs)
+    dead = y.copy()
+    dead[np.random.default_rng(0).choice(y.size, 25, replace=False)] = np.nan
+
+    def ours(image):
+        kf.state = prior.copy()
+        return kf.update(image, u)
+
+    x_prior = kf.A_aug @ prior + kf.B_aug @ u
+    for name, image in (("all pixels", y), ("25 dead pixels", dead)):
+        estimate, ours_time, _ = timed(lambda: ours(image), repeats)
+        valid = np.isfinite(image)
+        reference, dense_time, _ = timed(
+            lambda: dense_update(x_prior, kf.steady_covariance, C_aug[valid],
+                                 0.01, image[valid]), max(3, repeats // 50))
+        print(f"  {name:15s} ours {1e3 * ours_time:8.3f} ms   dense p x p "
+              f"{1e3 * dense_time:8.1f} ms   ratio {dense_time / ours_time:7.0f}x"
+              f"   max |difference| {np.abs(estimate - reference).max():.1e}")
+
+
+def scenarios(model, images, inputs, steps):
+    target = dc.gaussian_field()
+    margins = dc.constraint_margins(model, images[3000:], inputs[:, 3000:])
+    nominal = dc.HeatPlant2D()
+    controllers = [("plain", {}), ("plain + steady margins", {"output_margin": margins}),
+                   ("offset-free", {"disturbance": "input"}),
+                   ("offset-free + margins", {"disturbance": "input",
+                                              "output_margin": margins})]
+    print(f"  {'gain':>4s}  {'controller':24s} {'final/limit':>11s} "
+          f"{'viol (run)':>10s} {'viol (last 20)':>14s} {'median':>8s} {'worst':>8s}")
+    for gain in (1.0, 0.8, 1.2):
+        limit = dc.steady_state_limit(nominal, target, u_min=0.0, u_max=10.0 * gain,
+                                      y_min=0.0, y_max=1.0).error
+        medians = {}
+        for name, options in controllers:
+            mpc = dc.MPC(model, **options)
+            mpc.set_target(target)
+            run = dc.closed_loop(GainPlant(gain), mpc, steps=steps, y_min=0.0,
+                                 y_max=1.0)
+            medians[name] = np.median(run.solve_times)
+            print(f"  {gain:4.1f}  {name:24s} {run.final_error / limit:11.4f} "
+                  f"{run.max_violation.max():10.4f} "
+                  f"{run.max_violation[-20:].max():14.4f} "
+                  f"{1e3 * medians[name]:6.2f}ms {1e3 * run.solve_times.max():6.1f}ms")
+        print(f"        median step offset-free / plain: "
+              f"{medians['offset-free'] / medians['plain']:.2f}x")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=200)
+    args = parser.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    model, images, inputs = reference_data()
+    print("Kalman update (r = 40, q = 36 input disturbances, p = 2500):")
+    bench_update(model, images, args.repeats)
+    print(f"Gain mismatch on the reference plate ({args.steps} steps, Gaussian):")
+    scenarios(model, images, inputs, args.steps)
+
+
+if __name__ == "__main__":
+    main()
