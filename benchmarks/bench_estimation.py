@@ -27,15 +27,18 @@ import dmdctrl as dc
 from _timing import timed
 
 
-class GainPlant(dc.HeatPlant2D):
-    """The reference plate whose heaters deliver `gain` times the command."""
+class ScaledInputs:
+    """A controller whose inputs reach the plant scaled by `gain` (heaters
+    weaker or stronger than the model's); everything else is the MPC's."""
 
-    def __init__(self, gain, **options):
-        super().__init__(**options)
-        object.__setattr__(self, "_gain", gain)
+    def __init__(self, mpc, gain):
+        self.mpc, self.gain = mpc, gain
 
-    def step(self, x, u):
-        return super().step(x, self._gain * np.asarray(u))
+    def control(self, y):
+        return self.gain * self.mpc.control(y)
+
+    def __getattr__(self, name):
+        return getattr(self.mpc, name)
 
 
 def reference_data():
@@ -96,8 +99,8 @@ def scenarios(model, images, inputs, steps):
         for name, options in controllers:
             mpc = dc.MPC(model, **options)
             mpc.set_target(target)
-            run = dc.closed_loop(GainPlant(gain), mpc, steps=steps, y_min=0.0,
-                                 y_max=1.0)
+            run = dc.closed_loop(nominal, ScaledInputs(mpc, gain), steps=steps,
+                                 y_min=0.0, y_max=1.0)
             medians[name] = np.median(run.solve_times)
             print(f"  {gain:4.1f}  {name:24s} {run.final_error / limit:11.4f} "
                   f"{run.max_violation.max():10.4f} "

@@ -106,7 +106,9 @@ class MPC:
         :meth:`control` updates the estimator with the last input and the
         image (which may then have NaN pixels), re-solves the target with
         the estimated disturbance and tracks from the estimate (default
-        None: the projection ``C^+ y``, no disturbance).
+        None: the projection ``C^+ y``, no disturbance).  :meth:`reset`
+        keeps the estimate (``mpc.estimator.reset()`` restarts it);
+        :meth:`to_qp` exports the QP from the projection.
     disturbance : {None, 'input', 'output'}, optional
         Build a :class:`~dmdctrl.estimation.KalmanFilter` with this
         disturbance model and its default noise levels as `estimator`.
