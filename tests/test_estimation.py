@@ -227,3 +227,31 @@ def test_noise_from_residuals_recovers_the_noise_levels():
     assert kf.steady_covariance.shape == (2, 2)
     with pytest.raises(ValueError, match="U must have shape"):
         dc.noise_from_residuals(sys, X, u[:, 1:])
+
+
+@pytest.mark.parametrize("blas_threads", [1, None])
+def test_update_runs_with_its_blas_threads(monkeypatch, blas_threads):
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def now():
+        return {info["filepath"]: info["num_threads"] for info in threadpool_info()
+                if info["user_api"] == "blas"}
+
+    seen = []
+    original = dc.KalmanFilter._correct
+
+    def recording(self, *args):
+        seen.append(now())
+        return original(self, *args)
+
+    monkeypatch.setattr(dc.KalmanFilter, "_correct", recording)
+    kf = dc.KalmanFilter(_system(), blas_threads=blas_threads)
+    with threadpool_limits(limits=2, user_api="blas"):
+        caller = now()
+        if 2 not in caller.values():
+            pytest.skip("the BLAS here cannot run two threads")
+        kf.update(np.zeros(8))
+        assert now() == caller                     # restored on return
+    expected = caller if blas_threads is None else {
+        path: min(count, blas_threads) for path, count in caller.items()}
+    assert seen == [expected]
