@@ -27,8 +27,10 @@ from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
 from .mpc import MPCProblem, MPCSolverOptions
+from .mpc import ConstraintMargins, constraint_margins
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
+from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
                         format_table, run_case_study, write_case_study)
 from .plotting import (plot_energy, plot_field, plot_fields, plot_final_fields,
@@ -58,8 +60,11 @@ __all__ = [
     # mpc, proxy, closedloop
     "MPC", "MPCSolveInfo", "SteadyStateTarget", "SparseQP", "MPCError",
     "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
+    "constraint_margins", "ConstraintMargins",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
+    # estimation
+    "KalmanFilter", "NoiseEstimate", "noise_from_residuals",
     # case study
     "CaseStudyConfig", "CaseStudyResult", "ControllerRun", "run_case_study",
     "write_case_study", "format_table",
