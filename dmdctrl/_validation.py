@@ -85,3 +85,39 @@ def bound_vector(value, size, name, default, flatten=False):
         raise ValueError(f"{name} must be a scalar or a ({size},) array, got "
                          f"shape {array.shape}")
     return array.copy()
+
+
+# --- robust ---
+def check_real(array, name):
+    """Raise ``ValueError`` naming `name` if `array` holds complex numbers.
+
+    The one check behind every real-valued argument: ``np.asarray(z,
+    dtype=float)`` would drop the imaginary part with only a ComplexWarning.
+    """
+    complex_objects = array.dtype == object and any(
+        isinstance(item, complex) or np.iscomplexobj(item) for item in array.flat)
+    if np.iscomplexobj(array) or complex_objects:
+        raise ValueError(f"{name} must be real, got complex data (dtype "
+                         f"{array.dtype})")
+
+
+def real_array(value, name, finite=False):
+    """`value` as a float array; complex, non-numeric (or, with `finite`,
+    NaN/inf) data raise ``ValueError`` naming `name`.
+
+    Object arrays of real numbers are converted (a float array results, so
+    nothing downstream needs pickle); strings are refused.
+    """
+    array = np.asarray(value)
+    check_real(array, name)
+    if array.dtype.kind not in "biufO":
+        raise ValueError(f"{name} must be a real numeric array, got dtype "
+                         f"{array.dtype}")
+    try:
+        array = array.astype(float, copy=False)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real numeric array, got entries "
+                         "that are not numbers") from None
+    if finite and not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} contains NaN or inf values")
+    return array

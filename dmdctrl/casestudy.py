@@ -9,14 +9,15 @@ separate so that a notebook can run the study and plot only what it needs.
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
-import pathlib
 import time
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from ._files import check_output_directory, write_directory_atomically
 from ._validation import integer_argument
 from .analysis import controllability_report, steady_state_limit
 from .closedloop import closed_loop
@@ -616,17 +617,30 @@ def _report_markdown(result, numbers):
 def write_case_study(result, out):
     """Write the figures, ``results.json`` and ``report.md`` of a result.
 
+    All files are written into a hidden temporary sibling of `out`, a
+    ``manifest.json`` listing them is written last, and the directory is then
+    swapped in: an interrupted run leaves a previous `out` untouched, and a
+    finished one leaves exactly its own files (none of an earlier run).
+    Nothing is written through symbolic links.
+
     Parameters
     ----------
     result : CaseStudyResult
         Output of :func:`run_case_study`.
     out : str or pathlib.Path
-        Output directory (created if missing).
+        Output directory: new, empty, or written by an earlier call (it is
+        then replaced as a whole).
 
     Returns
     -------
     list of pathlib.Path
-        The files written.
+        The files written, ``manifest.json`` last.
+
+    Raises
+    ------
+    ValueError
+        `out` is empty, a symbolic link, not a directory, or a directory
+        holding files that no finished run wrote.
 
     Examples
     --------
@@ -639,24 +653,26 @@ def write_case_study(result, out):
     >>> written = dc.write_case_study(result, tempfile.mkdtemp())
     >>> sorted(path.name for path in written)[-3:]
     ['results.json', 'surface_sliced.png', 'tracking_error_sliced.png']
+    >>> written[-1].name
+    'manifest.json'
     """
     from . import plotting
 
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for figure, name in _figures(result, plotting):
-        path = out / name
-        figure.savefig(path, dpi=110)
-        written.append(path)
-    path = out / "results.json"
+    check_output_directory(out)     # fail before drawing anything
     numbers = result.to_dict()
-    path.write_text(json.dumps(numbers, indent=2))
-    written.append(path)
-    path = out / "report.md"
-    path.write_text(_report_markdown(result, numbers))
-    written.append(path)
-    return written
+    return write_directory_atomically(
+        out, _output_items(result, plotting, numbers),
+        description={"config": numbers["config"]})
+
+
+def _output_items(result, plotting, numbers):
+    """``(file name, writer)`` of every output; figures drawn one at a time."""
+    for figure, name in _figures(result, plotting):
+        yield name, functools.partial(figure.savefig, format="png", dpi=110)
+    text = json.dumps(numbers, indent=2).encode("utf-8")
+    yield "results.json", lambda handle: handle.write(text)
+    report = _report_markdown(result, numbers).encode("utf-8")
+    yield "report.md", lambda handle: handle.write(report)
 
 
 def _figures(result, plotting):

@@ -1,8 +1,10 @@
 """The ``dmdctrl`` command line (also ``python -m dmdctrl``)."""
 
 import argparse
+import functools
 import pathlib
 import sys
+import tempfile
 
 __all__ = ["main"]
 
@@ -14,8 +16,8 @@ class _ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _integer(minimum):
-    """An argparse type: an integer >= `minimum`, else a one-line error."""
+def _integer(minimum, maximum=None, why=""):
+    """An argparse type: an integer in ``minimum..maximum``, else a one-line error."""
     def parse(text):
         try:
             value = int(text)
@@ -24,30 +26,58 @@ def _integer(minimum):
                 f"expected an integer, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(
+                f"must be <= {maximum}{why}, got {value}")
         return value
     return parse
 
 
 _non_negative_int, _positive_int = _integer(0), _integer(1)
+# Upper limits that keep a run within memory and hours, not days: the plant
+# keeps every field (71 x 71 floats, 40 kB, per step), the case study solves
+# six QPs (~5 ms each) per closed-loop step.
+_plant_steps = _integer(1, 25_000, " (every field and its modal copy are kept: 2 GB)")
+_loop_steps = _integer(1, 100_000, " (six QPs per step)")
 
 
 def _output_directory(parser, path):
+    """The directory `path`, created if missing; a one-line error unless writable.
+
+    The writability probe is an anonymous temporary file (``O_EXCL``): it
+    cannot write through a link planted in the directory.
+    """
+    if not path:
+        parser.error("--out must name a directory, got ''")
     path = pathlib.Path(path)
     try:
         path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".dmdctrl-write-test"
-        probe.write_text("")
-        probe.unlink()
+        with tempfile.TemporaryFile(dir=path):
+            pass
     except OSError as error:
         parser.error(f"--out {str(path)!r} is not a writable directory "
                      f"({error.strerror})")
     return path
 
 
+def _replaceable_directory(parser, path):
+    """Check early that the case study can swap its outputs in as `path`."""
+    from ._files import check_output_directory
+
+    if not path:
+        parser.error("--out must name a directory, got ''")
+    try:
+        check_output_directory(path)
+    except (OSError, ValueError) as error:
+        parser.error(f"--out: {error}")
+    return pathlib.Path(path)
+
+
 def _run_plant(args, parser):
     import numpy as np
 
     from .plant import HeatPlant2D
+    from ._files import write_file_atomically
     from .plotting import plot_fields
     from .signals import random_steps
 
@@ -59,8 +89,8 @@ def _run_plant(args, parser):
     figure, _ = plot_fields(images[frames], titles=[f"k = {k}" for k in frames],
                             heaters=plant.heater_positions_in_window)
     figure.suptitle(f"Camera frames of the heated plate (seed {args.seed})")
-    target = out / "plant_frames.png"
-    figure.savefig(target, dpi=110)
+    target = write_file_atomically(out / "plant_frames.png", functools.partial(
+        figure.savefig, format="png", dpi=110))
     print(f"simulated {args.steps} steps of {plant!r}")
     print(f"camera image range [{images.min():.3f}, {images.max():.3f}] scaled "
           f"units; frames saved to {target}")
@@ -72,7 +102,7 @@ def _run_casestudy(args, parser):
                             write_case_study)
     from .signals import REFERENCE_FIELDS
 
-    out = _output_directory(parser, args.out)
+    out = _replaceable_directory(parser, args.out)
     references = REFERENCE_FIELDS if args.reference == "all" else (args.reference,)
     options = dict(seed=args.seed, references=references, steps=args.steps,
                    reports=not args.no_reports)
@@ -110,7 +140,7 @@ def build_parser():
         "plant", help="simulate the reference plate and save camera frames")
     plant.add_argument("--out", default="dmdctrl-output",
                        help="output directory (default: %(default)s)")
-    plant.add_argument("--steps", type=_positive_int, default=4000,
+    plant.add_argument("--steps", type=_plant_steps, default=4000,
                        help="simulated steps (default: %(default)s)")
     plant.add_argument("--seed", type=_non_negative_int, default=0,
                        help="seed of the random step excitation (default: %(default)s)")
@@ -128,7 +158,7 @@ def build_parser():
                        help="seed of the identification experiment (default: %(default)s)")
     study.add_argument("--reference", choices=REFERENCE_FIELDS + ("all",),
                        default="all", help="reference field(s) (default: %(default)s)")
-    study.add_argument("--steps", type=_positive_int, default=30,
+    study.add_argument("--steps", type=_loop_steps, default=30,
                        help="closed-loop steps (default: %(default)s)")
     study.add_argument("--quick", action="store_true",
                        help="skip the model-order and data-length sweeps")
@@ -151,8 +181,19 @@ def main(argv=None):
     Returns
     -------
     int
-        Exit code.
+        Exit code: 0 on success, 2 on bad arguments, 130 when interrupted
+        (Ctrl-C; one line on stderr, no traceback), 1 when out of memory.
     """
     parser = build_parser()
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    return args.run(args, parser)
+    try:
+        return args.run(args, parser)
+    except KeyboardInterrupt:
+        # A case study interrupted here has not touched --out (its outputs
+        # are swapped in only when complete).
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(f"{parser.prog}: error: out of memory; try fewer --steps",
+              file=sys.stderr)
+        return 1

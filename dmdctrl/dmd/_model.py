@@ -7,14 +7,20 @@ its parts; :func:`~dmdctrl.fit_dmdc` builds one.
 
 import dataclasses
 import functools
+import numbers
+import os
+import zipfile
 
 import numpy as np
 
-from .._validation import integer_argument
-from ._snapshots import _as_image_shape, _real_finite_array
+from .._files import write_file_atomically
+from .._validation import integer_argument, real_array
+from ._snapshots import _real_finite_array
 from ._svd import _ENERGY_CONVENTIONS, _cumulative_energy
 
 _FORMAT_VERSION = 1
+#: What every model file holds (the rest has defaults).
+_REQUIRED_FIELDS = ("A", "B", "basis", "dt")
 
 
 class UnstableModelWarning(RuntimeWarning):
@@ -36,6 +42,46 @@ class UnstableModelWarning(RuntimeWarning):
     ('UnstableModelWarning', 1.1)
     """
 
+
+
+def _frozen(value, name):
+    """A read-only float copy of `value` (real and finite, else ValueError)."""
+    array = np.array(real_array(value, name, finite=True), dtype=float)
+    array.flags.writeable = False
+    return array
+
+
+def _item(value):
+    """A Python scalar from a scalar or a 0-d array (as stored in a file)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return value.item()
+    return value
+
+
+def _positive_dt(value):
+    # dt <= 0 would make .ss a continuous-time system holding a discrete A.
+    value = _item(value)
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not np.isfinite(value) or value <= 0):
+        raise ValueError(f"dt must be a positive finite sampling time, got "
+                         f"{value!r}")
+    return float(value)
+
+
+def _checked_image_shape(value, n_pixels):
+    if value is None:
+        return None
+    entries = real_array(value, "image_shape").ravel()
+    if entries.size == 0:
+        return None
+    if (entries.size != 2 or np.any(entries < 1)
+            or np.any(entries != np.round(entries))):
+        raise ValueError(f"image_shape must be two positive integers (H, W), "
+                         f"got {value!r}")
+    shape = tuple(int(v) for v in entries)
+    if shape[0] * shape[1] != n_pixels:
+        raise ValueError(f"image_shape {shape} does not hold {n_pixels} pixels")
+    return shape
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -131,34 +177,54 @@ class DMDcModel:
     svd_methods: tuple = ("exact", "exact")
 
     def __post_init__(self):
-        A = np.asarray(self.A, dtype=float)
-        basis = np.asarray(self.basis, dtype=float)
-        B = np.asarray(self.B, dtype=float)
+        # Every field is checked and copied into read-only storage: the
+        # cached eigen-decomposition, spectral radius and .ss can never go
+        # stale, and the caller's arrays stay theirs.
+        set_ = functools.partial(object.__setattr__, self)
+        A = _frozen(self.A, "A")
         if A.ndim != 2 or A.shape[0] != A.shape[1]:
             raise ValueError(f"A must be square (r, r), got shape {A.shape}")
         r = A.shape[0]
+        B = _frozen(self.B, "B")
         if B.ndim != 2 or B.shape[0] != r:
             raise ValueError(f"B must have shape (r, q) = ({r}, q), got {B.shape}")
+        basis = _frozen(self.basis, "basis")
         if basis.ndim != 2 or basis.shape[1] != r:
             raise ValueError(f"basis must have shape (n, r) = (n, {r}), got "
                              f"{basis.shape}")
-        image_shape = _as_image_shape(self.image_shape)
-        if image_shape is not None and int(np.prod(image_shape)) != basis.shape[0]:
-            raise ValueError(f"image_shape {image_shape} does not hold "
-                             f"{basis.shape[0]} pixels")
-        set_ = functools.partial(object.__setattr__, self)
+        image_shape = _checked_image_shape(self.image_shape, basis.shape[0])
+        if self.exact_mode_basis is not None:
+            exact = _frozen(self.exact_mode_basis, "exact_mode_basis")
+            if exact.shape != basis.shape:
+                raise ValueError(f"exact_mode_basis must have the shape of basis "
+                                 f"{basis.shape}, got {exact.shape}")
+            set_("exact_mode_basis", exact)
         set_("A", A)
         set_("B", B)
         set_("basis", basis)
-        set_("dt", float(self.dt))
-        set_("s", None if self.s is None else int(self.s))
+        set_("dt", _positive_dt(self.dt))
+        set_("s", None if self.s is None else integer_argument(
+            _item(self.s), "s", why=" (the rank of Omega)"))
         set_("image_shape", image_shape)
         for name in ("singular_values_omega", "singular_values_y"):
             value = getattr(self, name)
-            set_(name, np.empty(0) if value is None else np.asarray(value, float))
+            values = _frozen(np.empty(0) if value is None else value, name)
+            if values.ndim != 1 or np.any(values < 0):
+                raise ValueError(f"{name} must be a 1-D array of non-negative "
+                                 f"singular values, got {value!r}")
+            set_(name, values)
         for name in ("total_energy_omega", "total_energy_y"):
-            set_(name, tuple(float(v) for v in getattr(self, name)))
-        set_("svd_methods", tuple(str(v) for v in self.svd_methods))
+            # NaN is legitimate here: the plain total of a partial spectrum.
+            totals = real_array(getattr(self, name), name)
+            if totals.shape != (2,) or np.any(totals < 0) or np.any(np.isinf(totals)):
+                raise ValueError(f"{name} must be two non-negative numbers (or "
+                                 f"NaN), got {getattr(self, name)!r}")
+            set_(name, tuple(float(v) for v in totals))
+        methods = tuple(np.ravel(self.svd_methods).tolist())
+        if len(methods) != 2 or not all(isinstance(v, str) for v in methods):
+            raise ValueError(f"svd_methods must be two method names, got "
+                             f"{self.svd_methods!r}")
+        set_("svd_methods", methods)
 
     # ------------------------------------------------------------ sizes
     @property
@@ -446,12 +512,24 @@ class DMDcModel:
 
     # ------------------------------------------------------------ storage
     def save(self, path):
-        """Write the model to a ``.npz`` file (plain arrays, no pickle).
+        """Write the model to a ``.npz`` file (plain arrays, no pickle), atomically.
+
+        The file is written under a temporary name in the same directory,
+        flushed to disk and renamed over `path` in one step: a crash, a kill
+        or a full disk during the write leaves the previous file intact
+        (at worst a hidden ``.NAME.npz.*.partial`` next to it).  A symbolic
+        link at `path` is replaced, not written through.
 
         Parameters
         ----------
         path : str or path-like
-            Target file; NumPy appends ``.npz`` if missing.
+            Target file; ``.npz`` is appended if missing, as NumPy does
+            (:meth:`load` accepts the same name).
+
+        Raises
+        ------
+        IsADirectoryError
+            `path` (or `path` + ``.npz``) is an existing directory.
 
         Examples
         --------
@@ -459,46 +537,94 @@ class DMDcModel:
         >>> import numpy as np
         >>> import dmdctrl as dc
         >>> model = dc.DMDcModel(A=[[0.5]], B=[[2.0]], basis=[[1.0]], dt=0.1)
-        >>> path = os.path.join(tempfile.mkdtemp(), "model.npz")
-        >>> model.save(path)
+        >>> path = os.path.join(tempfile.mkdtemp(), "model")
+        >>> model.save(path)                       # writes model.npz
         >>> dc.DMDcModel.load(path).dt
         0.1
         """
+        name = os.fspath(path)
+        if os.path.isdir(name):
+            raise IsADirectoryError(f"path {name!r} is a directory, not a model file")
+        if not str(name).endswith(".npz"):
+            name = f"{name}.npz"
         fields = {}
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
             if field.name == "image_shape":
-                value = np.asarray(value if value is not None else (), dtype=int)
+                value = np.asarray(value if value is not None else (), dtype=np.int64)
+            elif field.name == "svd_methods":
+                value = np.asarray(value, dtype=str)
+            elif field.name == "s":
+                if value is None:
+                    continue
+                value = np.asarray(value, dtype=np.int64)
             elif value is None:
                 continue
-            fields[field.name] = np.asarray(value)
-        np.savez(path, format_version=_FORMAT_VERSION, **fields)
+            else:
+                # Real floats only: an object array would need pickle to load.
+                value = np.asarray(value, dtype=float)
+            fields[field.name] = value
+        # (No allow_pickle=False here: NumPy < 2.1 would store it as an array;
+        # the conversions above leave nothing to pickle.)
+        write_file_atomically(name, lambda handle: np.savez(
+            handle, format_version=_FORMAT_VERSION, **fields))
 
     @classmethod
     def load(cls, path):
         """Read a model written by :meth:`save` (``allow_pickle=False``).
 
+        The content is validated as on construction; every error names the
+        file and the field.
+
         Parameters
         ----------
         path : str or path-like
+            The file; when it does not exist, the name with ``.npz`` appended
+            (what :meth:`save` wrote).
 
         Returns
         -------
         DMDcModel
 
+        Raises
+        ------
+        ValueError
+            Not a model file of this format, a missing field, or invalid
+            content (NaN, complex data, ``dt <= 0``, bad shapes, ...).
+
         Examples
         --------
         See :meth:`save`.
         """
-        with np.load(path, allow_pickle=False) as data:
-            version = int(data["format_version"]) if "format_version" in data else None
+        name = os.fspath(path)
+        if not os.path.exists(name) and os.path.isfile(f"{name}.npz"):
+            name = f"{name}.npz"
+        try:
+            data = np.load(name, allow_pickle=False)
+        except (zipfile.BadZipFile, EOFError) as error:
+            raise ValueError(f"path {name!r} is not a complete DMDcModel file "
+                             f"({error})") from None
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError(f"path {name!r} is not a DMDcModel file (.npz)")
+        with data:
+            version = _item(data["format_version"]) if "format_version" in data else None
             if version != _FORMAT_VERSION:
-                raise ValueError(f"path {path!r} is not a DMDcModel file of "
-                                 f"format {_FORMAT_VERSION} (found {version})")
-            kwargs = {f.name: data[f.name] for f in dataclasses.fields(cls)
-                      if f.name in data}
-        kwargs["dt"] = float(kwargs["dt"])
-        if "s" in kwargs:
-            kwargs["s"] = int(kwargs["s"])
-        kwargs["svd_methods"] = tuple(kwargs.get("svd_methods", ("exact", "exact")))
-        return cls(**kwargs)
+                raise ValueError(f"path {name!r} is not a DMDcModel file of "
+                                 f"format {_FORMAT_VERSION} (found {version!r})")
+            try:
+                kwargs = {f.name: data[f.name] for f in dataclasses.fields(cls)
+                          if f.name in data}
+            except ValueError as error:   # e.g. an object array (pickle refused)
+                raise ValueError(f"path {name!r}: {error}") from None
+        missing = [field for field in _REQUIRED_FIELDS if field not in kwargs]
+        if missing:
+            raise ValueError(f"path {name!r} lacks the field(s) {', '.join(missing)}")
+        for field in ("dt", "s"):
+            if field in kwargs:
+                kwargs[field] = _item(kwargs[field])
+        if "svd_methods" in kwargs:
+            kwargs["svd_methods"] = tuple(np.ravel(kwargs["svd_methods"]).tolist())
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"path {name!r}: {error}") from None

@@ -11,12 +11,12 @@ import functools
 
 import numpy as np
 
+from .._validation import check_real
+
 
 def _real_finite_array(value, name):
     array = np.asarray(value)
-    if np.iscomplexobj(array):
-        raise ValueError(f"{name} must be real, got complex data "
-                         f"(dtype {array.dtype})")
+    check_real(array, name)
     if array.dtype == object or not (np.issubdtype(array.dtype, np.number)
                                      or array.dtype == bool):
         raise ValueError(f"{name} must be a real numeric array, got dtype "
