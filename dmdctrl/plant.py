@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
-from ._validation import integer_argument
+from ._validation import check_real, integer_argument, real_array
 from .modal import SymmetricModalSystem
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
@@ -448,7 +448,7 @@ class HeatPlant2D:
         return fields[..., positions[:, 0], positions[:, 1]]
 
     def _check_fields(self, fields, name):
-        fields = np.asarray(fields, dtype=float)
+        fields = real_array(fields, name)
         if fields.ndim < 2 or fields.shape[-2:] != self.grid_shape:
             raise ValueError(f"{name} must have trailing shape grid_shape = "
                              f"{self.grid_shape}, got shape {fields.shape}")
@@ -456,8 +456,7 @@ class HeatPlant2D:
 
     def _check_inputs(self, u, name="u"):
         u = np.asarray(u)
-        if np.iscomplexobj(u):
-            raise ValueError(f"{name} must be real, got complex values")
+        check_real(u, name)
         u = u.astype(float)
         if u.ndim != 2 or u.shape[0] != self.n_inputs:
             raise ValueError(f"{name} must have shape (n_inputs, T) = "
@@ -469,7 +468,7 @@ class HeatPlant2D:
     def _initial_state(self, x0):
         if x0 is None:
             return np.zeros(self.n_states)
-        x0 = np.asarray(x0, dtype=float)
+        x0 = real_array(x0, "x0")
         if x0.shape == self.grid_shape:
             border = np.concatenate([x0[0], x0[-1], x0[1:-1, 0], x0[1:-1, -1]])
             if np.any(border != 0.0):

@@ -7,6 +7,7 @@ import numpy as np
 import piqp
 
 from .._threads import limited_blas
+from .._validation import real_array
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _model_matrices, _stage_layout
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
@@ -171,7 +172,7 @@ class MPC:
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
-        y = np.asarray(y, dtype=float)
+        y = real_array(y, name)
         if self.image_shape is not None and y.shape == tuple(self.image_shape):
             y = y.ravel()
         if y.shape != (self.n_outputs,):
