@@ -18,7 +18,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ._files import check_output_directory, write_directory_atomically
-from ._validation import integer_argument
+from ._validation import integer_argument, real_scalar
 from .analysis import controllability_report, steady_state_limit
 from .closedloop import closed_loop
 from .dmd import fit_dmdc
@@ -121,9 +121,29 @@ class CaseStudyConfig:
         if not self.references:
             raise ValueError("references must name at least one reference field")
         for length in self.data_lengths:
+            integer_argument(length, "data_lengths")
             if not 1 <= length <= self.experiment_steps - 1:
                 raise ValueError(f"data_lengths must lie in 1..{self.experiment_steps - 1},"
                                  f" got {length!r}")
+        self._check_orders_and_bounds()
+
+    def _check_orders_and_bounds(self):
+        """What would otherwise fail only when the run reaches it (the sweeps
+        come last in a full study)."""
+        if self.r > self.s:
+            raise ValueError(f"r ({self.r}) must not exceed s ({self.s}): the "
+                             "model's order is at most the rank of Omega")
+        for order in self.orders:
+            integer_argument(order, "orders", why=" (model orders)")
+            if order > self.training_pairs:
+                raise ValueError(f"orders must not exceed training_pairs "
+                                 f"({self.training_pairs}), got {order}")
+        for low, high in (("u_min", "u_max"), ("y_min", "y_max")):
+            lower = real_scalar(getattr(self, low), low, allow_inf=True)
+            upper = real_scalar(getattr(self, high), high, allow_inf=True)
+            if lower > upper:
+                raise ValueError(f"{low} ({lower:g}) must not exceed {high} "
+                                 f"({upper:g})")
 
     @classmethod
     def quick(cls, **changes):

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ._threads import blas_threads_argument, limited_blas
-from ._validation import integer_argument
+from ._validation import integer_argument, real_array
 
 __all__ = ["closed_loop", "ClosedLoopResult"]
 
@@ -89,8 +89,11 @@ def _reference_image(plant, controller, reference):
             raise ValueError("reference is required: the controller has no "
                              "window-sized y_ref (e.g. a proxy MPC that tracks "
                              "sensor values)")
-    reference = np.asarray(reference, dtype=float)
-    if reference.size != np.prod(plant.image_shape):
+    reference = real_array(reference, "reference", finite=True)
+    # Only the image itself or its flattened pixels: a (4, 25) array must
+    # not be silently read as a (10, 10) image.
+    if reference.shape not in (tuple(plant.image_shape),
+                               (int(np.prod(plant.image_shape)),)):
         raise ValueError(f"reference must be an image {plant.image_shape} (or "
                          f"its {int(np.prod(plant.image_shape))} pixels), got "
                          f"shape {reference.shape}")

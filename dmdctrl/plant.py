@@ -440,12 +440,45 @@ class HeatPlant2D:
         numpy.ndarray, shape (..., p)
         """
         fields = self._check_fields(fields, "fields")
-        positions = self.heater_positions if positions is None else np.asarray(
-            positions)
-        if positions.ndim != 2 or positions.shape[1] != 2:
-            raise ValueError(f"positions must have shape (p, 2), got "
-                             f"{positions.shape}")
+        positions = self.sensor_positions(positions)
         return fields[..., positions[:, 0], positions[:, 1]]
+
+    def sensor_positions(self, positions=None):
+        """Checked ``(row, col)`` grid nodes of point sensors.
+
+        Parameters
+        ----------
+        positions : array_like of int, shape (p, 2), optional
+            Nodes of the full grid, ``0 <= row < rows``, ``0 <= col < cols``
+            (no negative indices: ``-1`` would silently wrap to the last
+            node); default the heater nodes.
+
+        Returns
+        -------
+        numpy.ndarray of int, shape (p, 2)
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=(5, 5), heater_positions=[[2, 2]],
+        ...                        window=((1, 4), (1, 4)))
+        >>> plant.sensor_positions([[0, 4]]).tolist()
+        [[0, 4]]
+        """
+        if positions is None:
+            return self.heater_positions
+        array = np.asarray(positions)
+        if (array.ndim != 2 or array.shape[1] != 2
+                or not np.issubdtype(array.dtype, np.integer)):
+            raise ValueError("positions must be an integer (p, 2) array of (row, "
+                             f"col) grid nodes, got {positions!r}")
+        rows, cols = self.grid_shape
+        inside = ((array[:, 0] >= 0) & (array[:, 0] < rows)
+                  & (array[:, 1] >= 0) & (array[:, 1] < cols))
+        if not inside.all():
+            raise ValueError(f"positions: sensor at {tuple(array[~inside][0])} "
+                             f"is outside the {rows} x {cols} grid")
+        return array.astype(int)
 
     def _check_fields(self, fields, name):
         fields = real_array(fields, name)
@@ -643,6 +676,10 @@ class HeatPlant2D:
         fields[:, 1:-1, 1:-1] = _dst2(modal.reshape((steps + 1,)
                                                     + self.interior_shape),
                                       overwrite=True)
+        # Finite inputs can still overflow (u ~ 1e308): never return inf fields.
+        if not np.isfinite(fields).all():
+            raise ValueError("u (with x0) overflows the simulation: the fields "
+                             "are not finite; scale the inputs down")
         return fields
 
     # ------------------------------------------------------------ LTI export

@@ -37,12 +37,8 @@ __all__ = ["proxy_model", "proxy_mpc", "sensor_reference"]
 
 
 def _sensor_positions(plant, positions):
-    positions = plant.heater_positions if positions is None else np.asarray(positions)
-    if (positions.ndim != 2 or positions.shape[1] != 2
-            or not np.issubdtype(positions.dtype, np.integer)):
-        raise ValueError("positions must be an integer (p, 2) array of (row, "
-                         f"col) grid nodes, got {positions!r}")
-    return positions
+    # Checked before the experiment: an off-grid sensor must not wrap around.
+    return plant.sensor_positions(positions)
 
 
 def proxy_model(plant, steps=4000, hold=50, training_pairs=3000, rank="full",

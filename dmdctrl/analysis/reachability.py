@@ -5,6 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._linalg import as_dense
+from .._validation import real_array
 from ..systems import as_linear_system
 from .gramians import _horizon
 
@@ -125,14 +126,14 @@ def minimum_energy(system, target, horizon, x0=None, output="window", tol=1e-8):
     view = as_linear_system(system, output)
     blocks = _output_markov(view, horizon)
     n_outputs, n_inputs = blocks.shape[1:]
-    target = np.asarray(target, dtype=float).ravel()
+    target = real_array(target, "target", finite=True).ravel()
     if target.size != n_outputs:
         raise ValueError(f"target must have {n_outputs} entries (the outputs),"
                          f" got {target.size}")
     if x0 is None:
         goal = target
     else:
-        x0 = np.asarray(x0, dtype=float).ravel()
+        x0 = real_array(x0, "x0", finite=True).ravel()
         if x0.size != view.n_states:
             raise ValueError(f"x0 must have {view.n_states} entries, got {x0.size}")
         goal = target - _free_response(view, horizon, x0)

@@ -1,10 +1,12 @@
 """The steady-state limit: the best steady state any controller can hold."""
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation import bound_vector
+from .._validation import bound_vector, real_array
+from ..dmd import UnstableModelWarning
 from ..systems import as_linear_system
 
 __all__ = ["SteadyStateLimit", "steady_state_limit", "steady_state_gain"]
@@ -25,6 +27,12 @@ def steady_state_gain(system, output="window"):
     -------
     numpy.ndarray, shape (p, q)
 
+    Warns
+    -----
+    UnstableModelWarning
+        The spectral radius is at least one: no steady state is approached,
+        so the gain describes an equilibrium the system never reaches.
+
     Examples
     --------
     >>> import control
@@ -33,7 +41,13 @@ def steady_state_gain(system, output="window"):
     >>> float(dc.steady_state_gain(sys)[0, 0])
     2.0
     """
-    return as_linear_system(system, output).steady_state_gain()
+    view = as_linear_system(system, output)
+    radius = view.spectral_radius
+    if not radius < 1.0:
+        warnings.warn(f"steady_state_gain: the system is not stable (spectral "
+                      f"radius {radius:.6g} >= 1); its steady states are never "
+                      "reached", UnstableModelWarning, stacklevel=2)
+    return view.steady_state_gain()
 
 
 @dataclass(eq=False)
@@ -142,14 +156,15 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
     (0.707107, [1.5, 0.0])
     """
     if isinstance(sys_or_gain, (np.ndarray, list, tuple)):
-        gain = np.asarray(sys_or_gain, dtype=float)
+        gain = real_array(sys_or_gain, "sys_or_gain", finite=True)
         if gain.ndim != 2:
             raise ValueError(f"sys_or_gain as an array must be 2-D (p, q), got "
                              f"shape {gain.shape}")
     else:
         gain = steady_state_gain(sys_or_gain, output=output)
     n_outputs, n_inputs = gain.shape
-    reference = np.asarray(y_ref, dtype=float)
+    # Checked here, or a NaN reference surfaces as PIQP blaming the bounds.
+    reference = real_array(y_ref, "y_ref", finite=True)
     shape = reference.shape
     reference = reference.ravel()
     if reference.size != n_outputs:

@@ -27,7 +27,9 @@ class UnstableModelWarning(RuntimeWarning):
     """The identified reduced model has spectral radius above one.
 
     Emitted (not raised) by :func:`fit_dmdc`: the model is still returned,
-    but the paper's prediction-error analysis assumes a stable plant.
+    but the paper's prediction-error analysis assumes a stable plant.  Also
+    emitted by :func:`steady_state_gain` for any system with spectral radius
+    at least one (its steady states are never reached).
 
     Examples
     --------
