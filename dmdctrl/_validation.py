@@ -73,7 +73,7 @@ def bound_vector(value, size, name, default, flatten=False):
     """
     if value is None:
         return np.full(size, default)
-    array = np.asarray(value, dtype=float) if not isinstance(value, bool) else None
+    array = real_array(value, name) if not isinstance(value, bool) else None
     if array is None or np.any(np.isnan(array)):
         raise ValueError(f"{name} must be a real scalar or a ({size},) array, "
                          f"got {value!r}")
@@ -108,7 +108,11 @@ def real_array(value, name, finite=False):
     Object arrays of real numbers are converted (a float array results, so
     nothing downstream needs pickle); strings are refused.
     """
-    array = np.asarray(value)
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):     # ragged nesting
+        raise ValueError(f"{name} must be a real numeric array, got "
+                         f"{value!r}") from None
     check_real(array, name)
     if array.dtype.kind not in "biufO":
         raise ValueError(f"{name} must be a real numeric array, got dtype "

@@ -111,11 +111,10 @@ class CaseStudyConfig:
             raise ValueError(
                 f"training_pairs ({self.training_pairs}) must be smaller than "
                 f"experiment_steps ({self.experiment_steps}) to leave validation data")
-        object.__setattr__(self, "references", tuple(self.references))
-        object.__setattr__(self, "orders", tuple(self.orders))
-        object.__setattr__(self, "data_lengths", tuple(self.data_lengths))
+        for name in ("references", "orders", "data_lengths"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name), name))
         for name in self.references + (self.sweep_reference,):
-            if name not in REFERENCE_FIELDS:
+            if not isinstance(name, str) or name not in REFERENCE_FIELDS:
                 raise ValueError(f"references must be among {REFERENCE_FIELDS}, "
                                  f"got {name!r}")
         if not self.references:
@@ -170,6 +169,14 @@ class CaseStudyConfig:
         """
         return cls(**{"orders": (), "data_lengths": (), "full_spectrum": False,
                       **changes})
+
+
+def _as_tuple(value, name):
+    """A tuple of the items of a sequence (a string is one name, not letters)."""
+    if isinstance(value, str) or not isinstance(value, (tuple, list, range,
+                                                        np.ndarray)):
+        raise TypeError(f"{name} must be a tuple or list, got {value!r}")
+    return tuple(value)
 
 
 @dataclasses.dataclass

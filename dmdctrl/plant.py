@@ -97,9 +97,12 @@ def _positive_float(value, name):
 
 def _as_pair(value, name, kind):
     """Return ``(rows, cols)`` from a scalar or a pair."""
-    if np.ndim(value) == 0:
+    try:
+        value = value if np.ndim(value) == 0 else tuple(value)
+    except (TypeError, ValueError):
+        value = None
+    if not isinstance(value, tuple):
         return kind(value, name), kind(value, name)
-    value = tuple(value)
     if len(value) != 2:
         raise ValueError(f"{name} must be a scalar or a (rows, cols) pair, "
                          f"got {value!r}")
@@ -223,8 +226,17 @@ class HeatPlant2D:
         self.interior_shape = (rows - 2, cols - 2)
         self.n_states = self.interior_shape[0] * self.interior_shape[1]
         self.spacing = (self.length[0] / (rows - 1), self.length[1] / (cols - 1))
-        self.fourier_number = (self.alpha * self.dt / self.spacing[0] ** 2,
-                               self.alpha * self.dt / self.spacing[1] ** 2)
+        # Fourier numbers that underflow (M = I in floating point: no steady
+        # state, NaN gains) or overflow are refused rather than computed with.
+        try:
+            self.fourier_number = (self.alpha * self.dt / self.spacing[0] ** 2,
+                                   self.alpha * self.dt / self.spacing[1] ** 2)
+        except (OverflowError, ZeroDivisionError):
+            self.fourier_number = (0.0, 0.0)
+        if not all(1e-12 < f < 1e12 for f in self.fourier_number):
+            raise ValueError(f"alpha * dt / spacing**2 = {self.fourier_number} "
+                             "(from alpha, dt and length) must lie in "
+                             "(1e-12, 1e12)")
 
         self.heater_positions = self._heater_positions(
             heater_rows, heater_cols, heater_positions)

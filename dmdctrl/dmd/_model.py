@@ -613,11 +613,15 @@ class DMDcModel:
             if version != _FORMAT_VERSION:
                 raise ValueError(f"path {name!r} is not a DMDcModel file of "
                                  f"format {_FORMAT_VERSION} (found {version!r})")
-            try:
-                kwargs = {f.name: data[f.name] for f in dataclasses.fields(cls)
-                          if f.name in data}
-            except ValueError as error:   # e.g. an object array (pickle refused)
-                raise ValueError(f"path {name!r}: {error}") from None
+            kwargs = {}
+            for field in dataclasses.fields(cls):
+                if field.name not in data:
+                    continue
+                try:
+                    kwargs[field.name] = data[field.name]
+                except ValueError as error:   # an object array: pickle refused
+                    raise ValueError(f"path {name!r}: field {field.name}: "
+                                     f"{error}") from None
         missing = [field for field in _REQUIRED_FIELDS if field not in kwargs]
         if missing:
             raise ValueError(f"path {name!r} lacks the field(s) {', '.join(missing)}")

@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 
 from .._threads import blas_threads_argument
-from .._validation import bound_vector, integer_argument, real_scalar
+from .._validation import bound_vector, integer_argument, real_array, real_scalar
 from ._layout import _weight
 from ._working_set import KKT_SOLVERS
 
@@ -108,10 +108,17 @@ class MPCProblem:
             raise ValueError(f"target_weight must be None or {r} non-negative "
                              f"numbers, got {self.target_weight!r}")
         return dataclasses.replace(
-            self, Q=_weight(self.Q, r, "Q", positive=False),
-            QN=_weight(self.QN, r, "QN", positive=False),
-            R=_weight(self.R, q, "R", positive=True), target_weight=weight,
+            self, Q=_real_weight(self.Q, r, "Q", positive=False),
+            QN=_real_weight(self.QN, r, "QN", positive=False),
+            R=_real_weight(self.R, q, "R", positive=True), target_weight=weight,
             **bounds)
+
+
+def _real_weight(value, size, name, positive):
+    """:func:`_weight` of a real array: complex or ragged weights named here."""
+    if not isinstance(value, bool):
+        value = real_array(value, name)
+    return _weight(value, size, name, positive)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
