@@ -28,6 +28,7 @@ def only_sliced(result):
         "sliced": result.references["sliced"]})
 
 
+@pytest.mark.slow
 def test_rerun_leaves_exactly_its_own_files(tiny_study, tmp_path):
     out = tmp_path / "out"
     first = write_case_study(tiny_study, out)
@@ -43,6 +44,7 @@ def test_rerun_leaves_exactly_its_own_files(tiny_study, tmp_path):
     assert os.listdir(tmp_path) == ["out"]        # no staging or retired copy
 
 
+@pytest.mark.slow
 def test_interrupted_write_leaves_the_previous_run(tiny_study, tmp_path, monkeypatch):
     out = tmp_path / "out"
     write_case_study(tiny_study, out)
@@ -60,6 +62,7 @@ def test_interrupted_write_leaves_the_previous_run(tiny_study, tmp_path, monkeyp
     assert os.listdir(tmp_path) == ["out"]
 
 
+@pytest.mark.slow
 def test_links_in_the_output_are_never_followed(tiny_study, tmp_path):
     out, victim = tmp_path / "out", tmp_path / "victim.txt"
     victim.write_text("keep me")
@@ -80,6 +83,7 @@ def test_links_in_the_output_are_never_followed(tiny_study, tmp_path):
         write_case_study(tiny_study, link)
 
 
+@pytest.mark.slow
 def test_foreign_directory_and_empty_name_are_refused(tiny_study, tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="notes.txt"):
@@ -87,6 +91,34 @@ def test_foreign_directory_and_empty_name_are_refused(tiny_study, tmp_path):
     assert os.listdir(tmp_path) == ["notes.txt"]
     with pytest.raises(ValueError, match="out"):
         write_case_study(tiny_study, "")
+
+
+def writer(text):
+    return lambda handle: handle.write(text.encode())
+
+
+def test_directory_swap_without_figures(tmp_path):
+    """The same guarantees on plain files (fast; the slow tests above go
+    through write_case_study)."""
+    out, victim = tmp_path / "out", tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    _files.write_directory_atomically(out, [("a.txt", writer("1")), ("b.txt", writer("1"))])
+    (out / "b.txt").unlink()
+    (out / "b.txt").symlink_to(victim)
+    written = _files.write_directory_atomically(out, [("b.txt", writer("2"))])
+    assert [path.name for path in written] == ["b.txt", "manifest.json"]
+    assert sorted(os.listdir(out)) == ["b.txt", "manifest.json"]     # a.txt gone
+    assert (out / "b.txt").read_text() == "2" and victim.read_text() == "keep me"
+
+    def items():
+        yield "c.txt", writer("3")
+        raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        _files.write_directory_atomically(out, items())
+    assert sorted(os.listdir(out)) == ["b.txt", "manifest.json"]
+    assert sorted(os.listdir(tmp_path)) == ["out", "victim.txt"]
+    with pytest.raises(ValueError, match="twice"):
+        _files.write_directory_atomically(out, [("x", writer("")), ("x", writer(""))])
 
 
 @pytest.mark.parametrize("name", ["../escape.txt", "a/b", "..", "", "/abs"])
