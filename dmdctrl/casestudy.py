@@ -9,15 +9,16 @@ separate so that a notebook can run the study and plot only what it needs.
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
-import pathlib
 import time
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ._validation import integer_argument
+from ._files import check_output_directory, write_directory_atomically
+from ._validation import integer_argument, real_scalar
 from .analysis import controllability_report, steady_state_limit
 from .closedloop import closed_loop
 from .dmd import fit_dmdc
@@ -110,19 +111,38 @@ class CaseStudyConfig:
             raise ValueError(
                 f"training_pairs ({self.training_pairs}) must be smaller than "
                 f"experiment_steps ({self.experiment_steps}) to leave validation data")
-        object.__setattr__(self, "references", tuple(self.references))
-        object.__setattr__(self, "orders", tuple(self.orders))
-        object.__setattr__(self, "data_lengths", tuple(self.data_lengths))
+        for name in ("references", "orders", "data_lengths"):
+            object.__setattr__(self, name, _as_tuple(getattr(self, name), name))
         for name in self.references + (self.sweep_reference,):
-            if name not in REFERENCE_FIELDS:
+            if not isinstance(name, str) or name not in REFERENCE_FIELDS:
                 raise ValueError(f"references must be among {REFERENCE_FIELDS}, "
                                  f"got {name!r}")
         if not self.references:
             raise ValueError("references must name at least one reference field")
         for length in self.data_lengths:
+            integer_argument(length, "data_lengths")
             if not 1 <= length <= self.experiment_steps - 1:
                 raise ValueError(f"data_lengths must lie in 1..{self.experiment_steps - 1},"
                                  f" got {length!r}")
+        self._check_orders_and_bounds()
+
+    def _check_orders_and_bounds(self):
+        """What would otherwise fail only when the run reaches it (the sweeps
+        come last in a full study)."""
+        if self.r > self.s:
+            raise ValueError(f"r ({self.r}) must not exceed s ({self.s}): the "
+                             "model's order is at most the rank of Omega")
+        for order in self.orders:
+            integer_argument(order, "orders", why=" (model orders)")
+            if order > self.training_pairs:
+                raise ValueError(f"orders must not exceed training_pairs "
+                                 f"({self.training_pairs}), got {order}")
+        for low, high in (("u_min", "u_max"), ("y_min", "y_max")):
+            lower = real_scalar(getattr(self, low), low, allow_inf=True)
+            upper = real_scalar(getattr(self, high), high, allow_inf=True)
+            if lower > upper:
+                raise ValueError(f"{low} ({lower:g}) must not exceed {high} "
+                                 f"({upper:g})")
 
     @classmethod
     def quick(cls, **changes):
@@ -149,6 +169,14 @@ class CaseStudyConfig:
         """
         return cls(**{"orders": (), "data_lengths": (), "full_spectrum": False,
                       **changes})
+
+
+def _as_tuple(value, name):
+    """A tuple of the items of a sequence (a string is one name, not letters)."""
+    if isinstance(value, str) or not isinstance(value, (tuple, list, range,
+                                                        np.ndarray)):
+        raise TypeError(f"{name} must be a tuple or list, got {value!r}")
+    return tuple(value)
 
 
 @dataclasses.dataclass
@@ -616,17 +644,30 @@ def _report_markdown(result, numbers):
 def write_case_study(result, out):
     """Write the figures, ``results.json`` and ``report.md`` of a result.
 
+    All files are written into a hidden temporary sibling of `out`, a
+    ``manifest.json`` listing them is written last, and the directory is then
+    swapped in: an interrupted run leaves a previous `out` untouched, and a
+    finished one leaves exactly its own files (none of an earlier run).
+    Nothing is written through symbolic links.
+
     Parameters
     ----------
     result : CaseStudyResult
         Output of :func:`run_case_study`.
     out : str or pathlib.Path
-        Output directory (created if missing).
+        Output directory: new, empty, or written by an earlier call (it is
+        then replaced as a whole).
 
     Returns
     -------
     list of pathlib.Path
-        The files written.
+        The files written, ``manifest.json`` last.
+
+    Raises
+    ------
+    ValueError
+        `out` is empty, a symbolic link, not a directory, or a directory
+        holding files that no finished run wrote.
 
     Examples
     --------
@@ -639,24 +680,26 @@ def write_case_study(result, out):
     >>> written = dc.write_case_study(result, tempfile.mkdtemp())
     >>> sorted(path.name for path in written)[-3:]
     ['results.json', 'surface_sliced.png', 'tracking_error_sliced.png']
+    >>> written[-1].name
+    'manifest.json'
     """
     from . import plotting
 
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for figure, name in _figures(result, plotting):
-        path = out / name
-        figure.savefig(path, dpi=110)
-        written.append(path)
-    path = out / "results.json"
+    check_output_directory(out)     # fail before drawing anything
     numbers = result.to_dict()
-    path.write_text(json.dumps(numbers, indent=2))
-    written.append(path)
-    path = out / "report.md"
-    path.write_text(_report_markdown(result, numbers))
-    written.append(path)
-    return written
+    return write_directory_atomically(
+        out, _output_items(result, plotting, numbers),
+        description={"config": numbers["config"]})
+
+
+def _output_items(result, plotting, numbers):
+    """``(file name, writer)`` of every output; figures drawn one at a time."""
+    for figure, name in _figures(result, plotting):
+        yield name, functools.partial(figure.savefig, format="png", dpi=110)
+    text = json.dumps(numbers, indent=2).encode("utf-8")
+    yield "results.json", lambda handle: handle.write(text)
+    report = _report_markdown(result, numbers).encode("utf-8")
+    yield "report.md", lambda handle: handle.write(report)
 
 
 def _figures(result, plotting):

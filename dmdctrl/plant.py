@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
-from ._validation import integer_argument
+from ._validation import check_real, integer_argument, real_array
 from .modal import SymmetricModalSystem
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
@@ -97,9 +97,12 @@ def _positive_float(value, name):
 
 def _as_pair(value, name, kind):
     """Return ``(rows, cols)`` from a scalar or a pair."""
-    if np.ndim(value) == 0:
+    try:
+        value = value if np.ndim(value) == 0 else tuple(value)
+    except (TypeError, ValueError):
+        value = None
+    if not isinstance(value, tuple):
         return kind(value, name), kind(value, name)
-    value = tuple(value)
     if len(value) != 2:
         raise ValueError(f"{name} must be a scalar or a (rows, cols) pair, "
                          f"got {value!r}")
@@ -223,8 +226,17 @@ class HeatPlant2D:
         self.interior_shape = (rows - 2, cols - 2)
         self.n_states = self.interior_shape[0] * self.interior_shape[1]
         self.spacing = (self.length[0] / (rows - 1), self.length[1] / (cols - 1))
-        self.fourier_number = (self.alpha * self.dt / self.spacing[0] ** 2,
-                               self.alpha * self.dt / self.spacing[1] ** 2)
+        # Fourier numbers that underflow (M = I in floating point: no steady
+        # state, NaN gains) or overflow are refused rather than computed with.
+        try:
+            self.fourier_number = (self.alpha * self.dt / self.spacing[0] ** 2,
+                                   self.alpha * self.dt / self.spacing[1] ** 2)
+        except (OverflowError, ZeroDivisionError):
+            self.fourier_number = (0.0, 0.0)
+        if not all(1e-12 < f < 1e12 for f in self.fourier_number):
+            raise ValueError(f"alpha * dt / spacing**2 = {self.fourier_number} "
+                             "(from alpha, dt and length) must lie in "
+                             "(1e-12, 1e12)")
 
         self.heater_positions = self._heater_positions(
             heater_rows, heater_cols, heater_positions)
@@ -440,15 +452,48 @@ class HeatPlant2D:
         numpy.ndarray, shape (..., p)
         """
         fields = self._check_fields(fields, "fields")
-        positions = self.heater_positions if positions is None else np.asarray(
-            positions)
-        if positions.ndim != 2 or positions.shape[1] != 2:
-            raise ValueError(f"positions must have shape (p, 2), got "
-                             f"{positions.shape}")
+        positions = self.sensor_positions(positions)
         return fields[..., positions[:, 0], positions[:, 1]]
 
+    def sensor_positions(self, positions=None):
+        """Checked ``(row, col)`` grid nodes of point sensors.
+
+        Parameters
+        ----------
+        positions : array_like of int, shape (p, 2), optional
+            Nodes of the full grid, ``0 <= row < rows``, ``0 <= col < cols``
+            (no negative indices: ``-1`` would silently wrap to the last
+            node); default the heater nodes.
+
+        Returns
+        -------
+        numpy.ndarray of int, shape (p, 2)
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=(5, 5), heater_positions=[[2, 2]],
+        ...                        window=((1, 4), (1, 4)))
+        >>> plant.sensor_positions([[0, 4]]).tolist()
+        [[0, 4]]
+        """
+        if positions is None:
+            return self.heater_positions
+        array = np.asarray(positions)
+        if (array.ndim != 2 or array.shape[1] != 2
+                or not np.issubdtype(array.dtype, np.integer)):
+            raise ValueError("positions must be an integer (p, 2) array of (row, "
+                             f"col) grid nodes, got {positions!r}")
+        rows, cols = self.grid_shape
+        inside = ((array[:, 0] >= 0) & (array[:, 0] < rows)
+                  & (array[:, 1] >= 0) & (array[:, 1] < cols))
+        if not inside.all():
+            raise ValueError(f"positions: sensor at {tuple(array[~inside][0])} "
+                             f"is outside the {rows} x {cols} grid")
+        return array.astype(int)
+
     def _check_fields(self, fields, name):
-        fields = np.asarray(fields, dtype=float)
+        fields = real_array(fields, name)
         if fields.ndim < 2 or fields.shape[-2:] != self.grid_shape:
             raise ValueError(f"{name} must have trailing shape grid_shape = "
                              f"{self.grid_shape}, got shape {fields.shape}")
@@ -456,8 +501,7 @@ class HeatPlant2D:
 
     def _check_inputs(self, u, name="u"):
         u = np.asarray(u)
-        if np.iscomplexobj(u):
-            raise ValueError(f"{name} must be real, got complex values")
+        check_real(u, name)
         u = u.astype(float)
         if u.ndim != 2 or u.shape[0] != self.n_inputs:
             raise ValueError(f"{name} must have shape (n_inputs, T) = "
@@ -469,7 +513,7 @@ class HeatPlant2D:
     def _initial_state(self, x0):
         if x0 is None:
             return np.zeros(self.n_states)
-        x0 = np.asarray(x0, dtype=float)
+        x0 = real_array(x0, "x0")
         if x0.shape == self.grid_shape:
             border = np.concatenate([x0[0], x0[-1], x0[1:-1, 0], x0[1:-1, -1]])
             if np.any(border != 0.0):
@@ -644,6 +688,10 @@ class HeatPlant2D:
         fields[:, 1:-1, 1:-1] = _dst2(modal.reshape((steps + 1,)
                                                     + self.interior_shape),
                                       overwrite=True)
+        # Finite inputs can still overflow (u ~ 1e308): never return inf fields.
+        if not np.isfinite(fields).all():
+            raise ValueError("u (with x0) overflows the simulation: the fields "
+                             "are not finite; scale the inputs down")
         return fields
 
     # ------------------------------------------------------------ LTI export
