@@ -35,6 +35,40 @@ class _ActiveFactor:
     stage: np.ndarray
     pixel: np.ndarray
     sign: np.ndarray
+    index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
+
+
+def _well_conditioned_cholesky(S):
+    """``cho_factor(S)``, None for an empty `S`, False when `S` is singular
+    or its Cholesky diagonal spans more than 1e7 (multipliers not defined
+    well enough to certify anything)."""
+    if not S.size:
+        return None
+    try:
+        chol_S = scipy.linalg.cho_factor(S, check_finite=False)
+    except np.linalg.LinAlgError:
+        return False
+    diagonal = np.abs(np.diag(chol_S[0]))
+    return chol_S if diagonal.min() > 1e-7 * diagonal.max() else False
+
+
+def _independent_subset(S):
+    """Rows of a well-conditioned independent subset of the active rows.
+
+    Pivoted Cholesky of the Schur complement ``S = E_f H_ff^-1 E_f'`` (LAPACK
+    ``pstrf``: the same pivots as a column-pivoted QR of ``H_ff^-1/2 E_f'``)
+    stops when the remaining pivots fall below ``1e-12`` of the largest;
+    returns the kept rows (in pivot order) and the Cholesky factor of their ``S``
+    (None if none is kept).
+    """
+    if not S.size:
+        return np.zeros(0, dtype=np.int64), None
+    c, pivots, rank, _ = scipy.linalg.lapack.dpstrf(
+        S, lower=0, tol=1e-12 * max(np.diag(S).max(), 0.0))
+    if rank == 0 or not np.all(np.isfinite(c[:rank, :rank])):
+        return np.zeros(0, dtype=np.int64), None
+    # In pivot order, S[kept][:, kept] = c' c: c is its upper Cholesky factor.
+    return pivots[:rank] - 1, (np.triu(c[:rank, :rank]), False)
 
 
 class _ActiveSetPredictor:
@@ -79,12 +113,16 @@ class _ActiveSetPredictor:
         self._factors = {}
         self._hessians = {}
 
-    def predict_from(self, inputs, outputs, shift=True):
+    def predict_from(self, inputs, outputs, shift=True, candidates=None):
         """Set the active-set prediction from a solution.
 
         Inputs within ``1e3 * tolerance`` of a bound and output rows within
         that of theirs count as active.  `inputs` (N, q) are the deviations
         ``u_0..u_{N-1}``, `outputs` (p, N) the deviations of ``C x_1..C x_N``.
+        `candidates` (N, 2 p), if given, limits the rows to those the
+        solution needed (PIQP's working set, or the rows with a positive
+        multiplier): a field held on its bound touches every row, but
+        thousands of touching, dependent rows are no active set.
         With `shift`, stage ``k`` gets the set of stage ``k + 1`` (the last
         stage keeps its own): the guess for the next step.
         """
@@ -94,6 +132,8 @@ class _ActiveSetPredictor:
         side[inputs >= self.du_max.reshape(self.N, self.q) - tol] = 1
         rows = np.concatenate([outputs >= self.y_max[:, None] - tol,
                                outputs <= self.y_min[:, None] + tol]).T
+        if candidates is not None:
+            rows &= candidates
         if shift:
             side = np.concatenate([side[1:], side[-1:]])
             rows = np.concatenate([rows[1:], rows[-1:]])
@@ -117,6 +157,29 @@ class _ActiveSetPredictor:
                 self._hessians[key] = None
         return self._hessians[key]
 
+    def _stage_rows(self, rows):
+        """Active rows ``(stage, mask index)``, at most ``r`` per stage.
+
+        A stage's rows ``sign C_i x_k`` live in the ``r`` coordinates of
+        ``x_k``: more than ``r`` of them are linearly dependent (a plate
+        held on its bound makes all 2500 pixels active for 40 coordinates).
+        Of such a stage, the ``r`` rows that LU with partial pivoting picks
+        (an independent set when the rows have rank ``r``) stand for all;
+        the others get multiplier 0 and are checked like inactive rows.
+        """
+        p, r = self.C.shape
+        stage, index = np.nonzero(rows)
+        keep = np.ones(stage.size, dtype=bool)
+        for k in np.flatnonzero(rows.sum(axis=1) > r):
+            at = np.flatnonzero(stage == k)
+            lu, pivots, _ = scipy.linalg.lapack.dgetrf(self.C[index[at] % p])
+            order = np.arange(at.size)
+            for i, j in enumerate(pivots):
+                order[i], order[j] = order[j], order[i]
+            keep[at] = False
+            keep[at[order[:r]]] = True
+        return stage[keep], index[keep]
+
     def _factor(self, side, rows):
         """Everything the solve needs for one active set (cached)."""
         key = (side.tobytes(), rows.tobytes())
@@ -128,7 +191,7 @@ class _ActiveSetPredictor:
         p, r, q = self.C.shape[0], self.r, self.q
         fixed = side.ravel() != 0
         free = ~fixed
-        stage, index = np.nonzero(rows)
+        stage, index = self._stage_rows(rows)
         sign = np.where(index < p, 1.0, -1.0)
         pixel = index % p
         E = np.empty((stage.size, self.N * q))
@@ -142,19 +205,17 @@ class _ActiveSetPredictor:
             W = scipy.linalg.cho_solve(chol, E_f.T,            # H_ff^-1 E_f'
                                        check_finite=False)
             S = E_f @ W
-            try:
-                chol_S = (scipy.linalg.cho_factor(S, check_finite=False)
-                          if S.size else None)
-            except np.linalg.LinAlgError:
-                chol_S = False
-            diagonal = np.abs(np.diag(chol_S[0])) if chol_S else None
-            # Nearly dependent active rows: the multipliers are not defined
-            # well enough to certify anything.
-            if chol_S is not False and (diagonal is None or diagonal.min()
-                                        > 1e-7 * diagonal.max()):
-                factor = _ActiveFactor(fixed=fixed, free=free, chol=chol, E=E,
-                                       W=W, chol_S=chol_S, stage=stage,
-                                       pixel=pixel, sign=sign)
+            chol_S = _well_conditioned_cholesky(S)
+            if chol_S is False:
+                # Dependent rows (across stages, or more rows than free
+                # inputs): an independent subset carries the multipliers.
+                keep, chol_S = _independent_subset(S)
+                stage, index, sign, pixel = (stage[keep], index[keep],
+                                             sign[keep], pixel[keep])
+                E, W = E[keep], W[:, keep]
+            factor = _ActiveFactor(fixed=fixed, free=free, chol=chol, E=E,
+                                   W=W, chol_S=chol_S, stage=stage,
+                                   pixel=pixel, sign=sign, index=index)
         self._factors[key] = factor
         return factor
 
@@ -224,7 +285,10 @@ class _ActiveSetPredictor:
                     or negative_rows.any() or negative_inputs.any()):
                 cost = dx0 @ self.Q @ dx0 + X @ self.Qbar @ X + v @ self.Rbar @ v
                 inputs = v.reshape(self.N, self.q)
-                self.predict_from(inputs, outputs)
+                needed = np.zeros_like(rows)
+                strong = lam > tol * scale
+                needed[factor.stage[strong], factor.index[strong]] = True
+                self.predict_from(inputs, outputs, candidates=needed)
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
@@ -234,8 +298,8 @@ class _ActiveSetPredictor:
             flat[low] = -1
             flat[high] = 1
             flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
-            stage, index = np.nonzero(rows)      # the order of factor.E
-            rows[stage[negative_rows], index[negative_rows]] = False
+            rows[factor.stage[negative_rows],
+                 factor.index[negative_rows]] = False
             # The most violated rows of each stage and side join the set.
             for part, excess in ((0, over), (1, under)):
                 for k in np.flatnonzero(violated[part]):

@@ -344,6 +344,7 @@ class MPC:
         result = self._tracking.solve(b)
         solution, engine, relaxed = result.solution, result.engine, result.relaxed
         z, layout = solution.z, engine.layout
+        needed = engine.members.copy()      # before the carry shifts them
         self._tracking.carry(engine, z, 1, self.carry_margin)
         polished = None
         if self._predictor is not None:
@@ -352,14 +353,15 @@ class MPC:
                 # Polish: certify PIQP's active set exactly (this also sets
                 # the prediction for the next step).
                 self._predictor.predict_from(z[layout.u], engine.outputs(z),
-                                             shift=False)
+                                             shift=False, candidates=needed)
                 polished = self._predictor.solve(dx0, rounds=2)
         if polished is not None:
             return _step_result(solution, relaxed, polished.states,
                                 polished.inputs, polished.objective,
                                 polished.max_violation, polished=True)
         if self._predictor is not None and not relaxed:
-            self._predictor.predict_from(z[layout.u], engine.outputs(z))
+            self._predictor.predict_from(z[layout.u], engine.outputs(z),
+                                         candidates=needed)
         return _step_result(solution, relaxed, z[layout.x], z[layout.u],
                             constant=initial_cost)
 

@@ -110,6 +110,16 @@ class _OutputBoundQP:
         if not self.lazy:
             return
         active = self.finite & (excess > -margin)
+        # A stage's rows live in r coordinates: beyond a few r they are
+        # dependent, and a field held on its bound would otherwise carry
+        # every pixel (PIQP's work grows with the rows); the closest to
+        # binding stay, the working set adds any others that get violated.
+        cap = max(_ROWS_PER_ROUND, 2 * self.C.shape[1])
+        for j in np.flatnonzero(active.sum(axis=1) > cap):
+            keep = np.argpartition(-np.where(active[j], excess[j], -np.inf),
+                                   cap)[:cap]
+            active[j] = False
+            active[j, keep] = True
         if shift:
             active = np.concatenate([active[shift:],
                                      np.repeat(active[-1:], shift, axis=0)])

@@ -1,0 +1,197 @@
+"""Benchmark: the MPC step where it used to stall (issue 11).
+
+Scenarios on the reference model (r = 40, q = 36, 50 x 50 pixels), each a
+closed loop on the reference plate under the README's controller
+(``MPC(model, horizon=N)``):
+
+* ``nominal``: the README loop (Gaussian target, zero initial field),
+* ``target on bound``: ``set_target(zeros)`` (hold the plate at ambient,
+  every pixel's target on its lower bound) from the zero field,
+* ``hot start``: the Gaussian target from a plate at 1.2 everywhere (above
+  ``y_max = 1``: the soft QP is needed for the first steps),
+* ``noise 0.01`` / ``noise 0.03``: the README loop with Gaussian camera
+  noise of that standard deviation (seeded),
+* ``unstable``: the model's ``A`` scaled to spectral radius 1.02 (as a
+  ``control.StateSpace``; the plant stays the reference plate),
+* ``horizon 20`` / ``horizon 40``: the README loop with longer horizons,
+* (``--full`` only) larger images: the reference physics on a bigger plate
+  (same node spacing, heaters on the same lattice pitch), 100 x 100 pixels.
+
+Per scenario: median and worst step time (``mpc.control``, its own timer),
+peak traced memory of a step (tracemalloc, in a replay of the recorded
+measurements on a fresh controller, so that tracing does not distort the
+timings), the largest number of rows and of PIQP solves per step, the
+statuses, and the agreement with the peer -- PIQP with every output row
+(``constraints='all'``, no prediction), the reference formulation -- on a
+few steps (``--quick``: 2, default: 3, ``--full``: every step): the largest
+relative objective difference (target 1e-8; objectives below 1 compared
+absolutely).
+
+An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
+into a reported ``MemoryError`` instead of swapping the machine.
+
+Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
+"""
+
+import argparse
+import resource
+import time
+import tracemalloc
+
+import control
+import numpy as np
+
+import dmdctrl as dc
+
+
+def reference_model(plant):
+    inputs = dc.random_steps(plant.n_inputs, 4000, hold=50, seed=0)
+    images = plant.observe(plant.simulate(inputs))
+    return dc.fit_dmdc(images[:3001], inputs[:, :3000], r=40, s=50)
+
+
+def larger_plant(pixels_per_side):
+    """The reference physics on a bigger plate: same spacing (40 / 70), the
+    window 10 nodes from the edge, heaters on the reference lattice pitch."""
+    nodes = pixels_per_side + 21
+    pitch = 8
+    lattice = np.arange(15, nodes - 14, pitch)
+    return dc.HeatPlant2D(grid_shape=nodes, length=40.0 / 70 * (nodes - 1),
+                          heater_rows=lattice, heater_cols=lattice,
+                          window=((10, 10 + pixels_per_side),) * 2)
+
+
+def closed_loop_measurements(plant, mpc, steps, x0, noise):
+    """Run the loop; return the measurements, step times and records."""
+    rng = np.random.default_rng(0)
+    x = np.zeros(plant.grid_shape) if x0 is None else np.array(x0, dtype=float)
+    measurements, times, infos = [], [], []
+    for _ in range(steps):
+        image = plant.observe(x)
+        if noise:
+            image = image + noise * rng.standard_normal(image.shape)
+        y = image.ravel() if mpc.image_shape is None else image
+        u = mpc.control(y)
+        measurements.append(y)
+        times.append(mpc.last.solve_time)
+        infos.append(mpc.last)
+        x = plant.step(x, u)
+    return measurements, np.array(times), infos
+
+
+def peak_memory(make, measurements):
+    """Largest traced allocation peak of one step, replayed on a fresh MPC."""
+    mpc = make()
+    peaks = []
+    tracemalloc.start()
+    try:
+        for y in measurements:
+            tracemalloc.reset_peak()
+            mpc.control(y)
+            peaks.append(tracemalloc.get_traced_memory()[1])
+    finally:
+        tracemalloc.stop()
+    return max(peaks) / 2**20
+
+
+def agreement(make_peer, measurements, infos, which):
+    """Largest relative objective difference to all-rows PIQP, and its time."""
+    peer = make_peer()
+    worst, times = 0.0, []
+    for k in which:
+        peer.control(measurements[k])
+        times.append(peer.last.solve_time)
+        ours, theirs = infos[k].objective, peer.last.objective
+        # Relative, with objectives below 1 compared absolutely (held at
+        # ambient the cost is ~1e-11, below PIQP's own accuracy).
+        worst = max(worst, abs(ours - theirs) / max(abs(theirs), 1.0))
+    return worst, float(np.median(times))
+
+
+def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
+             noise=0.0):
+    def make(**options):
+        mpc = dc.MPC(model, horizon=horizon, **options)
+        mpc.set_target(reference)
+        return mpc
+
+    start = time.perf_counter()
+    try:
+        measurements, times, infos = closed_loop_measurements(
+            plant, make(), args.steps, x0, noise)
+        peak = peak_memory(make, measurements)
+    except MemoryError:
+        print(f"{name:18s} MemoryError under the {args.memory_cap:g} GB cap "
+              f"after {time.perf_counter() - start:.1f} s")
+        return
+    count = len(times)
+    which = (range(count) if args.full else
+             sorted({0, 1, count - 1} if not args.quick else {0, count - 1}))
+    try:
+        difference, peer_time = agreement(
+            lambda: make(constraints="all", active_set_prediction=False),
+            measurements, infos, which)
+    except MemoryError:
+        difference, peer_time = np.nan, np.nan
+    statuses = sorted({info.status + ("/relaxed" if info.relaxed else "")
+                       for info in infos})
+    print(f"{name:18s} {1e3 * np.median(times):9.2f} {1e3 * times.max():9.1f} "
+          f"{peak:8.1f} {max(i.rows for i in infos):7d} "
+          f"{max(i.solves for i in infos):6d} {difference:9.1e} "
+          f"{1e3 * peer_time:9.0f} {peer_time / np.median(times):8.0f}x  "
+          f"{', '.join(statuses)}")
+
+
+def unstable_model(model, radius=1.02):
+    A = np.asarray(model.A)
+    scale = radius / max(abs(np.linalg.eigvals(A)))
+    return control.ss(scale * A, model.B, model.basis, 0, 1.0)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true",
+                      help="8 steps per scenario, 2 peer checks, no horizon 40")
+    mode.add_argument("--full", action="store_true",
+                      help="30 steps, every step checked, larger images")
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--memory-cap", type=float, default=8.0,
+                        help="address-space cap in GB (0: none)")
+    args = parser.parse_args()
+    if args.steps is None:
+        args.steps = 8 if args.quick else 30 if args.full else 15
+    if args.memory_cap:
+        cap = int(args.memory_cap * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+    import os
+    print(f"load average {os.getloadavg()[0]:.2f}, {args.steps} steps per "
+          "scenario; peer: PIQP with every output row (constraints='all')")
+    plant = dc.HeatPlant2D()
+    model = reference_model(plant)
+    gaussian = dc.gaussian_field()
+    print(f"{'scenario':18s} {'median ms':>9s} {'worst ms':>9s} {'peak MB':>8s} "
+          f"{'rows':>7s} {'solves':>6s} {'obj diff':>9s} {'peer ms':>9s} "
+          f"{'peer/us':>9s}  statuses")
+    hot = np.full(plant.grid_shape, 1.2)
+    hot[[0, -1]] = hot[:, [0, -1]] = 0.0          # the Dirichlet edge stays 0
+    runs = [("nominal", dict(reference=gaussian)),
+            ("target on bound", dict(reference=np.zeros((50, 50)))),
+            ("hot start", dict(reference=gaussian, x0=hot)),
+            ("noise 0.01", dict(reference=gaussian, noise=0.01)),
+            ("noise 0.03", dict(reference=gaussian, noise=0.03)),
+            ("horizon 20", dict(reference=gaussian, horizon=20))]
+    if not args.quick:
+        runs.append(("horizon 40", dict(reference=gaussian, horizon=40)))
+    for name, options in runs:
+        scenario(name, plant, model, args, **options)
+    scenario("unstable", plant, unstable_model(model), args,
+             reference=gaussian.ravel())
+    if args.full:
+        big = larger_plant(100)
+        scenario("10,000 px", big, reference_model(big), args,
+                 reference=dc.gaussian_field((100, 100), decay=2.5e-4))
+
+
+if __name__ == "__main__":
+    main()
