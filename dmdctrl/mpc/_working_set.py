@@ -81,15 +81,14 @@ class _OutputBoundQP:
         self.members = np.zeros((self.n_stages, 2 * self.n_outputs), dtype=bool)
         if not lazy:
             self.members[:] = self.finite
+        # Soft, lazy: the rows predicted violated, priced by their linear
+        # penalty in the cost (:meth:`_split_penalty`).
+        self.linear = np.zeros_like(self.members)
         self.solver = None
         self.capacity = (0, 0)
         self._loaded = None
 
     # -- the working set
-    def add_rows(self, members):
-        """Add the rows of the mask `members` (n_stages, 2 p) to the set."""
-        self.members |= members
-
     def set_rows(self, members):
         """Replace the working set by (a copy of) the mask `members`."""
         self.members = members.copy()
@@ -109,14 +108,17 @@ class _OutputBoundQP:
         """:meth:`carry` from row excesses ``(n_stages, 2 p)``."""
         if not self.lazy:
             return
-        active = self.finite & (excess > -margin)
+        # Soft: the violated rows are priced in the cost (`linear`); the
+        # rows that need a row of their own are those near their kink.
+        closeness = excess if self.penalty is None else -np.abs(excess)
+        active = self.finite & (closeness > -margin)
         # A stage's rows live in r coordinates: beyond a few r they are
         # dependent, and a field held on its bound would otherwise carry
         # every pixel (PIQP's work grows with the rows); the closest to
         # binding stay, the working set adds any others that get violated.
         cap = max(_ROWS_PER_ROUND, 2 * self.C.shape[1])
         for j in np.flatnonzero(active.sum(axis=1) > cap):
-            keep = np.argpartition(-np.where(active[j], excess[j], -np.inf),
+            keep = np.argpartition(-np.where(active[j], closeness[j], -np.inf),
                                    cap)[:cap]
             active[j] = False
             active[j, keep] = True
@@ -124,11 +126,18 @@ class _OutputBoundQP:
             active = np.concatenate([active[shift:],
                                      np.repeat(active[-1:], shift, axis=0)])
         self.members = active
+        if self.penalty is not None:
+            violated = self.finite & (excess > self.tolerance)
+            if shift:
+                violated = np.concatenate([violated[shift:],
+                                           np.repeat(violated[-1:], shift, axis=0)])
+            self.linear = violated
 
     def reset(self):
         """Forget the working set (lazy mode)."""
         if self.lazy:
             self.members[:] = False
+            self.linear[:] = False
 
     # -- slots
     @staticmethod
@@ -136,8 +145,9 @@ class _OutputBoundQP:
         return (int(members[:, :p].sum(axis=1).max(initial=0)),
                 int(members[:, p:].sum(axis=1).max(initial=0)))
 
-    def _slot_matrix(self, members, capacity):
-        """The slot rows ``G`` (CSC, explicit zeros kept) and ``h_u``."""
+    def _slot_matrix(self, members, capacity, linear=None):
+        """The slot rows ``G`` (CSC, explicit zeros kept) and ``h_u``; rows
+        in `linear` are the correction rows ``-(a_i) <= t_i``."""
         r, p = self.C.shape[1], self.n_outputs
         per_stage = sum(capacity)
         total = self.n_stages * per_stage
@@ -155,8 +165,10 @@ class _OutputBoundQP:
             for ids, offset in ((rows[rows < p], 0),
                                 (rows[rows >= p], capacity[0])):
                 slots = j * per_stage + offset + np.arange(ids.size)
-                data[slots, :r] = self.signed_C[ids]
-                h_u[slots] = self.bound[ids]
+                flip = (np.ones(ids.size) if linear is None
+                        else np.where(linear[j, ids], -1.0, 1.0))
+                data[slots, :r] = flip[:, None] * self.signed_C[ids]
+                h_u[slots] = flip * self.bound[ids]
                 if soft:
                     data[slots, r] = -1.0
         G = sp.csc_array((data.ravel(), (np.repeat(np.arange(total), width),
@@ -164,12 +176,29 @@ class _OutputBoundQP:
                          shape=(total, self.n_base + soft * total))
         return G, h_u
 
-    def _problem(self, slots):
+    def _split_penalty(self, linear):
+        """Cost vector and constant of the rows in `linear` (soft QP).
+
+        The exact penalty of a row ``a_i = s_i C_i x_j - b_i`` is
+        ``penalty * max(0, a_i) = penalty * a_i + penalty * max(0, -a_i)``.
+        For a row predicted violated the first term is linear, part of the
+        cost; the second needs a slack row only if the row turns out to hold
+        (the correction row ``-a_i <= t_i``).  Thousands of violated pixels
+        then cost a cost vector, not thousands of slacks.
+        """
+        c = self.c.copy()
+        weights = linear.astype(float) @ self.signed_C          # (stages, r)
+        c[self.state_columns[:, None] + np.arange(self.C.shape[1])] += (
+            self.penalty * weights)
+        return c, -self.penalty * float(self.bound @ linear.sum(axis=0))
+
+    def _problem(self, slots, c=None):
         """``(P, c, A, x_l, x_u)`` with `slots` slot slacks appended (soft)."""
         if self.penalty is None:
             return self.P, self.c, self.A, self.x_l, self.x_u
+        c = self.c if c is None else c
         return (sp.csc_array(sp.block_diag([self.P, sp.csc_array((slots, slots))])),
-                np.concatenate([self.c, np.full(slots, self.penalty)]),
+                np.concatenate([c, np.full(slots, self.penalty)]),
                 sp.csc_array(sp.hstack([self.A, sp.csc_array((self.A.shape[0], slots))])),
                 np.concatenate([self.x_l, np.zeros(slots)]),
                 np.concatenate([self.x_u, np.full(slots, np.inf)]))
@@ -177,27 +206,38 @@ class _OutputBoundQP:
     def _load(self, b):
         """Hand the current rows and vectors to PIQP; True if it set up."""
         upper, lower = self._counts(self.members, self.n_outputs)
+        soft = self.penalty is not None
+        linear = self.linear if soft else None
+        state = (self.members, self.linear) if soft else (self.members,)
         if (self.solver is not None and upper <= self.capacity[0]
                 and lower <= self.capacity[1]):
-            if np.array_equal(self._loaded, self.members):
-                self.solver.update(b=b)
+            vectors = {"b": b}
+            if soft and not np.array_equal(self._loaded[1], self.linear):
+                c, self._constant = self._split_penalty(self.linear)
+                vectors["c"] = np.concatenate(
+                    [c, np.full(self.n_stages * sum(self.capacity), self.penalty)])
+            if all(np.array_equal(old, new) for old, new in zip(self._loaded, state)):
+                self.solver.update(**vectors)
             else:
-                G, h_u = self._slot_matrix(self.members, self.capacity)
-                self.solver.update(b=b, G=G, h_u=h_u)
-                self._loaded = self.members.copy()
+                G, h_u = self._slot_matrix(self.members, self.capacity, linear)
+                self.solver.update(G=G, h_u=h_u, **vectors)
+                self._loaded = tuple(mask.copy() for mask in state)
             return False
         # Headroom (lazy mode) so that a few new rows do not force a set-up.
         self.capacity = ((_round_capacity(upper), _round_capacity(lower))
                          if self.lazy else (upper, lower))
-        G, h_u = self._slot_matrix(self.members, self.capacity)
-        P, c, A, x_l, x_u = self._problem(G.shape[0])
+        G, h_u = self._slot_matrix(self.members, self.capacity, linear)
+        c_split = None
+        if soft:
+            c_split, self._constant = self._split_penalty(self.linear)
+        P, c, A, x_l, x_u = self._problem(G.shape[0], c_split)
         self.solver = piqp.SparseSolver()
         _piqp_settings(self.solver, self.kkt_solver, self.solver_settings)
         if G.shape[0]:
             self.solver.setup(P, c, A, b, G, None, h_u, x_l, x_u)
         else:
             self.solver.setup(P, c, A, b, x_l=x_l, x_u=x_u)
-        self._loaded = self.members.copy()
+        self._loaded = tuple(mask.copy() for mask in state)
         return True
 
     def export(self, b, constant):
@@ -244,17 +284,35 @@ class _OutputBoundQP:
         At most as many join as the stage already has (and at least
         _ROWS_PER_ROUND): the QPs stay small when a field is far outside its
         bounds and thousands of rows are violated at once, and a stage that
-        does need thousands gets them in a few doubling rounds.  With
-        per-row slacks every violated row has to join anyway.
+        does need thousands gets them in a few doubling rounds.
         """
         limit = np.maximum(self.members.sum(axis=1), _ROWS_PER_ROUND)
-        if self.penalty is not None:
-            limit[:] = new.shape[1]
         for j in np.flatnonzero(new.sum(axis=1) > limit):
             keep = np.argpartition(-excess[j], limit[j])[:limit[j]]
             new[j] = False
             new[j, keep] = True
         self.members |= new
+
+    def _split_round(self, excess, flipped):
+        """Fix the rows outside the working set whose penalty is wrong.
+
+        A row priced linearly (in :attr:`linear`) must not hold, one priced
+        zero must not be violated (beyond `tolerance`).  A wrong row changes
+        its pricing once per solve (`flipped` records it); a second time it
+        joins the working set, with its own slack or correction row, where
+        its penalty is exact.  Each round thus changes something, a row at
+        most twice: the solve ends.  Returns False when no row is wrong.
+        """
+        tol = self.tolerance
+        wrong = (self.finite & ~self.members
+                 & np.where(self.linear, excess < -tol, excess > tol))
+        if not wrong.any():
+            return False
+        toggle = wrong & ~flipped
+        self.linear ^= toggle
+        flipped |= toggle
+        self.members |= wrong & ~toggle
+        return True
 
     def solve(self, b):
         """Solve on the working set until every row holds.
@@ -264,6 +322,8 @@ class _OutputBoundQP:
         QPSolution
         """
         setups = solves = iterations = 0
+        soft = self.penalty is not None
+        flipped = np.zeros_like(self.members)
         for _ in range(self.max_rounds):
             setups += self._load(b)
             status = self._piqp_solve()
@@ -271,8 +331,13 @@ class _OutputBoundQP:
             iterations += self.solver.result.info.iter
             solution = np.array(self.solver.result.x)
             z, slack = solution[:self.n_base], solution[self.n_base:]
+            full = self.excess(z)
+            if soft:
+                if not self._split_round(full, flipped):
+                    break
+                continue
             # Rows outside the working set have no slack: any violation counts.
-            excess = np.where(self.finite & ~self.members, self.excess(z), -np.inf)
+            excess = np.where(self.finite & ~self.members, full, -np.inf)
             new = excess > self.tolerance
             if not new.any():
                 break
@@ -280,13 +345,17 @@ class _OutputBoundQP:
         else:
             raise MPCError(f"the working set did not converge in "
                            f"{self.max_rounds} rounds; raise max_rounds")
-        violation = self.violations(self.outputs(z))[:, self.finite]
+        violation = np.maximum(full[:, self.finite], 0)
+        objective = self.solver.result.info.primal_obj
+        if soft:
+            # The rows priced linearly carry their excess as implicit slack.
+            slack = np.append(slack, violation[self.linear[:, self.finite]])
+            objective += self._constant
         return QPSolution(
             z=z, status=status.name, iterations=iterations, solves=solves,
             setups=setups, rows=int(self.members.sum()),
-            max_violation=float(np.maximum(violation, 0).max(initial=0)),
-            slack=float(slack.max(initial=0.0)),
-            objective=float(self.solver.result.info.primal_obj))
+            max_violation=float(violation.max(initial=0)),
+            slack=float(slack.max(initial=0.0)), objective=float(objective))
 
 
 class _SoftenedQP:
@@ -315,6 +384,9 @@ class _SoftenedQP:
         -------
         SoftenedSolution
         """
+        # The carried rows, not those a failed hard solve piled up (the
+        # soft QP prices violated rows without rows of their own).
+        self._carried = self.hard.members.copy()
         if not self.prefer_soft:
             try:
                 return SoftenedSolution(self.hard.solve(b), self.hard, False)
@@ -323,7 +395,7 @@ class _SoftenedQP:
                     raise
         if self.relaxed is None:
             self.relaxed = self._build(True)
-        self.relaxed.add_rows(self.hard.members)
+            self.relaxed.set_rows(self._carried)
         solution = self.relaxed.solve(b)
         self.prefer_soft = solution.slack > self.relaxed.tolerance
         return SoftenedSolution(solution, self.relaxed, True)

@@ -1,0 +1,87 @@
+"""MPC: dependent active rows, a field held on its bound, hot starts (issue 11)."""
+
+import control
+import numpy as np
+import pytest
+
+import dmdctrl as dc
+from mpc_helpers import BOUNDED, controllers, cvxpy_tracking, random_system
+
+
+def test_duplicated_binding_rows_are_certified(reference):
+    """Each output three times: every binding row has two dependent twins."""
+    base = random_system(3)
+    C = np.vstack([base.C] * 3)
+    system = control.ss(base.A, base.B, C, 0, 1.0)
+    mpc, full = controllers(system, np.tile(reference, 3), {},
+                            {"constraints": "all", "active_set_prediction": False},
+                            **BOUNDED)
+    y = C @ (1.1 * mpc.target.x)
+    statuses = []
+    for _ in range(3):
+        u0 = mpc.control(y)
+        statuses.append((mpc.last.status, mpc.last.polished))
+        expected, value = cvxpy_tracking(mpc, y, mpc.target.x, mpc.target.u)
+        np.testing.assert_allclose(u0, expected, atol=1e-7)
+        assert mpc.last.objective == pytest.approx(value, rel=1e-8)
+        full.control(y)
+        assert mpc.last.objective == pytest.approx(full.last.objective, rel=1e-8)
+    # Dependent rows no longer send the step to PIQP unpolished.
+    assert mpc.last.rows > 0
+    assert statuses[0] == ("PIQP_SOLVED", True)
+    assert statuses[-1][0] == "ACTIVE_SET_VERIFIED"
+
+
+def test_field_held_on_its_bound_stays_small():
+    """Target on the lower bound of every output (p = 200 >> r = 4), as for
+    a plate held at ambient: non-negative modes, heaters and dynamics."""
+    rng = np.random.default_rng(5)
+    C = np.abs(rng.standard_normal((200, 4)))
+    system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
+                        np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
+    mpc, = controllers(system, np.zeros(200), {}, horizon=8, u_min=0.0,
+                       u_max=1.0, y_min=0.0, y_max=1.0)
+    for k in range(5):
+        # Exactly on the bound, then a little above it.
+        y = C @ (0.01 * k * np.abs(rng.standard_normal(4)))
+        u0 = mpc.control(y)
+        # Clarabel, not all-rows PIQP: with 1600 rows on their bound PIQP's
+        # own answer is off by 1e-4 (relative) here.
+        expected, value = cvxpy_tracking(mpc, y, mpc.target.x, mpc.target.u)
+        np.testing.assert_allclose(u0, expected, atol=1e-6)
+        assert mpc.last.objective == pytest.approx(value, rel=1e-8, abs=1e-10)
+        assert mpc.last.max_violation <= 1e-9 and not mpc.last.relaxed
+        # At most 2 r (and 32) rows per stage are carried, not all p.
+        assert mpc._tracking.hard.members.sum(axis=1).max() <= 32
+    assert mpc.last.status == "ACTIVE_SET_VERIFIED"
+
+
+def test_hot_start_split_penalty_equals_per_row_slacks():
+    """Every output far above its bound: the linear pricing of the violated
+    rows (few slack rows) gives the per-row-slack QP's solution."""
+    system = random_system(11, p=120)
+    options = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    split, per_row = controllers(system, reference, {},
+                                 {"constraints": "all", "active_set_prediction": False},
+                                 **options)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(120), rcond=None)[0]
+    relaxed = []
+    for _ in range(6):
+        y = system.C @ x
+        u = split.control(y)
+        u_reference = per_row.control(y)
+        np.testing.assert_allclose(u, u_reference, atol=1e-6)
+        assert split.last.objective == pytest.approx(per_row.last.objective,
+                                                     rel=1e-8)
+        assert split.last.slack == pytest.approx(per_row.last.slack, abs=1e-6)
+        if split.last.relaxed:
+            outputs = system.C @ split.last.states[:, 1:]
+            violated = int(np.sum(np.abs(outputs) > 0.5 + 1e-6))
+            relaxed.append((split.last.rows, violated))
+        x = system.A @ x + system.B @ u
+    assert len(relaxed) >= 2
+    # The violated rows are priced in the cost, not handed to PIQP.
+    rows, violated = relaxed[0]
+    assert violated > 100 and rows < violated / 4
