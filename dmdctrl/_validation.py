@@ -85,3 +85,33 @@ def bound_vector(value, size, name, default, flatten=False):
         raise ValueError(f"{name} must be a scalar or a ({size},) array, got "
                          f"shape {array.shape}")
     return array.copy()
+
+
+# --- stall ---
+def bound_pair(lower, upper, names):
+    """Check a pair of bound vectors: no lower bound at ``+inf``, no upper
+    bound at ``-inf`` (nothing satisfies them; before, they ended in an
+    unclear solver failure or read as "no bound"), lower <= upper.
+
+    `names` are the two argument names, e.g. ``("u_min", "u_max")``.
+    """
+    for values, name, bad in ((lower, names[0], np.inf), (upper, names[1], -np.inf)):
+        if np.any(values == bad):
+            raise ValueError(f"{name} must not be {bad} (no value satisfies "
+                             f"it); use {-bad} or None for no bound")
+    if np.any(lower > upper):
+        raise ValueError(f"{names[0]} must not exceed {names[1]}")
+
+
+def magnitude_within(values, scale, name, factor=1e6):
+    """Refuse `values` larger than `factor` times `scale` in magnitude.
+
+    The MPC solves to tolerances of about 1e-9 of its bounds' scale; a
+    measurement a million times larger (a wrong unit, an overflowed sensor)
+    cannot be solved meaningfully and once ran for a minute before failing.
+    """
+    largest = float(np.max(np.abs(values), initial=0.0))
+    if largest > factor * scale:
+        raise ValueError(f"{name} has magnitude {largest:.3g}, beyond "
+                         f"{factor:.0e} times the scale of the bounds and "
+                         f"reference ({scale:.3g}); check its units")

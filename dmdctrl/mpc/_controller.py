@@ -7,8 +7,10 @@ import numpy as np
 import piqp
 
 from .._threads import limited_blas
+from .._validation import magnitude_within
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
-from ._layout import _block_matrix, _model_matrices, _stage_layout
+from ._layout import (_block_matrix, _check_horizon, _model_matrices,
+                      _stage_layout)
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import KKT_SOLVERS, _OutputBoundQP, _SoftenedQP
@@ -158,6 +160,9 @@ class MPC:
             solver_settings=solver_settings, max_rounds=max_rounds,
             active_set_prediction=active_set_prediction,
             blas_threads=blas_threads))
+        _check_horizon(r, q, p, self.problem.horizon,
+                       self.solver_options.active_set_prediction
+                       and self.problem.horizon * q <= _CONDENSED_LIMIT)
         # The fields of both groups read as attributes (mpc.Q, mpc.tolerance).
         for group in (self.problem, self.solver_options):
             for field in dataclasses.fields(group):
@@ -181,6 +186,17 @@ class MPC:
                              f"{self.n_outputs} outputs, got shape {y.shape}")
         if not np.all(np.isfinite(y)):
             raise ValueError(f"{name} contains NaN or inf")
+        return y
+
+    def _check_scale(self, y, name, reference=None):
+        """Refuse outputs far beyond the bounds' (and reference's) scale."""
+        bounds = np.concatenate([self.y_min, self.y_max])
+        scales = [np.abs(bounds[np.isfinite(bounds)])]
+        if reference is not None:
+            scales.append(np.abs(reference))
+        scale = max(1.0, *(float(part.max(initial=0.0)) for part in scales))
+        if reference is not None or np.isfinite(bounds).any():
+            magnitude_within(y, scale, name)
         return y
 
     def project(self, y):
@@ -284,7 +300,7 @@ class MPC:
 
     def _set_target(self, y_ref):
         start = time.perf_counter()
-        y_ref = self._as_output(y_ref, "y_ref")
+        y_ref = self._check_scale(self._as_output(y_ref, "y_ref"), "y_ref")
         x_ref = self._output_pinv @ y_ref
         problem = _SoftenedQP(lambda soft: self._target_engine(soft, x_ref),
                               self.soft)
@@ -323,7 +339,8 @@ class MPC:
     def _initial(self, y):
         if self._tracking is None:
             raise RuntimeError("call set_target(y_ref) before control()")
-        x0 = self.project(y)
+        y = self._check_scale(self._as_output(y, "y"), "y", self.y_ref)
+        x0 = self._output_pinv @ y
         deviation = x0 - self.target.x
         b = np.tile(self._residual, self.horizon)
         b[:self.n_states] += self.A @ deviation

@@ -6,6 +6,7 @@ multistage KKT backend exploits; :func:`_stage_layout` gives the columns.
 """
 
 import dataclasses
+import os
 
 import numpy as np
 import scipy.sparse as sp
@@ -98,3 +99,34 @@ def _model_matrices(model):
     if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
         raise ValueError("model matrices contain NaN or inf")
     return A, B, C, dt, image_shape
+
+
+def _step_bytes(r, q, p, horizon, prediction):
+    """Rough peak bytes of one tracking step (QP data and factors, the
+    all-rows products, the condensed matrices of the prediction).
+
+    PIQP's multistage factor holds about four (r + q)^2 blocks per stage,
+    the working set at most 3 r rows of r per stage (2 r carried, 50 %
+    headroom); a step evaluates every row a few times ((N, 2 p) arrays);
+    the prediction (`prediction`: N q within its limit) keeps the dense
+    condensed Hessian, Gamma, Phi and the stage weights.
+    """
+    N, width = horizon, r + q
+    total = 4 * N * width ** 2 + 3 * N * r * r + 8 * N * 2 * p
+    if prediction:
+        total += 3 * (N * q) ** 2 + 3 * (N * r) * (N * q) + (N * r) ** 2
+    return 8 * total
+
+
+def _check_horizon(r, q, p, horizon, prediction):
+    """Refuse a horizon whose step would not fit in half the machine's memory."""
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):     # not POSIX: no check
+        return
+    needed = _step_bytes(r, q, p, horizon, prediction)
+    if needed > memory / 2:
+        raise ValueError(
+            f"horizon={horizon} needs about {needed / 2**30:.1f} GiB per MPC "
+            f"step ({r} states, {q} inputs, {p} outputs), more than half of "
+            f"this machine's {memory / 2**30:.1f} GiB; use a shorter horizon")

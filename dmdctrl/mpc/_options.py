@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 
 from .._threads import blas_threads_argument
-from .._validation import bound_vector, integer_argument, real_scalar
+from .._validation import bound_pair, bound_vector, integer_argument, real_scalar
 from ._layout import _weight
 from ._working_set import KKT_SOLVERS
 
@@ -99,8 +99,8 @@ class MPCProblem:
                       y_min=bound_vector(self.y_min, p, "y_min", -np.inf),
                       y_max=bound_vector(self.y_max, p, "y_max", np.inf))
         for name in ("u", "y"):
-            if np.any(bounds[f"{name}_min"] > bounds[f"{name}_max"]):
-                raise ValueError(f"{name}_min must not exceed {name}_max")
+            bound_pair(bounds[f"{name}_min"], bounds[f"{name}_max"],
+                       (f"{name}_min", f"{name}_max"))
         weight = np.ones(r) if self.target_weight is None else np.asarray(
             self.target_weight, dtype=float)
         if (weight.shape != (r,) or not np.all(np.isfinite(weight))
