@@ -233,9 +233,11 @@ class _ActiveSetPredictor:
         base_rows = sign * np.einsum("ar,ar->a", self.C[pixel],
                                      base.reshape(self.N, r)[stage])
         e = bound - base_rows - E[:, fixed] @ v[fixed]
-        u_free = -scipy.linalg.cho_solve(
-            factor.chol, g[free] + self.H[np.ix_(free, fixed)] @ v[fixed],
-            check_finite=False)
+        # Products with the whole H, not copies of its blocks (H[ix_(free,
+        # fixed)] would copy (N q)^2 entries every step).
+        coupling = self.H @ v                    # v is zero on the free inputs
+        u_free = -scipy.linalg.cho_solve(factor.chol, g[free] + coupling[free],
+                                         check_finite=False)
         lam = np.zeros(0)
         if E.shape[0]:
             # E_f (u_free - W lam) = e  ->  S lam = E_f u_free - e
@@ -243,7 +245,7 @@ class _ActiveSetPredictor:
                                          check_finite=False)
             u_free -= factor.W @ lam
         v[free] = u_free
-        gradient = self.H[fixed] @ v + g[fixed] + E[:, fixed].T @ lam
+        gradient = (self.H @ v)[fixed] + g[fixed] + E[:, fixed].T @ lam
         mu = -flat_side[fixed] * gradient
         return v, lam, mu
 
