@@ -172,6 +172,7 @@ class MPC:
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)
         self.target = self.y_ref = self.last = None
+        self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = None
 
     # ------------------------------------------------------------ inputs
@@ -190,13 +191,15 @@ class MPC:
 
     def _check_scale(self, y, name, reference=None):
         """Refuse outputs far beyond the bounds' (and reference's) scale."""
-        bounds = np.concatenate([self.y_min, self.y_max])
-        scales = [np.abs(bounds[np.isfinite(bounds)])]
+        if self._bound_scale is None:
+            bounds = np.concatenate([self.y_min, self.y_max])
+            bounds = np.abs(bounds[np.isfinite(bounds)])
+            self._bound_scale = (float(bounds.max()) if bounds.size else np.nan)
+        scale = self._bound_scale
         if reference is not None:
-            scales.append(np.abs(reference))
-        scale = max(1.0, *(float(part.max(initial=0.0)) for part in scales))
-        if reference is not None or np.isfinite(bounds).any():
-            magnitude_within(y, scale, name)
+            scale = np.fmax(scale, self._reference_scale)
+        if not np.isnan(scale):
+            magnitude_within(y, max(1.0, scale), name)
         return y
 
     def project(self, y):
@@ -316,6 +319,7 @@ class MPC:
             x=x_s, u=u_s, y=y_s, y_ref=y_ref,
             error=float(np.linalg.norm(y_s - y_ref)), info=info)
         self.y_ref = y_ref
+        self._reference_scale = float(np.abs(y_ref).max(initial=0.0))
         self._prepare_tracking()
         return self.target
 

@@ -117,11 +117,12 @@ class _OutputBoundQP:
         # every pixel (PIQP's work grows with the rows); the closest to
         # binding stay, the working set adds any others that get violated.
         cap = max(_ROWS_PER_ROUND, 2 * self.C.shape[1])
-        for j in np.flatnonzero(active.sum(axis=1) > cap):
-            keep = np.argpartition(-np.where(active[j], closeness[j], -np.inf),
-                                   cap)[:cap]
-            active[j] = False
-            active[j, keep] = True
+        over = np.flatnonzero(active.sum(axis=1) > cap)
+        if over.size:
+            keep = np.argpartition(np.where(active[over], -closeness[over], np.inf),
+                                   cap, axis=1)[:, :cap]
+            active[over] = False
+            active[over[:, None], keep] = True
         if shift:
             active = np.concatenate([active[shift:],
                                      np.repeat(active[-1:], shift, axis=0)])
