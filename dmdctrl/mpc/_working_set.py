@@ -117,8 +117,10 @@ class _OutputBoundQP:
         # every pixel (PIQP's work grows with the rows); the closest to
         # binding stay, the working set adds any others that get violated.
         cap = max(_ROWS_PER_ROUND, 2 * self.C.shape[1])
-        over = np.flatnonzero(active.sum(axis=1) > cap)
-        if over.size:
+        # (A per-stage count costs ~0.2 ms; the total, a few microseconds.)
+        over = (np.flatnonzero(active.sum(axis=1) > cap)
+                if np.count_nonzero(active) > cap else ())
+        if len(over):
             keep = np.argpartition(np.where(active[over], -closeness[over], np.inf),
                                    cap, axis=1)[:, :cap]
             active[over] = False
