@@ -38,6 +38,14 @@ class _ActiveFactor:
     index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
 
 
+def _rows_times(H, rows, v):
+    """``H[rows] @ v``: by copying the rows when they are few, else from the
+    whole product (a copy of most of H costs three products)."""
+    if 2 * np.count_nonzero(rows) < rows.size:
+        return H[rows] @ v
+    return (H @ v)[rows]
+
+
 def _well_conditioned_cholesky(S):
     """``cho_factor(S)``, None for an empty `S`, False when `S` is singular
     or its Cholesky diagonal spans more than 1e7 (multipliers not defined
@@ -170,7 +178,9 @@ class _ActiveSetPredictor:
         p, r = self.C.shape
         stage, index = np.nonzero(rows)
         keep = np.ones(stage.size, dtype=bool)
-        for k in np.flatnonzero(rows.sum(axis=1) > r):
+        crowded = (np.flatnonzero(np.bincount(stage, minlength=self.N) > r)
+                   if stage.size > r else ())
+        for k in crowded:
             at = np.flatnonzero(stage == k)
             lu, pivots, _ = scipy.linalg.lapack.dgetrf(self.C[index[at] % p])
             order = np.arange(at.size)
@@ -233,10 +243,8 @@ class _ActiveSetPredictor:
         base_rows = sign * np.einsum("ar,ar->a", self.C[pixel],
                                      base.reshape(self.N, r)[stage])
         e = bound - base_rows - E[:, fixed] @ v[fixed]
-        # Products with the whole H, not copies of its blocks (H[ix_(free,
-        # fixed)] would copy (N q)^2 entries every step).
-        coupling = self.H @ v                    # v is zero on the free inputs
-        u_free = -scipy.linalg.cho_solve(factor.chol, g[free] + coupling[free],
+        coupling = _rows_times(self.H, free, v)  # v is zero on the free inputs
+        u_free = -scipy.linalg.cho_solve(factor.chol, g[free] + coupling,
                                          check_finite=False)
         lam = np.zeros(0)
         if E.shape[0]:
@@ -245,7 +253,7 @@ class _ActiveSetPredictor:
                                          check_finite=False)
             u_free -= factor.W @ lam
         v[free] = u_free
-        gradient = (self.H @ v)[fixed] + g[fixed] + E[:, fixed].T @ lam
+        gradient = _rows_times(self.H, fixed, v) + g[fixed] + E[:, fixed].T @ lam
         mu = -flat_side[fixed] * gradient
         return v, lam, mu
 
