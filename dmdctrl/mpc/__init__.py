@@ -30,9 +30,11 @@ are not QP rows; its violation is reported in
 How the QPs are solved is explained once, on the theory page of the
 documentation (section DMD-MPC): the output bounds are honoured exactly on
 a working set of rows (:ref:`mpc-working-set`), soft bounds are an exact
-L1 penalty tried only when the hard QP fails (:ref:`mpc-soft-bounds`), and
+L1 penalty tried only when the hard QP fails, with the violated rows priced
+in the cost rather than given a slack each (:ref:`mpc-soft-bounds`), and
 the previous step's active set is tried first and kept only when the KKT
-conditions certify it (:ref:`mpc-active-set`).
+conditions certify it, dependent active rows reduced to an independent
+subset (:ref:`mpc-active-set`).
 
 BLAS threads
 ------------

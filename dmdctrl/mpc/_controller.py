@@ -99,6 +99,9 @@ class MPC:
         readout.
     problem : MPCProblem, optional
         The problem as one object (then leave its flat keywords alone).
+        A horizon whose step would need more than half of the machine's
+        memory (estimated from ``N``, ``r``, ``q`` and ``p``) raises
+        ValueError naming `horizon`.
     solver : MPCSolverOptions, optional
         The solver options as one object (then leave their keywords alone).
 
@@ -293,6 +296,9 @@ class MPC:
 
         Raises
         ------
+        ValueError
+            `y_ref` has the wrong shape, NaN/inf, or a magnitude beyond 1e6
+            times the scale of the output bounds (checked before any solve).
         MPCInfeasibleError
             ``soft=False`` and no steady state satisfies the bounds.
         MPCError
@@ -401,6 +407,10 @@ class MPC:
 
         Raises
         ------
+        ValueError
+            `y` has the wrong shape, NaN/inf, or a magnitude beyond 1e6
+            times the scale of the output bounds and the reference (checked
+            before any solve).
         MPCInfeasibleError
             ``soft=False`` and the QP is infeasible.
         MPCError

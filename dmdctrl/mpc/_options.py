@@ -35,7 +35,8 @@ class MPCProblem:
         Input bounds (defaults 0 and 10).
     y_min, y_max : float, array_like or None, optional
         Output bounds on ``C x_k``, ``k = 1..N``, and on ``C x_s`` (defaults
-        0 and 1); None means unbounded.
+        0 and 1); None means unbounded.  A lower bound of ``+inf`` or an
+        upper bound of ``-inf`` (same for `u_min`, `u_max`) is refused.
     soft : bool, optional
         Soft output bounds with an exact L1 penalty (default) or hard ones.
     penalty : float, optional
@@ -131,7 +132,7 @@ class MPCSolverOptions:
         more than this (default 1e-9, in output units).
     carry_margin : float, optional
         Rows within this distance of their bound are carried to the next
-        step (default 0.01).
+        step (default 0.01), at most ``2 r`` per stage (the closest).
     kkt_solver : {'multistage', 'ldlt'}, optional
         PIQP KKT backend of the tracking QP (default 'multistage', which
         exploits the stage structure).

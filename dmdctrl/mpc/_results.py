@@ -88,7 +88,9 @@ class MPCSolveInfo:
         PIQP set-ups among them (only when the slot capacity changed).
     rows : int
         Output-bound rows handed to PIQP in the final round (for
-        ``'ACTIVE_SET_VERIFIED'``: the rows fixed as equalities).
+        ``'ACTIVE_SET_VERIFIED'``: the rows of the predicted active set,
+        dependent ones included; for the relaxed QP on the working set the
+        rows with a slack row, not the violated rows priced in the cost).
     max_violation : float
         Largest violation of ``y_min <= C x_k <= y_max`` by the predicted
         trajectory, over all rows and stages ``k >= 1`` (0 if none).
