@@ -15,7 +15,8 @@ closed loop on the reference plate under the README's controller
   ``control.StateSpace``; the plant stays the reference plate),
 * ``horizon 20`` / ``horizon 40``: the README loop with longer horizons,
 * (``--full`` only) larger images: the reference physics on a bigger plate
-  (same node spacing, heaters on the same lattice pitch), 100 x 100 pixels.
+  (same node spacing, the reference's 6 x 6 heaters spread over the
+  window), 100 x 100 pixels, from the zero field and from a hot start.
 
 Per scenario: median and worst step time (``mpc.control``, its own timer),
 peak traced memory of a step (tracemalloc, in a replay of the recorded
@@ -52,10 +53,10 @@ def reference_model(plant):
 
 def larger_plant(pixels_per_side):
     """The reference physics on a bigger plate: same spacing (40 / 70), the
-    window 10 nodes from the edge, heaters on the reference lattice pitch."""
+    window 10 nodes from the edge, the reference's 6 x 6 heaters spread over
+    the window as in the reference (5 nodes in from its edges)."""
     nodes = pixels_per_side + 21
-    pitch = 8
-    lattice = np.arange(15, nodes - 14, pitch)
+    lattice = np.linspace(15, nodes - 17, 6).round().astype(int)
     return dc.HeatPlant2D(grid_shape=nodes, length=40.0 / 70 * (nodes - 1),
                           heater_rows=lattice, heater_cols=lattice,
                           window=((10, 10 + pixels_per_side),) * 2)
@@ -189,8 +190,13 @@ def main():
              reference=gaussian.ravel())
     if args.full:
         big = larger_plant(100)
-        scenario("10,000 px", big, reference_model(big), args,
-                 reference=dc.gaussian_field((100, 100), decay=2.5e-4))
+        big_model = reference_model(big)
+        big_hot = np.zeros(big.grid_shape)
+        big_hot[1:-1, 1:-1] = 1.2
+        big_target = dc.gaussian_field((100, 100), decay=2.5e-4)
+        scenario("10,000 px", big, big_model, args, reference=big_target)
+        scenario("10,000 px hot", big, big_model, args, reference=big_target,
+                 x0=big_hot)
 
 
 if __name__ == "__main__":
