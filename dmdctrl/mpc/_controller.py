@@ -13,7 +13,8 @@ from ._layout import (_block_matrix, _check_horizon, _model_matrices,
                       _stage_layout)
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
-from ._working_set import KKT_SOLVERS, _OutputBoundQP, _SoftenedQP
+from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
+                           first_stage_reach)
 
 
 def _is_default(value, default):
@@ -336,6 +337,8 @@ class MPC:
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
         self._residual = self.A @ x_s + self.B @ u_s - x_s
+        self._reach = first_stage_reach(self.C, self.B, self.u_min - u_s,
+                                        self.u_max - u_s)
         self._predictor = None
         if (self.active_set_prediction
                 and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
@@ -366,8 +369,20 @@ class MPC:
         self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin)
         return _certified_result(certified)
 
+    def _first_stage_infeasible(self, dx0):
+        """True when some output of ``x_1`` misses its bound (by 1e3
+        tolerances) whatever ``u_0`` is: the hard QP has no solution."""
+        free = self.C @ (self.A @ dx0 + self._residual)
+        margin = 1e3 * self.tolerance
+        y_s = self.target.y
+        return bool(np.any(free + self._reach[0] > self.y_max - y_s + margin)
+                    or np.any(free + self._reach[1] < self.y_min - y_s - margin))
+
     def _piqp_step(self, dx0, b, initial_cost):
         """The step solved by PIQP on the working set, then polished."""
+        if (self.soft and not self._tracking.prefer_soft
+                and self._first_stage_infeasible(dx0)):
+            self._tracking.prefer_soft = True
         result = self._tracking.solve(b)
         solution, engine, relaxed = result.solution, result.engine, result.relaxed
         z, layout = solution.z, engine.layout
