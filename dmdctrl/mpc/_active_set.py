@@ -121,7 +121,8 @@ class _ActiveSetPredictor:
         self._factors = {}
         self._hessians = {}
 
-    def predict_from(self, inputs, outputs, shift=True, candidates=None):
+    def predict_from(self, inputs, outputs, shift=True, candidates=None,
+                     crowded_only=False):
         """Set the active-set prediction from a solution.
 
         Inputs within ``1e3 * tolerance`` of a bound and output rows within
@@ -130,7 +131,9 @@ class _ActiveSetPredictor:
         `candidates` (N, 2 p), if given, limits the rows to those the
         solution needed (PIQP's working set, or the rows with a positive
         multiplier): a field held on its bound touches every row, but
-        thousands of touching, dependent rows are no active set.
+        thousands of touching, dependent rows are no active set.  With
+        `crowded_only`, the limit applies only when some stage has more
+        touching rows than states (else every touching row is predicted).
         With `shift`, stage ``k`` gets the set of stage ``k + 1`` (the last
         stage keeps its own): the guess for the next step.
         """
@@ -140,7 +143,9 @@ class _ActiveSetPredictor:
         side[inputs >= self.du_max.reshape(self.N, self.q) - tol] = 1
         rows = np.concatenate([outputs >= self.y_max[:, None] - tol,
                                outputs <= self.y_min[:, None] + tol]).T
-        if candidates is not None:
+        if candidates is not None and (
+                not crowded_only or (np.count_nonzero(rows) > self.r and (
+                    np.count_nonzero(rows, axis=1) > self.r).any())):
             rows &= candidates
         if shift:
             side = np.concatenate([side[1:], side[-1:]])
@@ -296,9 +301,9 @@ class _ActiveSetPredictor:
                 cost = dx0 @ self.Q @ dx0 + X @ self.Qbar @ X + v @ self.Rbar @ v
                 inputs = v.reshape(self.N, self.q)
                 needed = np.zeros_like(rows)
-                strong = lam > tol * scale
-                needed[factor.stage[strong], factor.index[strong]] = True
-                self.predict_from(inputs, outputs, candidates=needed)
+                needed[factor.stage, factor.index] = True
+                self.predict_from(inputs, outputs, candidates=needed,
+                                  crowded_only=True)
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
