@@ -7,14 +7,16 @@ import numpy as np
 import piqp
 
 from .._threads import limited_blas
-from .._validation import real_array
+from .._validation import magnitude_within, real_array
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
-from ._layout import _block_matrix, _model_matrices, _stage_layout
+from ._layout import (_block_matrix, _check_horizon, _model_matrices,
+                      _stage_layout)
 from ._margins import tightened_bounds
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
-from ._working_set import KKT_SOLVERS, _OutputBoundQP, _SoftenedQP
+from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
+                           first_stage_reach)
 
 
 def _is_default(value, default):
@@ -100,6 +102,9 @@ class MPC:
         readout.
     problem : MPCProblem, optional
         The problem as one object (then leave its flat keywords alone).
+        A horizon whose step would need more than half of the machine's
+        memory (estimated from ``N``, ``r``, ``q`` and ``p``) raises
+        ValueError naming `horizon`.
     solver : MPCSolverOptions, optional
         The solver options as one object (then leave their keywords alone).
     estimator : KalmanFilter, optional
@@ -181,6 +186,9 @@ class MPC:
             solver_settings=solver_settings, max_rounds=max_rounds,
             active_set_prediction=active_set_prediction,
             blas_threads=blas_threads))
+        _check_horizon(r, q, p, self.problem.horizon,
+                       self.solver_options.active_set_prediction
+                       and self.problem.horizon * q <= _CONDENSED_LIMIT)
         # The fields of both groups read as attributes (mpc.Q, mpc.tolerance).
         for group in (self.problem, self.solver_options):
             for field in dataclasses.fields(group):
@@ -198,6 +206,7 @@ class MPC:
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)
         self.target = self.y_ref = self.last = None
+        self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = None
 
     # ------------------------------------------------------------ inputs
@@ -212,6 +221,19 @@ class MPC:
                              f"{self.n_outputs} outputs, got shape {y.shape}")
         if not np.all(np.isfinite(y)):
             raise ValueError(f"{name} contains NaN or inf")
+        return y
+
+    def _check_scale(self, y, name, reference=None):
+        """Refuse outputs far beyond the bounds' (and reference's) scale."""
+        if self._bound_scale is None:
+            bounds = np.concatenate([self.y_min, self.y_max])
+            bounds = np.abs(bounds[np.isfinite(bounds)])
+            self._bound_scale = (float(bounds.max()) if bounds.size else np.nan)
+        scale = self._bound_scale
+        if reference is not None:
+            scale = np.fmax(scale, self._reference_scale)
+        if not np.isnan(scale):
+            magnitude_within(y, max(1.0, scale), name)
         return y
 
     def project(self, y):
@@ -306,6 +328,9 @@ class MPC:
 
         Raises
         ------
+        ValueError
+            `y_ref` has the wrong shape, NaN/inf, or a magnitude beyond 1e6
+            times the scale of the output bounds (checked before any solve).
         MPCInfeasibleError
             ``soft=False`` and no steady state satisfies the bounds.
         MPCError
@@ -316,7 +341,7 @@ class MPC:
 
     def _set_target(self, y_ref):
         start = time.perf_counter()
-        y_ref = self._as_output(y_ref, "y_ref")
+        y_ref = self._check_scale(self._as_output(y_ref, "y_ref"), "y_ref")
         x_ref = self._output_pinv @ y_ref
         problem = _SoftenedQP(lambda soft: self._target_engine(soft, x_ref),
                               self.soft)
@@ -324,6 +349,7 @@ class MPC:
         self._target_qp = problem
         self.target = self._solve_target(problem, x_ref, y_ref, start)
         self.y_ref = y_ref
+        self._reference_scale = float(np.abs(y_ref).max(initial=0.0))
         self._prepare_tracking()
         return self.target
 
@@ -348,6 +374,8 @@ class MPC:
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
         self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
+        self._reach = first_stage_reach(self.C, self.B, self.u_min - u_s,
+                                        self.u_max - u_s)
         self._predictor = None
         if (self.active_set_prediction
                 and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
@@ -362,7 +390,9 @@ class MPC:
     def _initial(self, y, x0=None):
         if self._tracking is None:
             raise RuntimeError("call set_target(y_ref) before control()")
-        x0 = self.project(y) if x0 is None else x0
+        if x0 is None:
+            y = self._check_scale(self._as_output(y, "y"), "y", self.y_ref)
+            x0 = self._output_pinv @ y
         deviation = x0 - self.target.x
         b = np.tile(self._residual, self.horizon)
         b[:self.n_states] += self.A @ deviation
@@ -378,11 +408,25 @@ class MPC:
         self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin)
         return _certified_result(certified)
 
+    def _first_stage_infeasible(self, dx0):
+        """True when some output of ``x_1`` misses its bound (by 1e3
+        tolerances) whatever ``u_0`` is: the hard QP has no solution."""
+        free = self.C @ (self.A @ dx0 + self._residual)
+        margin = 1e3 * self.tolerance
+        y_s = self.target.y
+        y_low, y_high = self._y_bounds
+        return bool(np.any(free + self._reach[0] > y_high - y_s + margin)
+                    or np.any(free + self._reach[1] < y_low - y_s - margin))
+
     def _piqp_step(self, dx0, b, initial_cost):
         """The step solved by PIQP on the working set, then polished."""
+        if (self.soft and not self._tracking.prefer_soft
+                and self._first_stage_infeasible(dx0)):
+            self._tracking.prefer_soft = True
         result = self._tracking.solve(b)
         solution, engine, relaxed = result.solution, result.engine, result.relaxed
         z, layout = solution.z, engine.layout
+        needed = engine.members.copy()      # before the carry shifts them
         self._tracking.carry(engine, z, 1, self.carry_margin)
         polished = None
         if self._predictor is not None:
@@ -391,14 +435,15 @@ class MPC:
                 # Polish: certify PIQP's active set exactly (this also sets
                 # the prediction for the next step).
                 self._predictor.predict_from(z[layout.u], engine.outputs(z),
-                                             shift=False)
+                                             shift=False, candidates=needed)
                 polished = self._predictor.solve(dx0, rounds=2)
         if polished is not None:
             return _step_result(solution, relaxed, polished.states,
                                 polished.inputs, polished.objective,
                                 polished.max_violation, polished=True)
         if self._predictor is not None and not relaxed:
-            self._predictor.predict_from(z[layout.u], engine.outputs(z))
+            self._predictor.predict_from(z[layout.u], engine.outputs(z),
+                                         candidates=needed)
         return _step_result(solution, relaxed, z[layout.x], z[layout.u],
                             constant=initial_cost)
 
@@ -417,6 +462,10 @@ class MPC:
 
         Raises
         ------
+        ValueError
+            `y` has the wrong shape, NaN/inf, or a magnitude beyond 1e6
+            times the scale of the output bounds and the reference (checked
+            before any solve).
         MPCInfeasibleError
             ``soft=False`` and the QP is infeasible.
         MPCError

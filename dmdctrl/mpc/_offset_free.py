@@ -33,6 +33,7 @@ import scipy.linalg
 
 from ..estimation import KalmanFilter
 from ._results import StepResult
+from ._working_set import first_stage_reach
 
 
 def offset_free_estimator(mpc, estimator, disturbance):
@@ -114,36 +115,14 @@ def recenter(mpc):
     """
     x_s, u_s = mpc.target.x, mpc.target.u
     mpc._residual = mpc.A @ x_s + mpc.B @ u_s - x_s + mpc._drift
+    mpc._reach = first_stage_reach(mpc.C, mpc.B, mpc.u_min - u_s, mpc.u_max - u_s)
     low, high = mpc._y_bounds
     y_s = mpc.C @ x_s
     for engine in mpc._tracking.engines():
-        inputs = engine.layout.u
-        engine.x_l[inputs] = mpc.u_min - u_s
-        engine.x_u[inputs] = mpc.u_max - u_s
-        engine.y_min, engine.y_max = low - y_s, high - y_s
-        engine.bound = np.concatenate([engine.y_max, -engine.y_min])
-        # The slot rows' right-hand sides changed: reload them on the next
-        # solve; the variable bounds go to PIQP now.
-        engine._loaded = None
-        if engine.solver is not None:
-            slots = (engine.n_stages * sum(engine.capacity)
-                     if engine.penalty is not None else 0)
-            engine.solver.update(
-                x_l=np.concatenate([engine.x_l, np.zeros(slots)]),
-                x_u=np.concatenate([engine.x_u, np.full(slots, np.inf)]))
-    predictor = mpc._predictor
-    if predictor is not None:
-        N, r = mpc.horizon, mpc.n_states
-        predictor.du_min = np.tile(mpc.u_min - u_s, N)
-        predictor.du_max = np.tile(mpc.u_max - u_s, N)
-        predictor.y_min, predictor.y_max = low - y_s, high - y_s
-        # drift_k = sum_{i <= k} A^i residual, the predictor's D.
-        drift = np.empty(N * r)
-        accumulated = np.zeros(r)
-        for k in range(N):
-            accumulated = mpc.A @ accumulated + mpc._residual
-            drift[k * r:(k + 1) * r] = accumulated
-        predictor.D = drift
+        engine.move_bounds(mpc.u_min - u_s, mpc.u_max - u_s, low - y_s, high - y_s)
+    if mpc._predictor is not None:
+        mpc._predictor.move_bounds(mpc.u_min - u_s, mpc.u_max - u_s, low - y_s,
+                                   high - y_s, mpc._residual)
 
 
 #: Back-off of the per-step target from the output bounds, in tolerances.

@@ -9,7 +9,8 @@ import dataclasses
 import numpy as np
 
 from .._threads import blas_threads_argument
-from .._validation import bound_vector, integer_argument, real_array, real_scalar
+from .._validation import (bound_pair, bound_vector, integer_argument, real_array,
+                           real_scalar)
 from ._layout import _weight
 from ._working_set import KKT_SOLVERS
 
@@ -35,7 +36,8 @@ class MPCProblem:
         Input bounds (defaults 0 and 10).
     y_min, y_max : float, array_like or None, optional
         Output bounds on ``C x_k``, ``k = 1..N``, and on ``C x_s`` (defaults
-        0 and 1); None means unbounded.
+        0 and 1); None means unbounded.  A lower bound of ``+inf`` or an
+        upper bound of ``-inf`` (same for `u_min`, `u_max`) is refused.
     soft : bool, optional
         Soft output bounds with an exact L1 penalty (default) or hard ones.
     penalty : float, optional
@@ -99,8 +101,8 @@ class MPCProblem:
                       y_min=bound_vector(self.y_min, p, "y_min", -np.inf),
                       y_max=bound_vector(self.y_max, p, "y_max", np.inf))
         for name in ("u", "y"):
-            if np.any(bounds[f"{name}_min"] > bounds[f"{name}_max"]):
-                raise ValueError(f"{name}_min must not exceed {name}_max")
+            bound_pair(bounds[f"{name}_min"], bounds[f"{name}_max"],
+                       (f"{name}_min", f"{name}_max"))
         weight = np.ones(r) if self.target_weight is None else np.asarray(
             self.target_weight, dtype=float)
         if (weight.shape != (r,) or not np.all(np.isfinite(weight))
@@ -138,7 +140,7 @@ class MPCSolverOptions:
         more than this (default 1e-9, in output units).
     carry_margin : float, optional
         Rows within this distance of their bound are carried to the next
-        step (default 0.01).
+        step (default 0.01), at most ``2 r`` per stage (the closest).
     kkt_solver : {'multistage', 'ldlt'}, optional
         PIQP KKT backend of the tracking QP (default 'multistage', which
         exploits the stage structure).
