@@ -14,15 +14,15 @@ import scipy.linalg
 
 from .._validation import integer_argument
 from ._model import DMDcModel, UnstableModelWarning
-from ._snapshots import _trajectory_snapshots
+from ._snapshots import _trajectory_snapshots, _with_constant_input
 from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
                    _rank_request, truncated_svds)
 
 
 def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
-             svd_method="auto", svd_tolerance=1e-6, oversampling=20,
-             max_iterations=30, full_spectrum=False, seed=0,
-             warn_unstable=True):
+             svd_method="auto", svd_tolerance=1e-6, svd_noise_tolerance=0.1,
+             oversampling=20, max_iterations=30, full_spectrum=False, seed=0,
+             warn_unstable=True, affine=False):
     """Identify a reduced linear model from snapshots by projected DMDc.
 
     Parameters
@@ -54,6 +54,14 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     svd_tolerance : float
         Accuracy required by the acceptance check of the randomized SVD
         (default 1e-6; see Notes).
+    svd_noise_tolerance : float or None
+        The randomized SVD's test for noisy data (default 0.1): when the
+        data outside the Krylov basis look like white noise (a flat tail),
+        its triplets are also accepted once one more Krylov step changes
+        their residual norms by at most this fraction of the noise's
+        estimated norm -- the residual has reached the noise floor, which
+        no affordable basis resolves.  None: only the `svd_tolerance` test
+        (noisy data then usually fall back to the exact SVD).  See Notes.
     oversampling : int
         Extra columns in the Krylov block (default 20); also how many
         trailing Ritz values are not trusted for rank selection.
@@ -67,6 +75,13 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         Randomness of the randomized SVD (default 0: deterministic).
     warn_unstable : bool
         Emit :class:`UnstableModelWarning` when the spectral radius exceeds 1.
+    affine : bool
+        Also identify a constant term ``c`` (``z+ = A z + B u + c``), as the
+        input matrix column of an extra input pinned to 1 (a row of ones in
+        ``Omega``, which then has ``n + q + 1`` rows): data recorded with an
+        ambient or bias offset.  The model carries it as
+        :attr:`DMDcModel.offset`; its `B` and ``n_inputs`` are the physical
+        inputs' only.  Default False.
 
     Returns
     -------
@@ -104,16 +119,22 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     True
     """
     options = SVDOptions(method=svd_method, energy=energy,
-                         tolerance=svd_tolerance, oversampling=oversampling,
+                         tolerance=svd_tolerance,
+                         noise_tolerance=svd_noise_tolerance,
+                         oversampling=oversampling,
                          max_iterations=max_iterations, seed=seed)
     if not (isinstance(dt, numbers.Real) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
+    if not isinstance(affine, (bool, np.bool_)):
+        raise TypeError(f"affine must be True or False, got {affine!r}")
     data = _trajectory_snapshots(X, U)
+    if affine:
+        data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
     requests = (_rank_request(s, "s", min(omega_shape)),
                 _rank_request(r, "r", min(y_shape)))
     model = _model_from_svds(data, truncated_svds(data, requests, options),
-                             dt, full_spectrum)
+                             dt, full_spectrum, bool(affine))
     if warn_unstable and model.spectral_radius > 1.0:
         warnings.warn(f"identified model is unstable: spectral radius "
                       f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
@@ -122,8 +143,12 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     return model
 
 
-def _model_from_svds(data, svds, dt, full_spectrum):
-    """The :class:`DMDcModel` of `data` from its :class:`~._svd.SVDResult`."""
+def _model_from_svds(data, svds, dt, full_spectrum, affine=False):
+    """The :class:`DMDcModel` of `data` from its :class:`~._svd.SVDResult`.
+
+    With `affine`, the last input of `data` is the bias row of ones and its
+    column of ``B~`` becomes the model's offset.
+    """
     for name, svd, rank, label, shape in zip(
             "sr", (svds.omega, svds.y), (svds.s, svds.r), ("Omega", "Y"),
             data.shapes):
@@ -136,8 +161,11 @@ def _model_from_svds(data, svds, dt, full_spectrum):
     basis = np.ascontiguousarray(svds.y.U)
     A, B, exact_mode_basis = _projected_operators(
         data.n_states, svds.omega.U, svds.omega.s[:svds.s], svds.Y_V, basis)
+    offset = None
+    if affine:
+        B, offset = np.ascontiguousarray(B[:, :-1]), B[:, -1].copy()
     return DMDcModel(
-        A=A, B=B, basis=basis, dt=dt, s=svds.s, image_shape=data.image_shape,
+        A=A, B=B, offset=offset, basis=basis, dt=dt, s=svds.s, image_shape=data.image_shape,
         exact_mode_basis=exact_mode_basis,
         singular_values_omega=omega_values, singular_values_y=y_values,
         total_energy_omega=omega_energy, total_energy_y=y_energy,

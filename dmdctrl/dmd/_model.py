@@ -72,6 +72,11 @@ class DMDcModel:
     svd_methods : (str, str), optional
         Method that produced the SVDs of ``Omega`` and ``Y`` ('exact' or
         'randomized').
+    offset : numpy.ndarray, shape (r,), optional
+        Constant term ``c`` of an affine model ``z+ = A z + B u + c``
+        (``fit_dmdc(..., affine=True)``); None (default) for a linear one.
+        :meth:`predict` and :meth:`predict_reduced` include it; :attr:`ss`,
+        :attr:`reduced_ss` and :meth:`markov_parameters` are the linear part.
 
     Attributes
     ----------
@@ -129,6 +134,7 @@ class DMDcModel:
     total_energy_omega: tuple = (np.nan, np.nan)
     total_energy_y: tuple = (np.nan, np.nan)
     svd_methods: tuple = ("exact", "exact")
+    offset: np.ndarray = None
 
     def __post_init__(self):
         A = np.asarray(self.A, dtype=float)
@@ -159,6 +165,12 @@ class DMDcModel:
         for name in ("total_energy_omega", "total_energy_y"):
             set_(name, tuple(float(v) for v in getattr(self, name)))
         set_("svd_methods", tuple(str(v) for v in self.svd_methods))
+        if self.offset is not None:
+            offset = np.asarray(self.offset, dtype=float)
+            if offset.shape != (r,):
+                raise ValueError(f"offset must have shape (r,) = ({r},), got "
+                                 f"{offset.shape}")
+            set_("offset", offset)
 
     # ------------------------------------------------------------ sizes
     @property
@@ -346,7 +358,7 @@ class DMDcModel:
         return x.T.reshape((z.shape[1],) + self.image_shape)
 
     def predict_reduced(self, z0, U):
-        """Open-loop reduced trajectory ``z_(k+1) = A z_k + B u_k``.
+        """Open-loop reduced trajectory ``z_(k+1) = A z_k + B u_k (+ offset)``.
 
         Parameters
         ----------
@@ -375,6 +387,8 @@ class DMDcModel:
             raise ValueError(f"U must have shape ({self.n_inputs}, T), got "
                              f"{U.shape}")
         forcing = self.B @ U
+        if self.offset is not None:
+            forcing += self.offset[:, None]
         z = np.empty((self.r, U.shape[1] + 1))
         z[:, 0] = z0
         for k in range(U.shape[1]):

@@ -161,6 +161,12 @@ def _trajectory_snapshots(X, U):
                      np.hstack(inputs), image_shape)
 
 
+def _with_constant_input(data):
+    """`data` with one more input row pinned to 1 (the affine DMDc bias)."""
+    ones = np.ones((1, data.n_pairs))
+    return dataclasses.replace(data, inputs=np.vstack([data.inputs, ones]))
+
+
 def _trajectory_data(X, U):
     """``(X, Y, U, image_shape)`` stacked over one or several trajectories.
 

@@ -27,10 +27,12 @@ _ENERGY_CONVENTIONS = ("squared", "plain")
 class SVDOptions:
     """How :func:`truncated_svds` finds the leading singular triplets.
 
-    `method`, `energy`, `tolerance`, `oversampling`, `max_iterations` and
-    `seed` are the ``svd_method``, ``energy``, ``svd_tolerance``,
-    ``oversampling``, ``max_iterations`` and ``seed`` of
-    :func:`~dmdctrl.fit_dmdc` (checked here, in that function's order).
+    `method`, `energy`, `tolerance`, `noise_tolerance`, `oversampling`,
+    `max_iterations` and `seed` are the ``svd_method``, ``energy``,
+    ``svd_tolerance``, ``svd_noise_tolerance``, ``oversampling``,
+    ``max_iterations`` and ``seed`` of :func:`~dmdctrl.fit_dmdc` (checked
+    here, in that function's order; ``noise_tolerance=None`` switches the
+    noise-floor test off).
     `initial_rank` is the Krylov block size (before oversampling) when a rank
     is an energy threshold, and 'auto' uses the Krylov engine when
     ``min(n, m) >= auto_min_size``.
@@ -44,6 +46,7 @@ class SVDOptions:
     seed: object = 0
     initial_rank: int = 32
     auto_min_size: int = 200
+    noise_tolerance: object = 0.1
 
     def __post_init__(self):
         if self.energy not in _ENERGY_CONVENTIONS:
@@ -55,6 +58,15 @@ class SVDOptions:
         if not (isinstance(self.tolerance, numbers.Real) and self.tolerance > 0):
             raise ValueError(f"svd_tolerance must be a positive number, got "
                              f"{self.tolerance!r}")
+        if self.noise_tolerance is not None:
+            if isinstance(self.noise_tolerance, bool) or not (
+                    isinstance(self.noise_tolerance, numbers.Real)
+                    and 0 < self.noise_tolerance < np.inf):
+                raise ValueError(f"svd_noise_tolerance must be a positive "
+                                 f"number or None, got "
+                                 f"{self.noise_tolerance!r}")
+            object.__setattr__(self, "noise_tolerance",
+                               float(self.noise_tolerance))
         for name, smallest in (("oversampling", 0), ("max_iterations", 1)):
             object.__setattr__(self, name, integer_argument(
                 getattr(self, name), name, minimum=smallest))
@@ -277,10 +289,12 @@ def _krylov_svds(data, requests, options, rng):
     inputs_gram = inputs @ inputs.T
     gram = np.empty((0, 0))
     previous = pending = None
+    floor = _NoiseFloor(D, options.noise_tolerance)
     for step, (P, PD) in enumerate(_krylov_bases(D, block, rng)):
         if P.shape[1] > limit or step > options.max_iterations:
             return None
         old, new = gram.shape[0], PD[gram.shape[0]:]
+        floor.add_rows(new)
         cross = PD[:old] @ new.T
         gram = np.block([[gram, cross], [cross.T, new @ new.T]])
         ends, starts = PD[:, not_x], PD[:, not_y]
@@ -297,11 +311,20 @@ def _krylov_svds(data, requests, options, rng):
             np.max(np.abs(now[:k] - before[:k]) / now[:k]) <= tolerance
             for now, before, k in zip(current, previous, ranks))
         previous, pending = current, (P, PD, ritz, ranks)
+        candidate = None
         if converged:
-            result = _checked_ritz_triplets(data, *pending, options)
-            if result is not None:
-                return result
+            candidate, residuals = _ritz_triplets(data, *pending, options)
+            if _accepted(residuals, options.tolerance):
+                return candidate
             pending = None
+        if floor.is_white(P.shape[1]) and None not in ranks:
+            if candidate is None:
+                candidate, residuals = _ritz_triplets(data, P, PD, ritz,
+                                                      ranks, options)
+            if floor.accepts(residuals):
+                return candidate
+        else:
+            floor.forget_residuals()
     # The Krylov space became invariant: its last basis holds range(D).
     if pending is not None and None not in pending[3]:
         return _checked_ritz_triplets(data, *pending, options)
@@ -311,11 +334,27 @@ def _krylov_svds(data, requests, options, rng):
 def _checked_ritz_triplets(data, P, PD, ritz, ranks, options):
     """Refined Ritz triplets of Omega and Y from basis `P`, if accurate enough.
 
+    :func:`_ritz_triplets`, accepted when for both matrices the residuals
+    pass :func:`_residual_estimate` at the tolerance.  Returns an
+    :class:`SVDResult` or None.
+    """
+    candidate, residuals = _ritz_triplets(data, P, PD, ritz, ranks, options)
+    return candidate if _accepted(residuals, options.tolerance) else None
+
+
+def _accepted(residuals, tolerance):
+    return all(_residual_estimate(R, values, k) <= tolerance
+               for R, values, k in residuals)
+
+
+def _ritz_triplets(data, P, PD, ritz, ranks, options):
+    """Refined Ritz triplets of Omega and Y from basis `P` and their residuals.
+
     The leading ``k + oversampling`` directions of each compressed matrix
     are refined by an exact SVD, which gives Ritz triplets with ``M' u_i =
-    s_i v_i`` exactly; they are accepted when, for both matrices, the
-    residuals ``R = M V_k - U_k S_k`` pass :func:`_residual_estimate` at the
-    tolerance.  Returns an :class:`SVDResult` or None.
+    s_i v_i`` exactly; their residuals are ``R = M V_k - U_k S_k``.  Returns
+    the candidate :class:`SVDResult` and ``((R, values, k), ...)`` for
+    Omega and Y.
     """
     X, Y, inputs = data.X, data.Y, data.inputs
     compressed = (np.vstack([PD[:, data.x_columns], inputs]),
@@ -334,14 +373,57 @@ def _checked_ritz_triplets(data, P, PD, ritz, ranks, options):
     YV = Y @ np.hstack([Vs, Vr])
     residual_omega = np.vstack([X @ Vs, inputs @ Vs]) - omega_U * so[:s_rank]
     residual_y = YV[:, s_rank:] - y_U * sy[:r_rank]
-    if all(_residual_estimate(R, values, k) <= options.tolerance
-           for R, values, k in ((residual_omega, so, s_rank),
-                                (residual_y, sy, r_rank))):
-        return SVDResult(
-            _TruncatedSVD(omega_U, so, Vto[:s_rank], "randomized", False),
-            s_rank, _TruncatedSVD(y_U, sy, Vty[:r_rank], "randomized", False),
-            r_rank, YV[:, :s_rank])
-    return None
+    candidate = SVDResult(
+        _TruncatedSVD(omega_U, so, Vto[:s_rank], "randomized", False),
+        s_rank, _TruncatedSVD(y_U, sy, Vty[:r_rank], "randomized", False),
+        r_rank, YV[:, :s_rank])
+    return candidate, ((residual_omega, so, s_rank), (residual_y, sy, r_rank))
+
+
+class _NoiseFloor:
+    """The noise-floor acceptance test of the Krylov SVD (theory page).
+
+    Tracks the energy of the snapshot matrix ``D`` (``n x m``) outside the
+    Krylov basis ``P`` (``p`` columns), ``E_p = ||D||_F^2 - ||P' D||_F^2``,
+    its white-noise variance ``sigma_p^2 = E_p / ((n - p) m)`` and the norm
+    ``nu_p = sigma_p (sqrt(n) + sqrt(m))`` that white noise of that variance
+    has.  The tail is *white* (a noise floor) when one Krylov step left
+    ``sigma_p`` above half its previous value; a decaying (signal) tail
+    loses most of its energy per step.  At a white tail, triplets are
+    accepted when neither residual norm ``||R||_2`` changed by more than
+    ``noise_tolerance * nu_p`` over the last step.
+    """
+
+    def __init__(self, D, noise_tolerance):
+        self.n, self.m = D.shape
+        self.tolerance = noise_tolerance
+        self.total = float(np.einsum("ij,ij->", D, D))
+        self.captured = 0.0
+        self.sigmas = []
+        self.norms = None
+
+    def add_rows(self, new_PD):
+        self.captured += float(np.einsum("ij,ij->", new_PD, new_PD))
+
+    def is_white(self, p):
+        if self.tolerance is None or p >= self.n:
+            return False
+        tail = max(self.total - self.captured, 0.0)
+        self.sigmas.append(np.sqrt(tail / ((self.n - p) * self.m)))
+        return (len(self.sigmas) > 1 and self.sigmas[-1] > 0.0
+                and self.sigmas[-1] >= 0.5 * self.sigmas[-2])
+
+    def forget_residuals(self):
+        self.norms = None
+
+    def accepts(self, residuals):
+        norms = np.array([np.linalg.norm(R, 2) for R, _, _ in residuals])
+        previous, self.norms = self.norms, norms
+        if previous is None:
+            return False
+        noise_norm = self.sigmas[-1] * (np.sqrt(self.n) + np.sqrt(self.m))
+        return bool(np.max(np.abs(norms - previous))
+                    <= self.tolerance * noise_norm)
 
 
 def _residual_estimate(R, values, k):
