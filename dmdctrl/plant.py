@@ -135,6 +135,62 @@ def _window_slice(value, size, name):
     return slice(start, stop)
 
 
+_EDGES = ("top", "bottom", "left", "right")
+
+
+def _boundary_values(value):
+    """A scalar, a (top, bottom, left, right) tuple or a dict -> 4 floats."""
+    if isinstance(value, dict):
+        unknown = set(value) - set(_EDGES)
+        if unknown:
+            raise ValueError(f"boundary keys must be among {_EDGES}, got "
+                             f"{sorted(map(str, unknown))}")
+        value = tuple(value.get(edge, 0.0) for edge in _EDGES)
+    elif np.ndim(value) == 0:
+        value = (value,) * 4
+    elif np.ndim(value) != 1 or len(value) != 4:
+        raise ValueError("boundary must be a number, a (top, bottom, left, "
+                         f"right) 4-tuple or a dict, got {value!r}")
+    values = []
+    for edge, v in zip(_EDGES, value):
+        if (isinstance(v, bool) or not isinstance(v, numbers.Real)
+                or not np.isfinite(v)):
+            raise ValueError(f"boundary ({edge}) must be a finite real number,"
+                             f" got {v!r}")
+        values.append(float(v))
+    return tuple(values)
+
+
+def _source_field(value, grid_shape, interior_shape):
+    """None, a scalar or a field -> None or an interior-shaped array."""
+    if value is None:
+        return None
+    field = np.asarray(value)
+    if field.dtype == object or np.iscomplexobj(field) or not (
+            np.issubdtype(field.dtype, np.number)):
+        raise ValueError(f"source must be a real number or array, got "
+                         f"{value!r}")
+    field = field.astype(float)
+    if not np.all(np.isfinite(field)):
+        raise ValueError("source contains NaN or inf")
+    if field.ndim == 0:
+        return np.full(interior_shape, float(field))
+    if field.shape == tuple(grid_shape):
+        if np.any(_border(field) != 0.0):
+            raise ValueError("source as a full-grid field must be 0 on the "
+                             "boundary (boundary nodes are not simulated)")
+        return field[1:-1, 1:-1].copy()
+    if field.shape == tuple(interior_shape):
+        return field.copy()
+    raise ValueError(f"source must be a number or a field of shape "
+                     f"interior_shape {interior_shape} or grid_shape "
+                     f"{grid_shape}, got shape {field.shape}")
+
+
+def _border(field):
+    return np.concatenate([field[0], field[-1], field[1:-1, 0], field[1:-1, -1]])
+
+
 class HeatPlant2D:
     """Backward-Euler 2D heat plate with point heaters and a camera window.
 
@@ -166,6 +222,16 @@ class HeatPlant2D:
     window : (slice, slice) or ((int, int), (int, int)), optional
         Camera window ``(rows, cols)`` on the full grid (default rows and
         columns ``10..59``).
+    boundary : float, (top, bottom, left, right) or dict, optional
+        Dirichlet boundary temperature (scaled units, default 0): one value,
+        or one per edge as a 4-tuple or a dict with keys ``'top'``,
+        ``'bottom'``, ``'left'``, ``'right'`` (missing keys are 0).  The top
+        and bottom rows include the corners (which no interior node sees).
+    source : float or array_like, optional
+        Constant heat load added to every node's right-hand side each step,
+        in heater-input units (default None: none): one value for every
+        interior node, or a field of shape `interior_shape` or `grid_shape`
+        (then its boundary entries must be 0).
 
     Attributes
     ----------
@@ -188,12 +254,30 @@ class HeatPlant2D:
     fourier_number : (float, float)
         Mesh Fourier numbers ``(F_y, F_x) = alpha dt / (dy^2, dx^2)``
         (18.2219 each by default).
+    boundary : (float, float, float, float)
+        ``(top, bottom, left, right)`` boundary temperatures.
+    source : numpy.ndarray, shape interior_shape, or None
+        The constant heat load per interior node.
+    is_affine : bool
+        Whether the boundary or the source makes the plate affine,
+        ``x+ = A x + B u + c`` (:meth:`affine_term`).
 
     Notes
     -----
     A plant is immutable: its attributes cannot be set and its arrays are
     read-only, because the operators derived from them at construction
     would otherwise go stale.  Build a new plant to change a parameter.
+
+    A non-zero `boundary` or a `source` adds a constant term to the
+    recursion, ``M x+ = x + E u + d`` with ``d`` = the source plus the
+    boundary values the 5-point stencil reaches (``F_y`` times the top and
+    bottom values on the first and last interior rows, ``F_x`` times the
+    left and right ones on the first and last columns).  :meth:`simulate`
+    stays on the DST path (``d`` is one constant modal forcing vector);
+    :meth:`to_statespace`, :meth:`steady_state_gain` and :meth:`modal_form`
+    export the linear part, and the constant is exported separately:
+    :meth:`affine_term` (``c = M^-1 d``) and :attr:`steady_state_offset`
+    (the steady field at zero input).
 
     Examples
     --------
@@ -214,7 +298,8 @@ class HeatPlant2D:
 
     def __init__(self, grid_shape=71, length=40.0, alpha=5.95, dt=1.0,
                  heater_rows=None, heater_cols=None, heater_positions=None,
-                 window=(slice(10, 60), slice(10, 60))):
+                 window=(slice(10, 60), slice(10, 60)), boundary=0.0,
+                 source=None):
         self.grid_shape = _as_pair(grid_shape, "grid_shape", _grid_size)
         self.length = _as_pair(length, "length", _positive_float)
         self.alpha = _positive_float(alpha, "alpha")
@@ -254,9 +339,20 @@ class HeatPlant2D:
                  self.heater_positions[:, 0] - 1,
                  self.heater_positions[:, 1] - 1] = 1.0
         self._heaters_modal = _dst2(impulses).reshape(self.n_inputs, -1)
+        self.boundary = _boundary_values(boundary)
+        self.source = _source_field(source, self.grid_shape,
+                                    self.interior_shape)
+        self.is_affine = self.source is not None or any(self.boundary)
+        # The constant forcing d of M x+ = x + E u + d in the sine basis
+        # (None for the linear plate, whose recursion stays as it was).
+        self._constant_modal = None
+        if self.is_affine:
+            self._constant_modal = _dst2(
+                self._constant_forcing().reshape(self.interior_shape)).ravel()
         for array in (self.heater_positions, self._operator_eigenvalues,
-                      self._heaters_modal):
-            array.flags.writeable = False
+                      self._heaters_modal, self.source, self._constant_modal):
+            if array is not None:
+                array.flags.writeable = False
         self._constructed = True
 
     # ------------------------------------------------------------------ set-up
@@ -309,7 +405,7 @@ class HeatPlant2D:
 
     _CONSTRUCTOR_ARGUMENTS = ("grid_shape", "length", "alpha", "dt",
                               "heater_rows", "heater_cols", "heater_positions",
-                              "window")
+                              "window", "boundary", "source")
 
     def __setattr__(self, name, value):
         # Private names stay settable: they are caches of derived operators.
@@ -335,7 +431,9 @@ class HeatPlant2D:
         # read-only arrays instead of writeable unpickled ones.
         return (type(self), (self.grid_shape, self.length, self.alpha, self.dt,
                              None, None, np.array(self.heater_positions),
-                             self.window))
+                             self.window, self.boundary,
+                             None if self.source is None
+                             else np.array(self.source)))
 
     # Callers inside dmdctrl that are not migrated to the new names yet (they
     # belong to the analysis refactor): a user of their public functions must
@@ -388,7 +486,7 @@ class HeatPlant2D:
         return fields[..., 1:-1, 1:-1].reshape(fields.shape[:-2] + (self.n_states,))
 
     def state_to_grid(self, states):
-        """Full-grid fields (boundary = 0) from interior state vectors.
+        """Full-grid fields (boundary = :attr:`boundary`) from interior states.
 
         Parameters
         ----------
@@ -406,6 +504,7 @@ class HeatPlant2D:
         fields = np.zeros(states.shape[:-1] + self.grid_shape)
         fields[..., 1:-1, 1:-1] = states.reshape(states.shape[:-1]
                                                  + self.interior_shape)
+        self._fill_boundary(fields)
         return fields
 
     def observe(self, fields):
@@ -471,9 +570,11 @@ class HeatPlant2D:
             return np.zeros(self.n_states)
         x0 = np.asarray(x0, dtype=float)
         if x0.shape == self.grid_shape:
-            border = np.concatenate([x0[0], x0[-1], x0[1:-1, 0], x0[1:-1, -1]])
-            if np.any(border != 0.0):
-                raise ValueError("x0 must be 0 on the boundary (Dirichlet "
+            expected = self._fill_boundary(np.zeros(self.grid_shape))
+            if np.any(_border(x0) != _border(expected)):
+                what = (f"the boundary values {self.boundary}"
+                        if any(self.boundary) else "0")
+                raise ValueError(f"x0 must be {what} on the boundary (Dirichlet "
                                  "condition); pass the interior state vector "
                                  "instead if that is what you mean")
             x0 = x0[1:-1, 1:-1].ravel()
@@ -637,6 +738,8 @@ class HeatPlant2D:
         modal = np.empty((steps + 1, self.n_states))
         modal[0] = _dst2(state.reshape(self.interior_shape)).ravel()
         forcing = u.T @ self._heaters_modal
+        if self._constant_modal is not None:
+            forcing += self._constant_modal
         for k in range(steps):
             np.add(modal[k], forcing[k], out=modal[k + 1])
             modal[k + 1] *= gain
@@ -644,7 +747,75 @@ class HeatPlant2D:
         fields[:, 1:-1, 1:-1] = _dst2(modal.reshape((steps + 1,)
                                                     + self.interior_shape),
                                       overwrite=True)
+        self._fill_boundary(fields)
         return fields
+
+    # ------------------------------------------------------------ affine part
+    def _fill_boundary(self, fields):
+        """Write the boundary values into full-grid `fields` (in place)."""
+        if any(self.boundary):
+            top, bottom, left, right = self.boundary
+            fields[..., 1:-1, 0] = left
+            fields[..., 1:-1, -1] = right
+            fields[..., 0, :] = top
+            fields[..., -1, :] = bottom
+        return fields
+
+    def _constant_forcing(self):
+        """``d`` of ``M x+ = x + E u + d``: source plus boundary stencil terms."""
+        top, bottom, left, right = self.boundary
+        fy, fx = self.fourier_number
+        forcing = (np.zeros(self.interior_shape) if self.source is None
+                   else np.array(self.source))
+        forcing[0] += fy * top
+        forcing[-1] += fy * bottom
+        forcing[:, 0] += fx * left
+        forcing[:, -1] += fx * right
+        return forcing.ravel()
+
+    def affine_term(self):
+        """The constant ``c = M^-1 d`` of ``x+ = A x + B u + c``.
+
+        ``d`` is the source plus the boundary values the stencil reaches
+        (class Notes); zero for the default plate.  :meth:`to_statespace`
+        is the linear part ``(A, B)``; this is the rest.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_states,)
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+        ...                        window=((1, 8), (1, 8)), boundary=0.5)
+        >>> x = np.zeros(plant.n_states)
+        >>> step = plant.grid_to_state(plant.simulate(np.zeros((1, 1)), x0=x))
+        >>> bool(np.allclose(step[1], plant.affine_term()))
+        True
+        """
+        return self.solve(self._constant_forcing())
+
+    @property
+    def steady_state_offset(self):
+        """The steady full-grid field at zero input (boundary and source only).
+
+        ``(M - I)^-1 d`` on the interior, the boundary values on the
+        boundary; the steady field under constant inputs ``u`` is this plus
+        the linear part's, ``steady_state_gain(output='full') @ u`` on the
+        interior.  Zero for the default plate.
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+        ...                        window=((1, 8), (1, 8)), boundary=0.5)
+        >>> bool(abs(plant.steady_state_offset - 0.5).max() < 1e-12)
+        True
+        """
+        return self.state_to_grid(self.solve(self._constant_forcing(),
+                                              shift=1.0))
 
     # ------------------------------------------------------------ LTI export
     def _output_indices(self, output):
@@ -702,7 +873,10 @@ class HeatPlant2D:
         States are the interior nodes (row-major), inputs the heaters,
         outputs the window pixels row-major (``output='window'``) or all
         interior nodes (``output='full'``); ``dt`` is the plant's time step
-        and ``D = 0``.
+        and ``D = 0``.  The linear part only: a non-zero `boundary` or a
+        `source` adds :meth:`affine_term` to the state update (and the
+        boundary values to boundary pixels in the window), exported
+        separately.
 
         Parameters
         ----------
