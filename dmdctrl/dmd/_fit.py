@@ -16,7 +16,7 @@ from .._validation import integer_argument
 from ._model import DMDcModel, UnstableModelWarning
 from ._snapshots import _trajectory_snapshots, _with_constant_input
 from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
-                   _rank_request, truncated_svds)
+                   _rank_request, optimal_hard_threshold_rank, truncated_svds)
 
 
 def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
@@ -34,11 +34,15 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         `U` is None): snapshot pairs are formed inside each trajectory only.
     U : array_like, shape (q, m - 1)
         Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1``.
-    r : int, float or None
+    r : int, float, 'auto' or None
         Order of the model = rank of the ``Y`` truncation.  An int is the
         rank, a float in (0, 1] the smallest rank whose cumulative energy
         ``p_v`` reaches it (1.0 = the numerical rank), None means the
         threshold :data:`DEFAULT_ENERGY` (0.9999) in the convention `energy`.
+        'auto': the optimal hard threshold for noisy data (Gavish-Donoho,
+        unknown noise level): the singular values of ``Y`` above
+        ``omega(beta)`` times their median; costs one values-only SVD of
+        ``Y`` more (theory page, "The noise floor").
     s : int, float or None
         Truncation rank of ``Omega = [X; U]``, same conventions as `r`.
     dt : float, keyword-only
@@ -131,6 +135,11 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     if affine:
         data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
+    if isinstance(r, str):
+        if r != "auto":
+            raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
+                             f"None, got {r!r}")
+        r = optimal_hard_threshold_rank(data.Y)
     requests = (_rank_request(s, "s", min(omega_shape)),
                 _rank_request(r, "r", min(y_shape)))
     model = _model_from_svds(data, truncated_svds(data, requests, options),

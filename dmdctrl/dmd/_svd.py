@@ -122,6 +122,21 @@ def _rank_request(value, name, limit):
                     f"{type(value).__name__}")
 
 
+def optimal_hard_threshold_rank(M):
+    """Gavish-Donoho optimal hard-threshold rank of `M` (noise level unknown).
+
+    Keeps the singular values above ``omega(beta) * median(sigma)`` with
+    ``beta = min(M.shape) / max(M.shape)`` and ``omega(beta) ~ 0.56 beta^3 -
+    0.95 beta^2 + 1.82 beta + 1.43`` (Gavish & Donoho 2014, their
+    approximation for white noise of unknown level); at least 1.  Costs
+    one values-only SVD of `M`.
+    """
+    values = scipy.linalg.svd(M, compute_uv=False, check_finite=False)
+    beta = min(M.shape) / max(M.shape)
+    omega = 0.56 * beta ** 3 - 0.95 * beta ** 2 + 1.82 * beta + 1.43
+    return max(1, int(np.count_nonzero(values > omega * np.median(values))))
+
+
 def _numerical_rank_tolerance(singular_values, shape):
     # numpy.linalg.matrix_rank's default threshold
     return singular_values[0] * max(shape) * np.finfo(float).eps

@@ -50,3 +50,23 @@ def test_bad_noise_tolerance(good_data, value):
     X, u = good_data
     with pytest.raises(ValueError, match="svd_noise_tolerance"):
         dc.fit_dmdc(X, u, r=2, s=3, svd_noise_tolerance=value)
+
+
+def test_auto_rank_is_the_optimal_hard_threshold(rng):
+    """r='auto' finds the rank of a noisy low-rank trajectory and equals the
+    Gavish-Donoho rule evaluated on the exact singular values."""
+    A = np.diag([0.95, 0.9, 0.8, 0.7, 0.6])
+    B = rng.standard_normal((5, 2))
+    C = np.linalg.qr(rng.standard_normal((150, 5)))[0]
+    u = rng.standard_normal((2, 300))
+    z = np.zeros((5, 301))
+    for k in range(300):
+        z[:, k + 1] = A @ z[:, k] + B @ u[:, k]
+    X = C @ z + 0.01 * rng.standard_normal((150, 301))
+    model = dc.fit_dmdc(X, u, r="auto", s=7)
+    sigma = np.linalg.svd(X[:, 1:], compute_uv=False)
+    beta = 150 / 300
+    omega = 0.56 * beta ** 3 - 0.95 * beta ** 2 + 1.82 * beta + 1.43
+    assert model.r == np.count_nonzero(sigma > omega * np.median(sigma)) == 5
+    with pytest.raises(ValueError, match="'auto'"):
+        dc.fit_dmdc(X, u, r="best", s=7)
