@@ -44,8 +44,8 @@ def main():
         for ref_name in ("gaussian", "constant", "sliced"):
             ref = dc.reference_field(ref_name)
             # the true plate's limit: its steady output is G u + o
-            limit = float(steady_state_limit(G, ref.ravel() - o, 0.0, 10.0,
-                                             -o, 1.0 - o))
+            limit = steady_state_limit(G, ref.ravel() - o, 0.0, 10.0,
+                                       -o, 1.0 - o).error
             row = []
             # plain model, plain MPC (the paper's set-up)
             mpc = dc.MPC(fits["plain"]); mpc.set_target(ref)
