@@ -432,7 +432,9 @@ class _NoiseFloor:
         self.norms = None
 
     def accepts(self, residuals):
-        norms = np.array([np.linalg.norm(R, 2) for R, _, _ in residuals])
+        # ||R||_2 from the small k x k Gram matrix, not an SVD of R
+        norms = np.array([np.sqrt(max(np.linalg.eigvalsh(R.T @ R)[-1], 0.0))
+                          for R, _, _ in residuals])
         previous, self.norms = self.norms, norms
         if previous is None:
             return False
