@@ -85,3 +85,60 @@ def bound_vector(value, size, name, default, flatten=False):
         raise ValueError(f"{name} must be a scalar or a ({size},) array, got "
                          f"shape {array.shape}")
     return array.copy()
+
+
+# --- ident ---
+_EDGES = ("top", "bottom", "left", "right")
+
+
+def boundary_values(value):
+    """HeatPlant2D's `boundary`: a scalar, a (top, bottom, left, right)
+    tuple or a dict -> 4 floats."""
+    if isinstance(value, dict):
+        unknown = set(value) - set(_EDGES)
+        if unknown:
+            raise ValueError(f"boundary keys must be among {_EDGES}, got "
+                             f"{sorted(map(str, unknown))}")
+        value = tuple(value.get(edge, 0.0) for edge in _EDGES)
+    elif np.ndim(value) == 0:
+        value = (value,) * 4
+    elif np.ndim(value) != 1 or len(value) != 4:
+        raise ValueError("boundary must be a number, a (top, bottom, left, "
+                         f"right) 4-tuple or a dict, got {value!r}")
+    values = []
+    for edge, v in zip(_EDGES, value):
+        if (isinstance(v, bool) or not isinstance(v, numbers.Real)
+                or not np.isfinite(v)):
+            raise ValueError(f"boundary ({edge}) must be a finite real number,"
+                             f" got {v!r}")
+        values.append(float(v))
+    return tuple(values)
+
+
+def source_field(value, grid_shape, interior_shape):
+    """HeatPlant2D's `source`: None, a scalar or a field -> None or an
+    interior-shaped array."""
+    if value is None:
+        return None
+    field = np.asarray(value)
+    if field.dtype == object or np.iscomplexobj(field) or not (
+            np.issubdtype(field.dtype, np.number)):
+        raise ValueError(f"source must be a real number or array, got "
+                         f"{value!r}")
+    field = field.astype(float)
+    if not np.all(np.isfinite(field)):
+        raise ValueError("source contains NaN or inf")
+    if field.ndim == 0:
+        return np.full(interior_shape, float(field))
+    if field.shape == tuple(grid_shape):
+        inner = np.zeros(field.shape, bool)
+        inner[1:-1, 1:-1] = True
+        if np.any(field[~inner] != 0.0):
+            raise ValueError("source as a full-grid field must be 0 on the "
+                             "boundary (boundary nodes are not simulated)")
+        return field[1:-1, 1:-1].copy()
+    if field.shape == tuple(interior_shape):
+        return field.copy()
+    raise ValueError(f"source must be a number or a field of shape "
+                     f"interior_shape {interior_shape} or grid_shape "
+                     f"{grid_shape}, got shape {field.shape}")

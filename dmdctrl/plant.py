@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
-from ._validation import integer_argument
+from ._validation import boundary_values, integer_argument, source_field
 from .modal import SymmetricModalSystem
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
@@ -133,58 +133,6 @@ def _window_slice(value, size, name):
         raise ValueError(f"{name} must satisfy 0 <= start < stop <= {size}, "
                          f"got ({start}, {stop})")
     return slice(start, stop)
-
-
-_EDGES = ("top", "bottom", "left", "right")
-
-
-def _boundary_values(value):
-    """A scalar, a (top, bottom, left, right) tuple or a dict -> 4 floats."""
-    if isinstance(value, dict):
-        unknown = set(value) - set(_EDGES)
-        if unknown:
-            raise ValueError(f"boundary keys must be among {_EDGES}, got "
-                             f"{sorted(map(str, unknown))}")
-        value = tuple(value.get(edge, 0.0) for edge in _EDGES)
-    elif np.ndim(value) == 0:
-        value = (value,) * 4
-    elif np.ndim(value) != 1 or len(value) != 4:
-        raise ValueError("boundary must be a number, a (top, bottom, left, "
-                         f"right) 4-tuple or a dict, got {value!r}")
-    values = []
-    for edge, v in zip(_EDGES, value):
-        if (isinstance(v, bool) or not isinstance(v, numbers.Real)
-                or not np.isfinite(v)):
-            raise ValueError(f"boundary ({edge}) must be a finite real number,"
-                             f" got {v!r}")
-        values.append(float(v))
-    return tuple(values)
-
-
-def _source_field(value, grid_shape, interior_shape):
-    """None, a scalar or a field -> None or an interior-shaped array."""
-    if value is None:
-        return None
-    field = np.asarray(value)
-    if field.dtype == object or np.iscomplexobj(field) or not (
-            np.issubdtype(field.dtype, np.number)):
-        raise ValueError(f"source must be a real number or array, got "
-                         f"{value!r}")
-    field = field.astype(float)
-    if not np.all(np.isfinite(field)):
-        raise ValueError("source contains NaN or inf")
-    if field.ndim == 0:
-        return np.full(interior_shape, float(field))
-    if field.shape == tuple(grid_shape):
-        if np.any(_border(field) != 0.0):
-            raise ValueError("source as a full-grid field must be 0 on the "
-                             "boundary (boundary nodes are not simulated)")
-        return field[1:-1, 1:-1].copy()
-    if field.shape == tuple(interior_shape):
-        return field.copy()
-    raise ValueError(f"source must be a number or a field of shape "
-                     f"interior_shape {interior_shape} or grid_shape "
-                     f"{grid_shape}, got shape {field.shape}")
 
 
 def _border(field):
@@ -339,9 +287,9 @@ class HeatPlant2D:
                  self.heater_positions[:, 0] - 1,
                  self.heater_positions[:, 1] - 1] = 1.0
         self._heaters_modal = _dst2(impulses).reshape(self.n_inputs, -1)
-        self.boundary = _boundary_values(boundary)
-        self.source = _source_field(source, self.grid_shape,
-                                    self.interior_shape)
+        self.boundary = boundary_values(boundary)
+        self.source = source_field(source, self.grid_shape,
+                                   self.interior_shape)
         self.is_affine = self.source is not None or any(self.boundary)
         # The constant forcing d of M x+ = x + E u + d in the sine basis
         # (None for the linear plate, whose recursion stays as it was).
