@@ -23,7 +23,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
-from ._validation import check_real, integer_argument, real_array
+from ._validation import (boundary_values, check_real, integer_argument,
+                          real_array, source_field)
 from .modal import SymmetricModalSystem
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
@@ -138,6 +139,10 @@ def _window_slice(value, size, name):
     return slice(start, stop)
 
 
+def _border(field):
+    return np.concatenate([field[0], field[-1], field[1:-1, 0], field[1:-1, -1]])
+
+
 class HeatPlant2D:
     """Backward-Euler 2D heat plate with point heaters and a camera window.
 
@@ -169,6 +174,16 @@ class HeatPlant2D:
     window : (slice, slice) or ((int, int), (int, int)), optional
         Camera window ``(rows, cols)`` on the full grid (default rows and
         columns ``10..59``).
+    boundary : float, (top, bottom, left, right) or dict, optional
+        Dirichlet boundary temperature (scaled units, default 0): one value,
+        or one per edge as a 4-tuple or a dict with keys ``'top'``,
+        ``'bottom'``, ``'left'``, ``'right'`` (missing keys are 0).  The top
+        and bottom rows include the corners (which no interior node sees).
+    source : float or array_like, optional
+        Constant heat load added to every node's right-hand side each step,
+        in heater-input units (default None: none): one value for every
+        interior node, or a field of shape `interior_shape` or `grid_shape`
+        (then its boundary entries must be 0).
 
     Attributes
     ----------
@@ -191,12 +206,30 @@ class HeatPlant2D:
     fourier_number : (float, float)
         Mesh Fourier numbers ``(F_y, F_x) = alpha dt / (dy^2, dx^2)``
         (18.2219 each by default).
+    boundary : (float, float, float, float)
+        ``(top, bottom, left, right)`` boundary temperatures.
+    source : numpy.ndarray, shape interior_shape, or None
+        The constant heat load per interior node.
+    is_affine : bool
+        Whether the boundary or the source makes the plate affine,
+        ``x+ = A x + B u + c`` (:meth:`affine_term`).
 
     Notes
     -----
     A plant is immutable: its attributes cannot be set and its arrays are
     read-only, because the operators derived from them at construction
     would otherwise go stale.  Build a new plant to change a parameter.
+
+    A non-zero `boundary` or a `source` adds a constant term to the
+    recursion, ``M x+ = x + E u + d`` with ``d`` = the source plus the
+    boundary values the 5-point stencil reaches (``F_y`` times the top and
+    bottom values on the first and last interior rows, ``F_x`` times the
+    left and right ones on the first and last columns).  :meth:`simulate`
+    stays on the DST path (``d`` is one constant modal forcing vector);
+    :meth:`to_statespace`, :meth:`steady_state_gain` and :meth:`modal_form`
+    export the linear part, and the constant is exported separately:
+    :meth:`affine_term` (``c = M^-1 d``) and :attr:`steady_state_offset`
+    (the steady field at zero input).
 
     Examples
     --------
@@ -217,7 +250,8 @@ class HeatPlant2D:
 
     def __init__(self, grid_shape=71, length=40.0, alpha=5.95, dt=1.0,
                  heater_rows=None, heater_cols=None, heater_positions=None,
-                 window=(slice(10, 60), slice(10, 60))):
+                 window=(slice(10, 60), slice(10, 60)), boundary=0.0,
+                 source=None):
         self.grid_shape = _as_pair(grid_shape, "grid_shape", _grid_size)
         self.length = _as_pair(length, "length", _positive_float)
         self.alpha = _positive_float(alpha, "alpha")
@@ -266,9 +300,20 @@ class HeatPlant2D:
                  self.heater_positions[:, 0] - 1,
                  self.heater_positions[:, 1] - 1] = 1.0
         self._heaters_modal = _dst2(impulses).reshape(self.n_inputs, -1)
+        self.boundary = boundary_values(boundary)
+        self.source = source_field(source, self.grid_shape,
+                                   self.interior_shape)
+        self.is_affine = self.source is not None or any(self.boundary)
+        # The constant forcing d of M x+ = x + E u + d in the sine basis
+        # (None for the linear plate, whose recursion stays as it was).
+        self._constant_modal = None
+        if self.is_affine:
+            self._constant_modal = _dst2(
+                self._constant_forcing().reshape(self.interior_shape)).ravel()
         for array in (self.heater_positions, self._operator_eigenvalues,
-                      self._heaters_modal):
-            array.flags.writeable = False
+                      self._heaters_modal, self.source, self._constant_modal):
+            if array is not None:
+                array.flags.writeable = False
         self._constructed = True
 
     # ------------------------------------------------------------------ set-up
@@ -321,7 +366,7 @@ class HeatPlant2D:
 
     _CONSTRUCTOR_ARGUMENTS = ("grid_shape", "length", "alpha", "dt",
                               "heater_rows", "heater_cols", "heater_positions",
-                              "window")
+                              "window", "boundary", "source")
 
     def __setattr__(self, name, value):
         # Private names stay settable: they are caches of derived operators.
@@ -347,7 +392,9 @@ class HeatPlant2D:
         # read-only arrays instead of writeable unpickled ones.
         return (type(self), (self.grid_shape, self.length, self.alpha, self.dt,
                              None, None, np.array(self.heater_positions),
-                             self.window))
+                             self.window, self.boundary,
+                             None if self.source is None
+                             else np.array(self.source)))
 
     # Callers inside dmdctrl that are not migrated to the new names yet (they
     # belong to the analysis refactor): a user of their public functions must
@@ -400,7 +447,7 @@ class HeatPlant2D:
         return fields[..., 1:-1, 1:-1].reshape(fields.shape[:-2] + (self.n_states,))
 
     def state_to_grid(self, states):
-        """Full-grid fields (boundary = 0) from interior state vectors.
+        """Full-grid fields (boundary = :attr:`boundary`) from interior states.
 
         Parameters
         ----------
@@ -418,6 +465,7 @@ class HeatPlant2D:
         fields = np.zeros(states.shape[:-1] + self.grid_shape)
         fields[..., 1:-1, 1:-1] = states.reshape(states.shape[:-1]
                                                  + self.interior_shape)
+        self._fill_boundary(fields)
         return fields
 
     def observe(self, fields):
@@ -515,9 +563,11 @@ class HeatPlant2D:
             return np.zeros(self.n_states)
         x0 = real_array(x0, "x0")
         if x0.shape == self.grid_shape:
-            border = np.concatenate([x0[0], x0[-1], x0[1:-1, 0], x0[1:-1, -1]])
-            if np.any(border != 0.0):
-                raise ValueError("x0 must be 0 on the boundary (Dirichlet "
+            expected = self._fill_boundary(np.zeros(self.grid_shape))
+            if np.any(_border(x0) != _border(expected)):
+                what = (f"the boundary values {self.boundary}"
+                        if any(self.boundary) else "0")
+                raise ValueError(f"x0 must be {what} on the boundary (Dirichlet "
                                  "condition); pass the interior state vector "
                                  "instead if that is what you mean")
             x0 = x0[1:-1, 1:-1].ravel()
@@ -681,6 +731,8 @@ class HeatPlant2D:
         modal = np.empty((steps + 1, self.n_states))
         modal[0] = _dst2(state.reshape(self.interior_shape)).ravel()
         forcing = u.T @ self._heaters_modal
+        if self._constant_modal is not None:
+            forcing += self._constant_modal
         for k in range(steps):
             np.add(modal[k], forcing[k], out=modal[k + 1])
             modal[k + 1] *= gain
@@ -692,7 +744,75 @@ class HeatPlant2D:
         if not np.isfinite(fields).all():
             raise ValueError("u (with x0) overflows the simulation: the fields "
                              "are not finite; scale the inputs down")
+        self._fill_boundary(fields)
         return fields
+
+    # ------------------------------------------------------------ affine part
+    def _fill_boundary(self, fields):
+        """Write the boundary values into full-grid `fields` (in place)."""
+        if any(self.boundary):
+            top, bottom, left, right = self.boundary
+            fields[..., 1:-1, 0] = left
+            fields[..., 1:-1, -1] = right
+            fields[..., 0, :] = top
+            fields[..., -1, :] = bottom
+        return fields
+
+    def _constant_forcing(self):
+        """``d`` of ``M x+ = x + E u + d``: source plus boundary stencil terms."""
+        top, bottom, left, right = self.boundary
+        fy, fx = self.fourier_number
+        forcing = (np.zeros(self.interior_shape) if self.source is None
+                   else np.array(self.source))
+        forcing[0] += fy * top
+        forcing[-1] += fy * bottom
+        forcing[:, 0] += fx * left
+        forcing[:, -1] += fx * right
+        return forcing.ravel()
+
+    def affine_term(self):
+        """The constant ``c = M^-1 d`` of ``x+ = A x + B u + c``.
+
+        ``d`` is the source plus the boundary values the stencil reaches
+        (class Notes); zero for the default plate.  :meth:`to_statespace`
+        is the linear part ``(A, B)``; this is the rest.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_states,)
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+        ...                        window=((1, 8), (1, 8)), boundary=0.5)
+        >>> x = np.zeros(plant.n_states)
+        >>> step = plant.grid_to_state(plant.simulate(np.zeros((1, 1)), x0=x))
+        >>> bool(np.allclose(step[1], plant.affine_term()))
+        True
+        """
+        return self.solve(self._constant_forcing())
+
+    @property
+    def steady_state_offset(self):
+        """The steady full-grid field at zero input (boundary and source only).
+
+        ``(M - I)^-1 d`` on the interior, the boundary values on the
+        boundary; the steady field under constant inputs ``u`` is this plus
+        the linear part's, ``steady_state_gain(output='full') @ u`` on the
+        interior.  Zero for the default plate.
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, heater_positions=[[3, 3]],
+        ...                        window=((1, 8), (1, 8)), boundary=0.5)
+        >>> bool(abs(plant.steady_state_offset - 0.5).max() < 1e-12)
+        True
+        """
+        return self.state_to_grid(self.solve(self._constant_forcing(),
+                                              shift=1.0))
 
     # ------------------------------------------------------------ LTI export
     def _output_indices(self, output):
@@ -750,7 +870,10 @@ class HeatPlant2D:
         States are the interior nodes (row-major), inputs the heaters,
         outputs the window pixels row-major (``output='window'``) or all
         interior nodes (``output='full'``); ``dt`` is the plant's time step
-        and ``D = 0``.
+        and ``D = 0``.  The linear part only: a non-zero `boundary` or a
+        `source` adds :meth:`affine_term` to the state update (and the
+        boundary values to boundary pixels in the window), exported
+        separately.
 
         Parameters
         ----------

@@ -120,6 +120,11 @@ class DMDcModel:
     svd_methods : (str, str), optional
         Method that produced the SVDs of ``Omega`` and ``Y`` ('exact' or
         'randomized').
+    offset : numpy.ndarray, shape (r,), optional
+        Constant term ``c`` of an affine model ``z+ = A z + B u + c``
+        (``fit_dmdc(..., affine=True)``); None (default) for a linear one.
+        :meth:`predict` and :meth:`predict_reduced` include it; :attr:`ss`,
+        :attr:`reduced_ss` and :meth:`markov_parameters` are the linear part.
 
     Attributes
     ----------
@@ -177,6 +182,7 @@ class DMDcModel:
     total_energy_omega: tuple = (np.nan, np.nan)
     total_energy_y: tuple = (np.nan, np.nan)
     svd_methods: tuple = ("exact", "exact")
+    offset: np.ndarray = None
 
     def __post_init__(self):
         # Every field is checked and copied into read-only storage: the
@@ -227,6 +233,12 @@ class DMDcModel:
             raise ValueError(f"svd_methods must be two method names, got "
                              f"{self.svd_methods!r}")
         set_("svd_methods", methods)
+        if self.offset is not None:
+            offset = _frozen(self.offset, "offset")
+            if offset.shape != (r,):
+                raise ValueError(f"offset must have shape (r,) = ({r},), got "
+                                 f"{offset.shape}")
+            set_("offset", offset)
 
     # ------------------------------------------------------------ sizes
     @property
@@ -414,7 +426,7 @@ class DMDcModel:
         return x.T.reshape((z.shape[1],) + self.image_shape)
 
     def predict_reduced(self, z0, U):
-        """Open-loop reduced trajectory ``z_(k+1) = A z_k + B u_k``.
+        """Open-loop reduced trajectory ``z_(k+1) = A z_k + B u_k (+ offset)``.
 
         Parameters
         ----------
@@ -443,6 +455,8 @@ class DMDcModel:
             raise ValueError(f"U must have shape ({self.n_inputs}, T), got "
                              f"{U.shape}")
         forcing = self.B @ U
+        if self.offset is not None:
+            forcing += self.offset[:, None]
         z = np.empty((self.r, U.shape[1] + 1))
         z[:, 0] = z0
         for k in range(U.shape[1]):
