@@ -7,7 +7,8 @@ controllability, and steer the whole field with a sparse-QP MPC.
 
 __version__ = "0.1.0"
 
-from .plant import HeatPlant2D, celsius_to_scaled, scaled_to_celsius
+from .plant import HeatPlant2D
+from .units import celsius_to_scaled, scaled_to_celsius
 from .signals import (REFERENCE_FIELDS, constant_field, gaussian_field,
                       random_steps, reference_field, sliced_gaussian_field)
 from .dmd import (DEFAULT_ENERGY, DMDcFactors, DMDcModel, UnstableModelWarning,

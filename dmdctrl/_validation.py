@@ -209,3 +209,53 @@ def source_field(value, grid_shape, interior_shape):
     raise ValueError(f"source must be a number or a field of shape "
                      f"interior_shape {interior_shape} or grid_shape "
                      f"{grid_shape}, got shape {field.shape}")
+
+
+def positive_float(value, name):
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not np.isfinite(value) or value <= 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def as_pair(value, name, kind):
+    """Return ``(rows, cols)`` from a scalar or a pair."""
+    try:
+        value = value if np.ndim(value) == 0 else tuple(value)
+    except (TypeError, ValueError):
+        value = None
+    if not isinstance(value, tuple):
+        return kind(value, name), kind(value, name)
+    if len(value) != 2:
+        raise ValueError(f"{name} must be a scalar or a (rows, cols) pair, "
+                         f"got {value!r}")
+    return kind(value[0], f"{name}[0]"), kind(value[1], f"{name}[1]")
+
+
+def grid_size(value, name):
+    return integer_argument(value, name, minimum=3, why=(
+        " (two boundary nodes and at least one interior node)"))
+
+
+def window_slice(value, size, name):
+    """Normalise one axis of the camera window to a ``slice`` with step 1."""
+    if isinstance(value, slice):
+        if value.step not in (None, 1):
+            raise ValueError(f"{name} must have step 1, got {value!r}")
+        start, stop = value.start, value.stop
+        start = 0 if start is None else start
+        stop = size if stop is None else stop
+    else:
+        try:
+            start, stop = value
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} must be a slice or a (start, stop) pair, "
+                             f"got {value!r}") from None
+    for bound in (start, stop):
+        if isinstance(bound, bool) or not isinstance(bound, numbers.Integral):
+            raise ValueError(f"{name} bounds must be integers, got {value!r}")
+    start, stop = int(start), int(stop)
+    if not 0 <= start < stop <= size:
+        raise ValueError(f"{name} must satisfy 0 <= start < stop <= {size}, "
+                         f"got ({start}, {stop})")
+    return slice(start, stop)

@@ -17,127 +17,17 @@ whole simulation is done in the sine basis, where each mode is a scalar
 first-order recursion.  Nothing is ever refactored per step.
 """
 
-import numbers
-
 import numpy as np
 import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
-from ._validation import (boundary_values, check_real, integer_argument,
-                          real_array, source_field)
+from ._validation import (as_pair, boundary_values, check_real, grid_size,
+                          integer_argument, positive_float, real_array,
+                          source_field, window_slice)
 from .modal import SymmetricModalSystem
+from .units import celsius_to_scaled, scaled_to_celsius  # noqa: F401 (re-exported)
 
 __all__ = ["HeatPlant2D", "scaled_to_celsius", "celsius_to_scaled"]
-
-#: Reference temperature (°C) of scaled value 0 and degrees per scaled unit.
-AMBIENT_CELSIUS = 20.0
-CELSIUS_PER_UNIT = 10.0
-
-
-def scaled_to_celsius(x, ambient=AMBIENT_CELSIUS, scale=CELSIUS_PER_UNIT):
-    """Convert scaled deviation units to degrees Celsius.
-
-    Parameters
-    ----------
-    x : array_like
-        Values in scaled units (0 = `ambient`, 1 = `ambient` + `scale`).
-    ambient : float, optional
-        Temperature in °C of scaled value 0 (default 20 °C).
-    scale : float, optional
-        Degrees Celsius per scaled unit (default 10).
-
-    Returns
-    -------
-    numpy.ndarray
-        ``ambient + scale * x``.
-
-    Examples
-    --------
-    >>> import dmdctrl as dc
-    >>> float(dc.scaled_to_celsius(0.8))
-    28.0
-    """
-    return ambient + scale * np.asarray(x, dtype=float)
-
-
-def celsius_to_scaled(temperature, ambient=AMBIENT_CELSIUS,
-                      scale=CELSIUS_PER_UNIT):
-    """Convert degrees Celsius to scaled deviation units.
-
-    Inverse of :func:`scaled_to_celsius`.
-
-    Parameters
-    ----------
-    temperature : array_like
-        Temperatures in °C.
-    ambient : float, optional
-        Temperature in °C of scaled value 0 (default 20 °C).
-    scale : float, optional
-        Degrees Celsius per scaled unit (default 10).
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(temperature - ambient) / scale``.
-
-    Examples
-    --------
-    >>> import dmdctrl as dc
-    >>> float(dc.celsius_to_scaled(30.0))
-    1.0
-    """
-    return (np.asarray(temperature, dtype=float) - ambient) / scale
-
-
-def _positive_float(value, name):
-    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-            or not np.isfinite(value) or value <= 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
-
-
-def _as_pair(value, name, kind):
-    """Return ``(rows, cols)`` from a scalar or a pair."""
-    try:
-        value = value if np.ndim(value) == 0 else tuple(value)
-    except (TypeError, ValueError):
-        value = None
-    if not isinstance(value, tuple):
-        return kind(value, name), kind(value, name)
-    if len(value) != 2:
-        raise ValueError(f"{name} must be a scalar or a (rows, cols) pair, "
-                         f"got {value!r}")
-    return kind(value[0], f"{name}[0]"), kind(value[1], f"{name}[1]")
-
-
-def _grid_size(value, name):
-    return integer_argument(value, name, minimum=3, why=(
-        " (two boundary nodes and at least one interior node)"))
-
-
-def _window_slice(value, size, name):
-    """Normalise one axis of the camera window to a ``slice`` with step 1."""
-    if isinstance(value, slice):
-        if value.step not in (None, 1):
-            raise ValueError(f"{name} must have step 1, got {value!r}")
-        start, stop = value.start, value.stop
-        start = 0 if start is None else start
-        stop = size if stop is None else stop
-    else:
-        try:
-            start, stop = value
-        except (TypeError, ValueError):
-            raise ValueError(f"{name} must be a slice or a (start, stop) pair, "
-                             f"got {value!r}") from None
-    for bound in (start, stop):
-        if isinstance(bound, bool) or not isinstance(bound, numbers.Integral):
-            raise ValueError(f"{name} bounds must be integers, got {value!r}")
-    start, stop = int(start), int(stop)
-    if not 0 <= start < stop <= size:
-        raise ValueError(f"{name} must satisfy 0 <= start < stop <= {size}, "
-                         f"got ({start}, {stop})")
-    return slice(start, stop)
-
 
 def _border(field):
     return np.concatenate([field[0], field[-1], field[1:-1, 0], field[1:-1, -1]])
@@ -252,10 +142,10 @@ class HeatPlant2D:
                  heater_rows=None, heater_cols=None, heater_positions=None,
                  window=(slice(10, 60), slice(10, 60)), boundary=0.0,
                  source=None):
-        self.grid_shape = _as_pair(grid_shape, "grid_shape", _grid_size)
-        self.length = _as_pair(length, "length", _positive_float)
-        self.alpha = _positive_float(alpha, "alpha")
-        self.dt = _positive_float(dt, "dt")
+        self.grid_shape = as_pair(grid_shape, "grid_shape", grid_size)
+        self.length = as_pair(length, "length", positive_float)
+        self.alpha = positive_float(alpha, "alpha")
+        self.dt = positive_float(dt, "dt")
         rows, cols = self.grid_shape
         self.interior_shape = (rows - 2, cols - 2)
         self.n_states = self.interior_shape[0] * self.interior_shape[1]
@@ -281,8 +171,8 @@ class HeatPlant2D:
         except (TypeError, ValueError):
             raise ValueError("window must be a (rows, cols) pair of slices or "
                              f"(start, stop) pairs, got {window!r}") from None
-        self.window = (_window_slice(row_window, rows, "window[0]"),
-                       _window_slice(col_window, cols, "window[1]"))
+        self.window = (window_slice(row_window, rows, "window[0]"),
+                       window_slice(col_window, cols, "window[1]"))
         self.image_shape = (self.window[0].stop - self.window[0].start,
                             self.window[1].stop - self.window[1].start)
 
