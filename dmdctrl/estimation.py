@@ -38,7 +38,7 @@ import scipy.linalg
 
 from ._threads import blas_threads_argument, limited_blas
 from ._validation import real_scalar
-from .systems import as_linear_system
+from .systems import dense_model
 
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
 
@@ -63,20 +63,6 @@ def _std_vector(value, size, name, allow_zero=False):
         raise ValueError(f"{name} must be a {kind} finite scalar or {size} such "
                          f"numbers, got {value!r}")
     return array
-
-
-def _model_parts(model):
-    """Dense ``(A, B, C, image_shape)`` of a discrete model with D = 0."""
-    view = as_linear_system(model, name="model")
-    if view.modal is not None or not isinstance(view.state_matrix, np.ndarray):
-        raise TypeError("model must be a DMDcModel or a discrete control."
-                        f"StateSpace with dense matrices, got {type(model).__name__}")
-    if np.any(np.asarray(view.D) != 0):
-        raise ValueError("model must have D = 0")
-    A, B, C = (np.asarray(M, dtype=float) for M in (view.state_matrix, view.B, view.C))
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
-        raise ValueError("model matrices contain NaN or inf")
-    return A, B, C, view.image_shape
 
 
 def disturbance_matrices(A, B, disturbance):
@@ -194,7 +180,8 @@ def noise_from_residuals(model, X, U, floor=1e-3):
     >>> np.round(noise.measurement_std[1:], 2).tolist()
     [0.05, 0.05]
     """
-    A, B, C, _ = _model_parts(model)
+    parts = dense_model(model)
+    A, B, C = parts.A, parts.B, parts.C
     p, r = C.shape
     X = np.asarray(X, dtype=float)
     if X.ndim == 3:
@@ -212,7 +199,7 @@ def noise_from_residuals(model, X, U, floor=1e-3):
         raise ValueError("X and U must be finite")
     floor = real_scalar(floor, "floor")
     Z = np.linalg.lstsq(C, X, rcond=None)[0]
-    process = Z[:, 1:] - A @ Z[:, :-1] - B @ U
+    process = Z[:, 1:] - A @ Z[:, :-1] - B @ U - parts.offset[:, None]
     outside = X - C @ Z
     measurement = outside.std(axis=1)
     rms = np.sqrt(np.mean(measurement ** 2))
@@ -304,8 +291,9 @@ class KalmanFilter:
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
                  disturbance=None, disturbance_std=None, steady_state=True,
                  x0=None, blas_threads=1):
-        A, B, C, image_shape = _model_parts(model)
-        self.A, self.B, self.C, self.image_shape = A, B, C, image_shape
+        parts = dense_model(model)
+        A, B, C = parts.A, parts.B, parts.C
+        self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
         p, r = C.shape
         self.n_states, self.n_inputs, self.n_outputs = r, B.shape[1], p
         if disturbance not in DISTURBANCE_MODELS:
@@ -333,6 +321,8 @@ class KalmanFilter:
         # Augmented model [x; d]: d is a random walk; y = C H [x; d].
         self.A_aug = np.block([[A, B_d], [np.zeros((n_d, r)), np.eye(n_d)]])
         self.B_aug = np.vstack([B, np.zeros((n_d, B.shape[1]))])
+        # An affine model's constant term (x+ = A x + B u + c) is known drift.
+        self.offset_aug = np.concatenate([parts.offset, np.zeros(n_d)])
         self.H = np.hstack([np.eye(r), C_d])
         self.process_covariance = np.diag(np.concatenate([process, d_std]) ** 2)
         self.steady_covariance = scipy.linalg.solve_discrete_are(
@@ -465,7 +455,7 @@ class KalmanFilter:
         if u.shape != (self.n_inputs,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {self.n_inputs} finite inputs, got "
                              f"{u!r}")
-        self.state = self.A_aug @ self.state + self.B_aug @ u
+        self.state = self.A_aug @ self.state + self.B_aug @ u + self.offset_aug
         if not self.steady_state:
             self.covariance = (self.A_aug @ self.covariance @ self.A_aug.T
                                + self.process_covariance)

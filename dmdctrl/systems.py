@@ -64,6 +64,10 @@ class LinearSystemView:
     reduced_basis : numpy.ndarray, shape (p, n), optional
         For a DMD model, the orthonormal basis ``U_r = C`` that lifts the
         reduced state to the field.
+    offset : numpy.ndarray, shape (n,), optional
+        The constant term ``c`` of an affine model ``x+ = A x + B u + c``
+        (:attr:`~dmdctrl.DMDcModel.offset`); the view's matrices are the
+        linear part.
 
     Attributes
     ----------
@@ -101,6 +105,7 @@ class LinearSystemView:
     image_shape: tuple = None
     state_shape: tuple = None
     reduced_basis: np.ndarray = None
+    offset: np.ndarray = None
     _statespace: object = None
 
     def __post_init__(self):
@@ -408,6 +413,8 @@ def _from_reduced_model(model, name):
         B=B, C=basis, D=np.zeros((basis.shape[0], B.shape[1] if B.ndim == 2 else 0)),
         dt=1.0 if dt is True else float(dt), state_matrix=A,
         image_shape=None if shape is None else tuple(shape), reduced_basis=basis,
+        offset=(None if getattr(model, "offset", None) is None
+                else np.asarray(model.offset, dtype=float)),
         _statespace=getattr(model, "ss", None))
 
 
@@ -420,3 +427,41 @@ def _from_statespace(state_space, image_shape=None, reduced_basis=None):
         state_matrix=np.asarray(state_space.A, dtype=float),
         image_shape=image_shape, reduced_basis=reduced_basis,
         _statespace=state_space)
+
+
+@dataclass(frozen=True, eq=False)
+class DenseModel:
+    """Dense matrices of a small discrete model ``x+ = A x + B u + c``,
+    ``y = C x`` (``c`` = the affine offset of a DMD model, zeros if none):
+    what the per-step controllers and estimators need."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    offset: np.ndarray
+    dt: float
+    image_shape: tuple = None
+
+
+def dense_model(model, name="model"):
+    """:class:`DenseModel` of a DMD model or a discrete ``StateSpace`` with
+    ``D = 0``; ValueError/TypeError naming `name` otherwise."""
+    view = as_linear_system(model, name=name)
+    if view.modal is not None or not isinstance(view.state_matrix, np.ndarray):
+        raise TypeError(f"{name} must be a DMDcModel (A, B, basis) or a discrete "
+                        "control.StateSpace with dense matrices, got "
+                        f"{type(model).__name__}")
+    if np.any(view.D != 0):
+        raise ValueError(f"{name} must have D = 0 (outputs must not depend "
+                         "on the input applied in the same step)")
+    A, B, C = (np.asarray(M, dtype=float) for M in (view.state_matrix, view.B, view.C))
+    r = A.shape[0]
+    if A.shape != (r, r) or B.ndim != 2 or B.shape[0] != r or C.ndim != 2 \
+            or C.shape[1] != r:
+        raise ValueError(f"{name} matrices have inconsistent shapes A {A.shape}, "
+                         f"B {B.shape}, C {C.shape}")
+    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
+        raise ValueError(f"{name} matrices contain NaN or inf")
+    offset = np.zeros(r) if view.offset is None else view.offset
+    return DenseModel(A=A, B=B, C=C, offset=offset, dt=view.dt,
+                      image_shape=view.image_shape)

@@ -8,9 +8,9 @@ import piqp
 
 from .._threads import limited_blas
 from .._validation import magnitude_within, real_array
+from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
-from ._layout import (_block_matrix, _check_horizon, _model_matrices,
-                      _stage_layout)
+from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
@@ -164,9 +164,13 @@ class MPC:
                  max_rounds=50, active_set_prediction=True, blas_threads=1,
                  problem=None, solver=None, estimator=None, disturbance=None,
                  output_margin=None):
-        A, B, C, dt, image_shape = _model_matrices(model)
+        parts = dense_model(model)
+        A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C = A, B, C
-        self.dt, self.image_shape = dt, image_shape
+        self.dt, self.image_shape = parts.dt, parts.image_shape
+        # An affine model's constant c (x+ = A x + B u + c) enters the target
+        # equations and the tracking dynamics like a known disturbance.
+        self._model_offset = parts.offset
         r, q = B.shape
         p = C.shape[0]
         self.n_states, self.n_inputs, self.n_outputs = r, q, p
@@ -200,8 +204,9 @@ class MPC:
         self.estimator = offset_free_estimator(self, estimator, disturbance)
         self._offset_free = (None if self.estimator is None
                              else OffsetFreeTracking(self, self.estimator))
-        # Model drift e of the estimated disturbance (x+ = A x + B u + e).
-        self._drift = np.zeros(r)
+        # Model drift e: the affine offset plus the estimated disturbance
+        # (x+ = A x + B u + e).
+        self._drift = self._model_offset.copy()
         # Least-squares map from outputs to states (U_r' for an orthonormal
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)

@@ -11,7 +11,7 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
-from ..systems import as_linear_system
+from ..systems import dense_model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,24 +81,8 @@ def _weight(value, size, name, positive):
 
 def _model_matrices(model):
     """``(A, B, C, dt, image_shape)`` of a reduced model or discrete StateSpace."""
-    view = as_linear_system(model, name="model")
-    if view.modal is not None or not isinstance(view.state_matrix, np.ndarray):
-        raise TypeError("model must be a DMDcModel (A, B, basis) or a discrete "
-                        "control.StateSpace with dense matrices, got "
-                        f"{type(model).__name__}")
-    if np.any(view.D != 0):
-        raise ValueError("model must have D = 0 (outputs must not depend "
-                         "on the input applied in the same step)")
-    A, B, C, dt, image_shape = view.state_matrix, view.B, view.C, view.dt, view.image_shape
-    A, B, C = (np.asarray(M, dtype=float) for M in (A, B, C))
-    r = A.shape[0]
-    if A.shape != (r, r) or B.ndim != 2 or B.shape[0] != r or C.ndim != 2 \
-            or C.shape[1] != r:
-        raise ValueError(f"model matrices have inconsistent shapes A {A.shape}, "
-                         f"B {B.shape}, C {C.shape}")
-    if not all(np.all(np.isfinite(M)) for M in (A, B, C)):
-        raise ValueError("model matrices contain NaN or inf")
-    return A, B, C, dt, image_shape
+    parts = dense_model(model)
+    return parts.A, parts.B, parts.C, parts.dt, parts.image_shape
 
 
 def _step_bytes(r, q, p, horizon, prediction):

@@ -85,7 +85,7 @@ class OffsetFreeTracking:
         if mpc._tracking is None:
             raise RuntimeError("call set_target(y_ref) before control()")
         self.estimator._update(y, self.last_input)
-        mpc._drift = self.drift()
+        mpc._drift = mpc._model_offset + self.drift()
         start = time.perf_counter()
         x_ref = mpc._output_pinv @ mpc.y_ref
         step = self._active_set.solve(x_ref, mpc._drift)
