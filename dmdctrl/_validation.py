@@ -259,3 +259,46 @@ def window_slice(value, size, name):
         raise ValueError(f"{name} must satisfy 0 <= start < stop <= {size}, "
                          f"got ({start}, {stop})")
     return slice(start, stop)
+
+
+# --- iosys ---
+def signal_names(value, count, name, prefix, shape=None):
+    """Signal names, python-control style, or None for python-control's own.
+
+    `value` None: None when `shape` is None (python-control then names them
+    ``prefix[i]``), else ``prefix[row,col]`` over the image `shape`; a
+    string without brackets: that prefix; a list of `count` distinct
+    strings: those names.  Anything else raises naming `name`.
+    """
+    if value is None:
+        if shape is None:
+            return None
+        value = prefix
+    if isinstance(value, str):
+        if not value or "[" in value or "]" in value:
+            raise ValueError(f"{name} as a string must be a non-empty prefix "
+                             f"without brackets (e.g. 'u'), got {value!r}")
+        if shape is not None and shape[0] * shape[1] == count:
+            return tuple(f"{value}[{row},{col}]" for row in range(shape[0])
+                         for col in range(shape[1]))
+        return tuple(f"{value}[{i}]" for i in range(count))
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if not isinstance(value, (list, tuple)) or not all(
+            isinstance(entry, str) and entry for entry in value):
+        raise TypeError(f"{name} must be None, a prefix string or a list of "
+                        f"{count} names, got {value!r}")
+    if len(value) != count:
+        raise ValueError(f"{name} must have {count} names (one per signal), "
+                         f"got {len(value)}")
+    if len(set(value)) != len(value):
+        raise ValueError(f"{name} must be distinct names, got {value!r}")
+    return tuple(value)
+
+
+def system_name(value, name="name"):
+    """None or a non-empty string."""
+    if value is not None and (not isinstance(value, str) or not value):
+        raise TypeError(f"{name} must be None or a non-empty string, got "
+                        f"{value!r}")
+    return value

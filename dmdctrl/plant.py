@@ -23,7 +23,8 @@ import scipy.sparse as sp
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
 from ._validation import (as_pair, boundary_values, check_real, grid_size,
                           integer_argument, positive_float, real_array,
-                          source_field, window_slice)
+                          signal_names, source_field, system_name,
+                          window_slice)
 from .modal import SymmetricModalSystem
 from .units import celsius_to_scaled, scaled_to_celsius  # noqa: F401 (re-exported)
 
@@ -754,7 +755,8 @@ class HeatPlant2D:
         return _dst2(sine.reshape((self.n_states,) + self.interior_shape),
                      overwrite=True).reshape(self.n_states, self.n_states)
 
-    def to_statespace(self, output="window"):
+    def to_statespace(self, output="window", *, inputs=None, outputs=None,
+                      name=None):
         """The plate as a discrete-time ``control.StateSpace``.
 
         States are the interior nodes (row-major), inputs the heaters,
@@ -769,6 +771,16 @@ class HeatPlant2D:
         ----------
         output : {'window', 'full'}
             Output selection, see :meth:`output_matrix`.
+        inputs, outputs : str or list of str, optional
+            Signal names, python-control style: a prefix or one name per
+            signal.  Default ``u[i]`` (heater ``i``, matching the inputs of
+            a default :func:`~dmdctrl.fit_dmdc` model and of
+            :meth:`MPC.to_iosystem <dmdctrl.MPC.to_iosystem>`; pass
+            ``inputs='heater'`` for ``heater[i]``) and ``y[row,col]``
+            (image coordinates of the window; interior-node coordinates for
+            ``output='full'``).
+        name : str, optional
+            System name (default python-control's ``sys[i]``).
 
         Returns
         -------
@@ -786,6 +798,8 @@ class HeatPlant2D:
         >>> sys = plant.to_statespace()
         >>> sys.nstates, sys.ninputs, sys.noutputs, sys.dt
         (81, 2, 49, 1.0)
+        >>> sys.input_labels, sys.output_labels[:2]
+        (['u[0]', 'u[1]'], ['y[0,0]', 'y[0,1]'])
         """
         import control
 
@@ -796,8 +810,12 @@ class HeatPlant2D:
         input_matrix = state_matrix[:, index].copy()
         output_matrix = self.output_matrix(output).toarray()
         feedthrough = np.zeros((output_matrix.shape[0], self.n_inputs))
-        return control.StateSpace(state_matrix, input_matrix, output_matrix,
-                                  feedthrough, self.dt)
+        _, shape = self._output_indices(output)
+        return control.StateSpace(
+            state_matrix, input_matrix, output_matrix, feedthrough, self.dt,
+            inputs=signal_names(inputs, self.n_inputs, "inputs", "u"),
+            outputs=signal_names(outputs, output_matrix.shape[0], "outputs",
+                                 "y", shape), name=system_name(name))
 
     def steady_state_gain(self, output="window"):
         """The map from constant heater inputs to the steady-state outputs.

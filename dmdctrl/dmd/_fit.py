@@ -22,7 +22,8 @@ from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
 def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
              svd_method="auto", svd_tolerance=1e-6, svd_noise_tolerance=0.1,
              oversampling=20, max_iterations=30, full_spectrum=False, seed=0,
-             warn_unstable=True, affine=False):
+             warn_unstable=True, affine=False, inputs=None, outputs=None,
+             name=None):
     """Identify a reduced linear model from snapshots by projected DMDc.
 
     Parameters
@@ -86,6 +87,13 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ambient or bias offset.  The model carries it as
         :attr:`DMDcModel.offset`; its `B` and ``n_inputs`` are the physical
         inputs' only.  Default False.
+    inputs, outputs : str or list of str, optional
+        Signal names, python-control style (:attr:`DMDcModel.inputs`): a
+        prefix ``'heater'`` (``heater[0], heater[1], ...``; image outputs
+        ``prefix[row,col]``) or one name per input / pixel.  Kept by
+        :attr:`DMDcModel.ss` and through :meth:`DMDcModel.save`.
+    name : str, optional
+        System name of :attr:`DMDcModel.ss`.
 
     Returns
     -------
@@ -121,6 +129,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     ((6, 6), (6, 2), (100, 6), (10, 10))
     >>> bool(model.spectral_radius < 1)
     True
+    >>> named = dc.fit_dmdc(images, u, r=6, s=8, inputs="heater", name="plate")
+    >>> named.ss.input_labels, named.ss.output_labels[:2], named.ss.name
+    (['heater[0]', 'heater[1]'], ['y[0,0]', 'y[0,1]'], 'plate')
     """
     options = SVDOptions(method=svd_method, energy=energy,
                          tolerance=svd_tolerance,
@@ -149,6 +160,11 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
                       f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
                       "assumes a stable plant)", UnstableModelWarning,
                       stacklevel=2)
+    if inputs is not None or outputs is not None or name is not None:
+        # The model's own checks name the argument (and run after the fit:
+        # the counts are the data's).
+        model = dataclasses.replace(model, inputs=inputs, outputs=outputs,
+                                    name=name)
     return model
 
 

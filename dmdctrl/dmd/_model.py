@@ -14,7 +14,8 @@ import zipfile
 import numpy as np
 
 from .._files import write_file_atomically
-from .._validation import integer_argument, real_array
+from .._validation import (integer_argument, real_array, signal_names,
+                           system_name)
 from ._snapshots import _real_finite_array
 from ._svd import _ENERGY_CONVENTIONS, _cumulative_energy
 
@@ -125,6 +126,16 @@ class DMDcModel:
         (``fit_dmdc(..., affine=True)``); None (default) for a linear one.
         :meth:`predict` and :meth:`predict_reduced` include it; :attr:`ss`,
         :attr:`reduced_ss` and :meth:`markov_parameters` are the linear part.
+    inputs, outputs : tuple of str, optional
+        Signal names of the inputs and of the full-field outputs, kept by
+        :attr:`ss`, :meth:`save` and :meth:`load` (``fit_dmdc(...,
+        inputs=, outputs=)``; a prefix string ``'u'`` means ``u[0], u[1],
+        ...``).  Default None: python-control's ``u[i]``, and ``y[row,col]``
+        (image coordinates) for the outputs of an image model, ``y[i]``
+        otherwise.
+    name : str, optional
+        System name of :attr:`ss` and :attr:`reduced_ss` (default None:
+        python-control's ``sys[i]``).
 
     Attributes
     ----------
@@ -183,6 +194,9 @@ class DMDcModel:
     total_energy_y: tuple = (np.nan, np.nan)
     svd_methods: tuple = ("exact", "exact")
     offset: np.ndarray = None
+    inputs: tuple = None
+    outputs: tuple = None
+    name: str = None
 
     def __post_init__(self):
         # Every field is checked and copied into read-only storage: the
@@ -239,6 +253,16 @@ class DMDcModel:
                 raise ValueError(f"offset must have shape (r,) = ({r},), got "
                                  f"{offset.shape}")
             set_("offset", offset)
+        set_("inputs", signal_names(self.inputs, B.shape[1], "inputs", "u"))
+        set_("outputs", signal_names(self.outputs, basis.shape[0], "outputs",
+                                     "y", image_shape if self.outputs else None))
+        set_("name", system_name(_item(self.name)))
+
+    def _labels(self):
+        """``inputs=``, ``outputs=``, ``name=`` keywords of :attr:`ss`."""
+        outputs = self.outputs or signal_names(None, self.n_states_full,
+                                               "outputs", "y", self.image_shape)
+        return dict(inputs=self.inputs, outputs=outputs, name=self.name)
 
     # ------------------------------------------------------------ sizes
     @property
@@ -264,7 +288,7 @@ class DMDcModel:
 
         return control.StateSpace(self.A, self.B, self.basis,
                                   np.zeros((self.n_states_full, self.n_inputs)),
-                                  self.dt)
+                                  self.dt, **self._labels())
 
     @functools.cached_property
     def reduced_ss(self):
@@ -272,7 +296,8 @@ class DMDcModel:
         import control
 
         return control.StateSpace(self.A, self.B, np.eye(self.r),
-                                  np.zeros((self.r, self.n_inputs)), self.dt)
+                                  np.zeros((self.r, self.n_inputs)), self.dt,
+                                  inputs=self.inputs, name=self.name)
 
     # ------------------------------------------------------------ spectrum
     @functools.cached_property
@@ -568,7 +593,9 @@ class DMDcModel:
             value = getattr(self, field.name)
             if field.name == "image_shape":
                 value = np.asarray(value if value is not None else (), dtype=np.int64)
-            elif field.name == "svd_methods":
+            elif field.name in ("svd_methods", "inputs", "outputs", "name"):
+                if value is None:
+                    continue
                 value = np.asarray(value, dtype=str)
             elif field.name == "s":
                 if value is None:
@@ -642,8 +669,9 @@ class DMDcModel:
         for field in ("dt", "s"):
             if field in kwargs:
                 kwargs[field] = _item(kwargs[field])
-        if "svd_methods" in kwargs:
-            kwargs["svd_methods"] = tuple(np.ravel(kwargs["svd_methods"]).tolist())
+        for field in ("svd_methods", "inputs", "outputs"):
+            if field in kwargs:
+                kwargs[field] = tuple(np.ravel(kwargs[field]).tolist())
         try:
             return cls(**kwargs)
         except (TypeError, ValueError) as error:
