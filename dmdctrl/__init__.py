@@ -29,6 +29,7 @@ from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                   SteadyStateTarget)
 from .mpc import MPCProblem, MPCSolverOptions
 from .mpc import ConstraintMargins, constraint_margins
+from .mpc import create_image_mpc_iosystem
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
 from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
@@ -61,7 +62,7 @@ __all__ = [
     # mpc, proxy, closedloop
     "MPC", "MPCSolveInfo", "SteadyStateTarget", "SparseQP", "MPCError",
     "MPCInfeasibleError", "MPCProblem", "MPCSolverOptions",
-    "constraint_margins", "ConstraintMargins",
+    "constraint_margins", "ConstraintMargins", "create_image_mpc_iosystem",
     "proxy_model", "proxy_mpc", "sensor_reference",
     "closed_loop", "ClosedLoopResult",
     # estimation

@@ -69,7 +69,13 @@ def _proxy_mpc_call(**extra):
     return dc.proxy_mpc(plant, dc.constant_field((10, 10), 0.5), model, **extra)
 
 
+def _image_mpc_iosystem_call(**extra):
+    model = dc.DMDcModel(A=[[0.5]], B=[[1.0]], basis=[[1.0]])
+    return dc.create_image_mpc_iosystem(model, [0.5], **extra)
+
+
 VALID_CALLS = {"proxy_mpc": _proxy_mpc_call,
+               "create_image_mpc_iosystem": _image_mpc_iosystem_call,
                "CaseStudyConfig.quick": lambda **extra: dc.CaseStudyConfig.quick(
                    steps=5, **extra)}
 

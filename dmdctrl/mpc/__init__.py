@@ -54,18 +54,20 @@ setting (e.g. to manage threads around a whole loop).  Large one-off work
 """
 
 from ._controller import MPC
+from ._iosystem import create_image_mpc_iosystem
 from ._margins import ConstraintMargins, constraint_margins
 from ._options import MPCProblem, MPCSolverOptions
 from ._results import (MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
                        SteadyStateTarget)
 
 __all__ = ["MPC", "MPCProblem", "MPCSolverOptions", "MPCSolveInfo",
-           "SteadyStateTarget", "SparseQP", "MPCError", "MPCInfeasibleError",
+           "create_image_mpc_iosystem", "SteadyStateTarget", "SparseQP", "MPCError", "MPCInfeasibleError",
            "ConstraintMargins", "constraint_margins"]
 
 # The public classes show (and pickle) as dmdctrl.mpc.X, where users import them.
 for _public in (MPC, MPCProblem, MPCSolverOptions, MPCSolveInfo,
                 SteadyStateTarget, SparseQP, MPCError, MPCInfeasibleError,
-                ConstraintMargins, constraint_margins):
+                ConstraintMargins, constraint_margins,
+                create_image_mpc_iosystem):
     _public.__module__ = __name__
 del _public

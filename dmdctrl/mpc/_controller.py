@@ -12,6 +12,7 @@ from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
+from ._iosystem import model_signal_names, mpc_iosystem
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
@@ -168,6 +169,8 @@ class MPC:
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C = A, B, C
         self.dt, self.image_shape = parts.dt, parts.image_shape
+        self._signal_names = model_signal_names(model, B.shape[1], C.shape[0],
+                                                parts.image_shape)
         # An affine model's constant c (x+ = A x + B u + c) enters the target
         # equations and the tracking dynamics like a known disturbance.
         self._model_offset = parts.offset
@@ -544,3 +547,59 @@ class MPC:
         layout = _stage_layout(self.n_states, self.n_inputs, self.horizon,
                                leading_input=True)
         return {"x": layout.x, "u": layout.u}
+
+    # --------------------------------------------------- python-control
+    def to_iosystem(self, name=None, *, inputs=None, outputs=None):
+        """This controller as a discrete ``control.NonlinearIOSystem``.
+
+        For ``control.interconnect`` with the plant's
+        :meth:`~dmdctrl.HeatPlant2D.to_statespace` and
+        ``control.input_output_response``, after python-control's
+        ``create_mpc_iosystem``: its output at sample ``k`` is
+        :meth:`control` of its input ``y_k`` (a feedthrough term), its
+        state the input applied last.  The controller advances once per
+        sample, exactly as under :func:`~dmdctrl.closed_loop` (how, in
+        spite of python-control's repeated calls: the
+        ``dmdctrl.mpc._iosystem`` module docstring); an estimator
+        (``estimator=``, ``disturbance=``) is inside :meth:`control`, so
+        the I/O system filters as the controller does.  The controller
+        keeps its state between simulations (:meth:`reset`,
+        ``mpc.estimator.reset()``); call :meth:`set_target` first.
+
+        Parameters
+        ----------
+        name : str, optional
+            System name (default python-control's ``sys[i]``).
+        inputs, outputs : str or list of str, optional
+            Signal names (a prefix or one per signal); default the model's
+            output names (``y[row,col]`` for an image model, else
+            ``y[i]``) and input names (``u[i]``), so that the plant's
+            ``to_statespace()`` connects by name.
+
+        Returns
+        -------
+        control.NonlinearIOSystem
+            ``dt`` of the model, ``p`` inputs, ``q`` outputs, ``q`` states.
+
+        Examples
+        --------
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=8, length=4.0, alpha=0.5,
+        ...                        heater_positions=[[3, 3], [4, 5]],
+        ...                        window=((1, 7), (1, 7)))
+        >>> u = dc.random_steps(2, 200, hold=10, seed=0)
+        >>> model = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, r=4)
+        >>> mpc = dc.MPC(model, horizon=5, u_max=5.0)
+        >>> target = mpc.set_target(np.full((6, 6), 0.2))
+        >>> loop = control.interconnect(
+        ...     [plant.to_statespace(), mpc.to_iosystem("mpc")],
+        ...     inplist=[], outlist=["u[0]", "u[1]"])
+        >>> response = control.input_output_response(loop, np.arange(4.0))
+        >>> twin = dc.MPC(model, horizon=5, u_max=5.0)
+        >>> target = twin.set_target(np.full((6, 6), 0.2))
+        >>> run = dc.closed_loop(plant, twin, steps=3)
+        >>> bool(np.allclose(response.outputs[:, :3], run.inputs, atol=1e-8))
+        True
+        """
+        return mpc_iosystem(self, name, inputs, outputs)

@@ -1,0 +1,188 @@
+"""The MPC as a python-control I/O system (:meth:`MPC.to_iosystem`).
+
+python-control's discrete ``NonlinearIOSystem`` computes its output from
+its state and the *current* input, ``u_k = h(x_k, y_k)``, and its next state
+``x_{k+1} = f(x_k, y_k)``.  The MPC's input at step ``k`` is
+``mpc.control(y_k)``, so it is the output function (a feedthrough term; the
+plant's ``D = 0`` keeps the loop free of algebraic loops), and the state is
+the input applied last.
+
+python-control calls the output function several times per sample, not
+only with the loop's measurement: ``control.interconnect`` finds the
+signals by a fixed-point iteration that starts from zero internal signals,
+and ``input_output_response`` runs that iteration for the output and again
+for the update.  The controller is stateful (carried working set,
+active-set prediction, the Kalman filter of offset-free tracking), so
+:class:`_ControlOncePerSample` solves each distinct measurement of a sample
+once, puts the estimator back after each trial, and *commits* the
+measurement that the update function receives, the one the loop settled
+on: the controller then advances exactly once per sample, with the same
+sequence of ``control`` calls as :func:`~dmdctrl.closed_loop`.
+"""
+
+import numpy as np
+
+from .._validation import is_dmd_model, signal_names, system_name
+
+
+def model_signal_names(model, n_inputs, n_outputs, image_shape):
+    """``(input names, output names)`` of the model an MPC controls."""
+    if is_dmd_model(model) and callable(getattr(model, "_labels", None)):
+        labels = model._labels()
+        inputs, outputs = labels["inputs"], labels["outputs"]
+    else:
+        inputs = getattr(model, "input_labels", None)
+        outputs = getattr(model, "output_labels", None)
+    if inputs is None or len(inputs) != n_inputs:
+        inputs = signal_names("u", n_inputs, "inputs", "u")
+    if outputs is None or len(outputs) != n_outputs:
+        outputs = signal_names("y", n_outputs, "outputs", "y", image_shape)
+    return tuple(inputs), tuple(outputs)
+
+
+class _EstimatorState:
+    """What one ``control`` call changes in the offset-free estimator."""
+
+    def __init__(self, mpc):
+        estimator = mpc.estimator
+        self.state = None if estimator.state is None else estimator.state.copy()
+        self.covariance = estimator.covariance.copy()
+        self.valid_pixels = estimator.valid_pixels
+        last = mpc._offset_free.last_input
+        self.last_input = None if last is None else last.copy()
+
+    def restore(self, mpc):
+        estimator = mpc.estimator
+        estimator.state = None if self.state is None else self.state.copy()
+        estimator.covariance = self.covariance.copy()
+        estimator.valid_pixels = self.valid_pixels
+        mpc._offset_free.last_input = (None if self.last_input is None
+                                       else self.last_input.copy())
+
+
+class _ControlOncePerSample:
+    """``mpc.control`` behind python-control's repeated calls (module
+    docstring): trials memoised per sample, the settled one committed."""
+
+    def __init__(self, mpc):
+        self.mpc = mpc
+        self._trials = {}            # (t, measurement bytes) -> (u, error, last)
+        self._before = None          # estimator state at the sample's start
+        self._latest = None          # the key of the last trial
+
+    def _snapshot(self):
+        return None if self.mpc.estimator is None else _EstimatorState(self.mpc)
+
+    def _control(self, y):
+        """``(u, None, record)``, or ``(None, exception, record)``."""
+        try:
+            return self.mpc.control(y), None, self.mpc.last
+        except Exception as exception:  # re-raised if this is the loop's y
+            return None, exception, self.mpc.last
+
+    def _key(self, t, y):
+        return float(t), np.asarray(y, dtype=float).tobytes()
+
+    def _trial(self, t, y):
+        key = self._key(t, y)
+        if key not in self._trials:
+            if self._before is None:
+                self._before = (self._snapshot(),)
+            elif self._before[0] is not None:
+                self._before[0].restore(self.mpc)
+            self._trials[key] = self._control(y)
+            self._latest = key
+        return key, self._trials[key]
+
+    def output(self, t, x, y, params=None):
+        """``u_k``: the control of measurement `y` (trial, not committed)."""
+        _, (u, _, _) = self._trial(t, y)
+        # A failed trial may be python-control's zero first guess: any finite
+        # value lets its iteration go on; the update raises if it was not.
+        return np.array(x, dtype=float) if u is None else u
+
+    def update(self, t, x, y, params=None):
+        """Commit `y` (the loop's measurement); the state is its input."""
+        key, (u, error, last) = self._trial(t, y)
+        if key != self._latest:
+            # Another trial ran after this one: replay it from the sample's
+            # start, so that the controller's state is exactly its own.
+            if self._before[0] is not None:
+                self._before[0].restore(self.mpc)
+            u, error, last = self._control(y)
+        self._trials.clear()
+        self._before = self._latest = None
+        if error is not None:
+            raise error
+        self.mpc.last = last
+        return u
+
+
+def mpc_iosystem(mpc, name=None, inputs=None, outputs=None):
+    """The ``control.NonlinearIOSystem`` of :meth:`MPC.to_iosystem`."""
+    import control
+
+    model_outputs, model_inputs = (mpc._signal_names[1], mpc._signal_names[0])
+    inputs = signal_names(inputs, mpc.n_outputs, "inputs", "y",
+                          mpc.image_shape) or model_outputs
+    outputs = signal_names(outputs, mpc.n_inputs, "outputs", "u") or model_inputs
+    stepper = _ControlOncePerSample(mpc)
+    return control.NonlinearIOSystem(
+        stepper.update, stepper.output, inputs=list(inputs),
+        outputs=list(outputs), states=mpc.n_inputs, dt=mpc.dt,
+        name=system_name(name))
+
+
+def create_image_mpc_iosystem(model, reference, *, name=None, inputs=None,
+                              outputs=None, **mpc_options):
+    """An MPC of `model` tracking `reference`, as a python-control I/O system.
+
+    The one-call form of ``MPC(model, **mpc_options)``,
+    :meth:`~dmdctrl.MPC.set_target` and :meth:`~dmdctrl.MPC.to_iosystem`,
+    after python-control's ``create_mpc_iosystem``.
+
+    Parameters
+    ----------
+    model : DMDcModel or control.StateSpace
+        The discrete-time model (see :class:`~dmdctrl.MPC`).
+    reference : array_like
+        The reference output (image or ``(p,)`` vector) of ``set_target``.
+    name : str, optional
+        System name (default python-control's ``sys[i]``).
+    inputs, outputs : str or list of str, optional
+        Signal names (default: the model's outputs, e.g. ``y[row,col]``
+        for an image model, and the model's inputs, ``u[i]``).
+    **mpc_options
+        Keywords of :class:`~dmdctrl.MPC` (``horizon``, ``Q``, ...,
+        ``estimator``).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        As :meth:`~dmdctrl.MPC.to_iosystem` returns it (build the
+        :class:`~dmdctrl.MPC` yourself to read its records, ``mpc.last``).
+
+    Examples
+    --------
+    A model of a 2 x 2 image with two modes and one input:
+
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> basis = np.array([[1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, -1.0]]).T / 2
+    >>> model = dc.DMDcModel(A=np.diag([0.9, 0.5]), B=[[1.0], [0.2]],
+    ...                      basis=basis, image_shape=(2, 2))
+    >>> controller = dc.create_image_mpc_iosystem(
+    ...     model, np.full((2, 2), 0.2), horizon=5, u_max=5.0, name="mpc")
+    >>> controller.ninputs, controller.noutputs, controller.dt
+    (4, 1, 1.0)
+    >>> controller.input_labels, controller.output_labels
+    (['y[0,0]', 'y[0,1]', 'y[1,0]', 'y[1,1]'], ['u[0]'])
+    >>> u = controller.output(0.0, [0.0], np.zeros(4))
+    >>> bool(0.0 <= u[0] <= 5.0)
+    True
+    """
+    from ._controller import MPC
+
+    mpc = MPC(model, **mpc_options)
+    mpc.set_target(reference)
+    return mpc.to_iosystem(name=name, inputs=inputs, outputs=outputs)
