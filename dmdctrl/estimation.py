@@ -37,7 +37,8 @@ import numpy as np
 import scipy.linalg
 
 from ._threads import blas_threads_argument, limited_blas
-from ._validation import real_scalar
+from ._validation import (model_signal_names, real_scalar, signal_names,
+                          system_name)
 from .systems import dense_model
 
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
@@ -331,6 +332,9 @@ class KalmanFilter:
         self._steady_gain = self._reduced_gain(self.steady_covariance,
                                                self._information)
         self._x0 = None if x0 is None else self._initial_state(x0)
+        self._dt = parts.dt
+        self._signal_names = model_signal_names(model, self.n_inputs, p,
+                                                parts.image_shape)
         self.reset()
 
     # ----------------------------------------------------------- set-up
@@ -534,3 +538,88 @@ class KalmanFilter:
         if u is not None and self.state is not None:
             self.predict(u)
         return self._correct(y, valid, M)
+
+    # --------------------------------------------------- python-control
+    def to_iosystem(self, name=None, *, inputs=None, outputs=None):
+        """This filter as a discrete ``control.NonlinearIOSystem``.
+
+        After python-control's ``create_estimator_iosystem``, with this
+        filter's order of work: at sample ``k`` the inputs are the image
+        ``y_k`` and the input ``u_k`` applied after it; the output is the
+        filtered estimate ``[x; d]`` of :meth:`update` (``y_k`` corrects
+        the prior, a feedthrough term); the state is ``[started, prior,
+        vec(P)]`` (``P`` only without `steady_state`) and the update
+        predicts the next prior with ``u_k``.  The zero initial state means
+        "no image yet": the first image gives the least-squares start, as
+        after :meth:`reset` without `x0`.  The filter object itself is not
+        changed by a simulation.
+
+        Parameters
+        ----------
+        name : str, optional
+            System name (default python-control's ``sys[i]``).
+        inputs : str or list of str, optional
+            Names of the ``p + q`` inputs (default: the model's output
+            names, e.g. ``y[row,col]``, then its input names ``u[i]``).
+        outputs : str or list of str, optional
+            Names of the ``r + n_d`` outputs (default ``xhat[i]``).
+
+        Returns
+        -------
+        control.NonlinearIOSystem
+
+        Examples
+        --------
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> sys = control.ss([[0.9, 0.0], [0.0, 0.7]], [[1.0], [0.5]],
+        ...                  [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], 0, 1.0)
+        >>> kf = dc.KalmanFilter(sys, disturbance="output")
+        >>> estimator = kf.to_iosystem("kf")
+        >>> estimator.input_labels, estimator.noutputs
+        (['y[0]', 'y[1]', 'y[2]', 'u[0]'], 4)
+        >>> y = np.array([[1.0, 0.9, 0.8], [0.5, 0.4, 0.3], [1.5, 1.3, 1.1]])
+        >>> u = np.array([[0.1, 0.2, 0.0]])
+        >>> response = control.input_output_response(
+        ...     estimator, np.arange(3.0), np.vstack([y, u]))
+        >>> first = kf.update(y[:, 0])
+        >>> second = kf.update(y[:, 1], u[:, 0])
+        >>> bool(np.allclose(response.outputs[:, 1], second, atol=1e-12))
+        True
+        """
+        import control
+
+        p, q, n = self.n_outputs, self.n_inputs, self.n_states + self.n_disturbances
+        model_inputs, model_outputs = self._signal_names
+        inputs = signal_names(inputs, p + q, "inputs", "y") or (
+            model_outputs + model_inputs)
+        outputs = signal_names(outputs, n, "outputs", "xhat") or tuple(
+            f"xhat[{i}]" for i in range(n))
+        size = 1 + n + (0 if self.steady_state else n * n)
+        return control.NonlinearIOSystem(
+            lambda t, x, w, params=None: self._io_step(x, w, predict=True),
+            lambda t, x, w, params=None: self._io_step(x, w, predict=False),
+            inputs=list(inputs), outputs=list(outputs), states=size,
+            dt=self._dt, name=system_name(name))
+
+    def _io_step(self, x, w, predict):
+        """The posterior of image ``w[:p]`` from I/O state `x` (or, with
+        `predict`, the next I/O state), leaving the filter as it was."""
+        n = self.n_states + self.n_disturbances
+        x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
+        saved = (self.state, self.covariance, self.valid_pixels)
+        try:
+            self.state = x[1:1 + n].copy() if x[0] > 0.5 else None
+            self.covariance = (self.steady_covariance.copy()
+                               if self.steady_state or x[0] <= 0.5
+                               else x[1 + n:].reshape(n, n).copy())
+            with limited_blas(self.blas_threads):
+                posterior = self._update(w[:self.n_outputs])
+                if not predict:
+                    return posterior
+                self.predict(w[self.n_outputs:])
+            covariance = ([] if self.steady_state
+                          else self.covariance.ravel())
+            return np.concatenate([[1.0], self.state, covariance])
+        finally:
+            self.state, self.covariance, self.valid_pixels = saved

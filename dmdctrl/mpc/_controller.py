@@ -7,12 +7,12 @@ import numpy as np
 import piqp
 
 from .._threads import limited_blas
-from .._validation import magnitude_within, real_array
+from .._validation import magnitude_within, model_signal_names, real_array
 from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
-from ._iosystem import model_signal_names, mpc_iosystem
+from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget

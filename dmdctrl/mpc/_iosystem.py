@@ -22,22 +22,7 @@ sequence of ``control`` calls as :func:`~dmdctrl.closed_loop`.
 
 import numpy as np
 
-from .._validation import is_dmd_model, signal_names, system_name
-
-
-def model_signal_names(model, n_inputs, n_outputs, image_shape):
-    """``(input names, output names)`` of the model an MPC controls."""
-    if is_dmd_model(model) and callable(getattr(model, "_labels", None)):
-        labels = model._labels()
-        inputs, outputs = labels["inputs"], labels["outputs"]
-    else:
-        inputs = getattr(model, "input_labels", None)
-        outputs = getattr(model, "output_labels", None)
-    if inputs is None or len(inputs) != n_inputs:
-        inputs = signal_names("u", n_inputs, "inputs", "u")
-    if outputs is None or len(outputs) != n_outputs:
-        outputs = signal_names("y", n_outputs, "outputs", "y", image_shape)
-    return tuple(inputs), tuple(outputs)
+from .._validation import signal_names, system_name
 
 
 class _EstimatorState:
