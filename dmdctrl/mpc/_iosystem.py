@@ -25,24 +25,54 @@ import numpy as np
 from .._validation import signal_names, system_name
 
 
-class _EstimatorState:
-    """What one ``control`` call changes in the offset-free estimator."""
+def _copy(array):
+    return None if array is None else np.array(array, dtype=float)
+
+
+def _same(first, second):
+    if first is None or second is None:
+        return first is second
+    return np.array_equal(first, second)
+
+
+class _ControllerState:
+    """What a ``control`` call changes that its users read or its next
+    result depends on: the record ``last``, the offset-free estimator and
+    the target's predicted active set (whose certified solve backs off the
+    bounds by ``_BACKOFF`` tolerances, a 1e-6 difference to PIQP's); the
+    tracking QP's carried working set only speeds the next solve up."""
 
     def __init__(self, mpc):
+        self.last = mpc.last
+        self.estimator = None if mpc.estimator is None else self._estimator(mpc)
+
+    @staticmethod
+    def _estimator(mpc):
         estimator = mpc.estimator
-        self.state = None if estimator.state is None else estimator.state.copy()
-        self.covariance = estimator.covariance.copy()
-        self.valid_pixels = estimator.valid_pixels
-        last = mpc._offset_free.last_input
-        self.last_input = None if last is None else last.copy()
+        return (_copy(estimator.state), _copy(estimator.covariance),
+                estimator.valid_pixels, _copy(mpc._offset_free.last_input),
+                mpc._offset_free._active_set.active)
 
     def restore(self, mpc):
-        estimator = mpc.estimator
-        estimator.state = None if self.state is None else self.state.copy()
-        estimator.covariance = self.covariance.copy()
-        estimator.valid_pixels = self.valid_pixels
-        mpc._offset_free.last_input = (None if self.last_input is None
-                                       else self.last_input.copy())
+        mpc.last = self.last
+        if self.estimator is not None:
+            state, covariance, valid, last_input, active = self.estimator
+            estimator = mpc.estimator
+            estimator.state, estimator.covariance = _copy(state), _copy(covariance)
+            estimator.valid_pixels = valid
+            mpc._offset_free.last_input = _copy(last_input)
+            mpc._offset_free._active_set.active = active
+
+    def holds(self, mpc):
+        """Whether `mpc` is still in this state (nothing ran since)."""
+        if mpc.last is not self.last:
+            return False
+        if self.estimator is None:
+            return True
+        now = self._estimator(mpc)
+        return (all(_same(mine, theirs) for mine, theirs in zip(
+            self.estimator[:2] + self.estimator[3:4], now[:2] + now[3:4]))
+                and self.estimator[2] == now[2] and self.estimator[4] is now[4])
 
 
 class _ControlOncePerSample:
@@ -51,12 +81,10 @@ class _ControlOncePerSample:
 
     def __init__(self, mpc):
         self.mpc = mpc
-        self._trials = {}            # (t, measurement bytes) -> (u, error, last)
-        self._before = None          # estimator state at the sample's start
+        # (t, measurement bytes) -> (u, error, record, state after the trial)
+        self._trials = {}
+        self._start = None           # the controller's state before the trials
         self._latest = None          # the key of the last trial
-
-    def _snapshot(self):
-        return None if self.mpc.estimator is None else _EstimatorState(self.mpc)
 
     def _control(self, y):
         """``(u, None, record)``, or ``(None, exception, record)``."""
@@ -69,37 +97,41 @@ class _ControlOncePerSample:
         return float(t), np.asarray(y, dtype=float).tobytes()
 
     def _trial(self, t, y):
+        if self._start is None or not self._start.holds(self.mpc):
+            # A new sample, or the controller was used directly since (its
+            # estimator reset, a control call): earlier trials are stale.
+            self._trials.clear()
+            self._start, self._latest = _ControllerState(self.mpc), None
         key = self._key(t, y)
         if key not in self._trials:
-            if self._before is None:
-                self._before = (self._snapshot(),)
-            elif self._before[0] is not None:
-                self._before[0].restore(self.mpc)
-            self._trials[key] = self._control(y)
+            u, error, last = self._control(y)
+            self._trials[key] = (u, error, last, _ControllerState(self.mpc))
+            self._start.restore(self.mpc)        # a trial changes nothing
             self._latest = key
         return key, self._trials[key]
 
     def output(self, t, x, y, params=None):
-        """``u_k``: the control of measurement `y` (trial, not committed)."""
-        _, (u, _, _) = self._trial(t, y)
+        """``u_k``: the control of measurement `y` (a trial: the controller
+        is left as it was)."""
+        u = self._trial(t, y)[1][0]
         # A failed trial may be python-control's zero first guess: any finite
         # value lets its iteration go on; the update raises if it was not.
         return np.array(x, dtype=float) if u is None else u
 
     def update(self, t, x, y, params=None):
         """Commit `y` (the loop's measurement); the state is its input."""
-        key, (u, error, last) = self._trial(t, y)
-        if key != self._latest:
-            # Another trial ran after this one: replay it from the sample's
-            # start, so that the controller's state is exactly its own.
-            if self._before[0] is not None:
-                self._before[0].restore(self.mpc)
-            u, error, last = self._control(y)
+        key, (u, error, _, after) = self._trial(t, y)
+        if key == self._latest:
+            # The QP's working set and target are this trial's already.
+            after.restore(self.mpc)
+        else:
+            # Another trial ran after this one: run it again from the
+            # sample's start, so that the controller's state is its own.
+            u, error, _ = self._control(y)
         self._trials.clear()
-        self._before = self._latest = None
+        self._start = self._latest = None
         if error is not None:
             raise error
-        self.mpc.last = last
         return u
 
 

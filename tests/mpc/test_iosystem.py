@@ -15,7 +15,8 @@ def loop_setup(small_plant):
     u = dc.random_steps(3, 400, hold=10, seed=0)
     images = small_plant.observe(small_plant.simulate(u))
     model = dc.fit_dmdc(images, u, r=6, dt=small_plant.dt)
-    reference = np.full(small_plant.image_shape, 0.3)
+    # Above y_max = 0.35: the output bounds are active in the target too.
+    reference = np.full(small_plant.image_shape, 0.5)
     return small_plant, model, reference
 
 
@@ -133,3 +134,23 @@ def test_bad_arguments_rejected(loop_setup, keywords, error, match):
     _, model, reference = loop_setup
     with pytest.raises(error, match=match):
         _mpc(model, reference).to_iosystem(**keywords)
+
+
+def test_output_alone_changes_nothing(loop_setup):
+    """An output evaluation is a trial: the filter and the record stay, and
+    a later simulation is still the closed loop's."""
+    plant, model, reference = loop_setup
+    mpc = _mpc(model, reference, "output")
+    controller = mpc.to_iosystem()
+    probe = np.full(controller.ninputs, 0.1)
+    u = controller.output(0.0, np.zeros(3), probe)
+    assert mpc.estimator.state is None and mpc.last is None
+    np.testing.assert_allclose(u, _mpc(model, reference, "output").control(probe),
+                               rtol=0, atol=1e-12)
+    twin = _mpc(model, reference, "output")
+    for controller_ in (mpc, twin):   # used directly: the trial is stale now
+        controller_.control(probe)
+        controller_.estimator.reset()
+    expected = dc.closed_loop(plant, twin, steps=8)
+    inputs, _ = _simulate(plant, controller, 8)
+    np.testing.assert_allclose(inputs[:, :8], expected.inputs, rtol=0, atol=1e-8)
