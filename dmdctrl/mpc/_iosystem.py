@@ -14,10 +14,13 @@ and ``input_output_response`` runs that iteration for the output and again
 for the update.  The controller is stateful (carried working set,
 active-set prediction, the Kalman filter of offset-free tracking), so
 :class:`_ControlOncePerSample` solves each distinct measurement of a sample
-once, puts the estimator back after each trial, and *commits* the
-measurement that the update function receives, the one the loop settled
-on: the controller then advances exactly once per sample, with the same
-sequence of ``control`` calls as :func:`~dmdctrl.closed_loop`.
+once as a *trial* that leaves the controller as it was
+(:class:`_ControllerState`), and *commits* the measurement that the update
+function receives, the one the loop settled on: the controller then
+advances exactly once per sample, with the same sequence of ``control``
+calls as :func:`~dmdctrl.closed_loop`.  The price is one more QP per
+sample, for python-control's zero first guess
+(``benchmarks/bench_iosystem.py``).
 """
 
 import numpy as np
