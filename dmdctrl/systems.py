@@ -244,14 +244,42 @@ class LinearSystemView:
         Returns
         -------
         numpy.ndarray, shape (p, q)
+            With a pole at ``z = 1`` (``I - A`` singular): as
+            ``control.dcgain``, ``inf`` entries, ``nan`` if ``z = 1`` is
+            also a zero.
         """
         if self.modal is not None:
             modal = self.modal
+            if np.any(modal.eigenvalues == 1.0):
+                return self._gain_at_pole()
             inner = modal.to_state(modal.input_modal
                                    / (1.0 - modal.eigenvalues)[:, None])
             return np.asarray(modal.output_matrix @ inner) + self.D
-        inner = np.linalg.solve(np.eye(self.n_states) - self.A, self.B)
+        import warnings
+
+        import scipy.linalg
+
+        # rcond(I - A) below eps counts as singular: control.ss of a
+        # TransferFunction with a pole at 1 leaves I - A singular only up to
+        # roundoff, and a 1e15 "gain" would be noise.
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("error", scipy.linalg.LinAlgWarning)
+                inner = scipy.linalg.solve(np.eye(self.n_states) - self.A, self.B)
+        except (np.linalg.LinAlgError, scipy.linalg.LinAlgWarning):
+            return self._gain_at_pole()
         return as_dense(self.C) @ inner + self.D
+
+    def _gain_at_pole(self):
+        # python-control's rule at a pole (StateSpace.__call__): inf, or nan
+        # if z = 1 is also a zero, so the two libraries agree.
+        try:
+            zeros = np.asarray(self.to_statespace().zeros())
+        except Exception:  # noqa: BLE001 - no zeros computable: report inf
+            zeros = np.zeros(0)
+        cancelled = np.any(np.isclose(zeros, 1.0, rtol=0.0, atol=1e-8))
+        return np.full((self.n_outputs, self.n_inputs),
+                       np.nan if cancelled else np.inf)
 
 
 def as_linear_system(system, output="window", B=None, name="system"):

@@ -26,12 +26,17 @@ def steady_state_gain(system, output="window"):
     Returns
     -------
     numpy.ndarray, shape (p, q)
+        Always 2-D (``control.dcgain`` squeezes a SISO gain to a scalar).  A
+        pole at ``z = 1`` gives what ``control.dcgain`` gives: ``inf``
+        entries (``nan`` if ``z = 1`` is also a zero of the system), never
+        a ``LinAlgError``.
 
     Warns
     -----
     UnstableModelWarning
         The spectral radius is at least one: no steady state is approached,
-        so the gain describes an equilibrium the system never reaches.
+        so the gain describes an equilibrium the system never reaches; or
+        ``I - A`` is singular (a pole at ``z = 1``) and the gain is infinite.
 
     Examples
     --------
@@ -40,14 +45,30 @@ def steady_state_gain(system, output="window"):
     >>> sys = control.ss([[0.5]], [[1.0]], [[1.0]], 0, 1.0)
     >>> float(dc.steady_state_gain(sys)[0, 0])
     2.0
+
+    A discrete integrator has an infinite DC gain, as ``control.dcgain`` says:
+
+    >>> import warnings
+    >>> integrator = control.ss([[1.0]], [[1.0]], [[1.0]], 0, 1.0)
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore", dc.UnstableModelWarning)
+    ...     gain = dc.steady_state_gain(integrator)
+    >>> gain.tolist(), float(control.dcgain(integrator))
+    ([[inf]], inf)
     """
     view = as_linear_system(system, output)
     radius = view.spectral_radius
-    if not radius < 1.0:
+    gain = view.steady_state_gain()
+    if not np.all(np.isfinite(gain)):
+        warnings.warn("steady_state_gain: pole at z = 1 (I - A is singular): "
+                      "the DC gain is infinite (inf entries, nan where z = 1 "
+                      "is also a zero, as control.dcgain)", UnstableModelWarning,
+                      stacklevel=2)
+    elif not radius < 1.0:
         warnings.warn(f"steady_state_gain: the system is not stable (spectral "
                       f"radius {radius:.6g} >= 1); its steady states are never "
                       "reached", UnstableModelWarning, stacklevel=2)
-    return view.steady_state_gain()
+    return gain
 
 
 @dataclass(eq=False)
@@ -143,6 +164,8 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
 
     Raises
     ------
+    ValueError
+        If the system has a pole at ``z = 1`` (infinite gain).
     RuntimeError
         If PIQP does not report ``PIQP_SOLVED`` (e.g. infeasible bounds).
 
@@ -162,6 +185,9 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
                              f"shape {gain.shape}")
     else:
         gain = steady_state_gain(sys_or_gain, output=output)
+        if not np.all(np.isfinite(gain)):
+            raise ValueError("sys_or_gain has a pole at z = 1: its steady-state "
+                             "gain is infinite, there is no steady-state limit")
     n_outputs, n_inputs = gain.shape
     # Checked here, or a NaN reference surfaces as PIQP blaming the bounds.
     reference = real_array(y_ref, "y_ref", finite=True)

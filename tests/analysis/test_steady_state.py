@@ -52,3 +52,51 @@ def test_steady_state_limit_model_gain_and_errors():
         dc.steady_state_limit(model, [1.0, 2.0], 2, 1)
     with pytest.raises(RuntimeError, match="PIQP"):
         dc.steady_state_limit(model, [1.0, 2.0], 1, 2, y_max=0.1)
+
+
+# ------------------------------------------------------ a pole at z = 1
+def _integrators():
+    import control
+
+    return {
+        "siso": control.ss([[1.0]], [[1.0]], [[1.0]], 0, 1.0),
+        "mimo": control.ss([[1.0, 0.0], [0.0, 0.5]], [[1.0, 0.0], [0.0, 1.0]],
+                           [[1.0, 1.0], [0.0, 1.0]], 0, 1.0),
+        # the integrator is unobservable: z = 1 is also a zero -> nan
+        "cancelled": control.ss([[1.0, 0.0], [0.0, 0.5]], [[1.0], [1.0]],
+                                [[0.0, 1.0]], 0, 1.0),
+        "tf": control.tf([1.0, 0.2], [1.0, -1.5, 0.5], 0.1),
+    }
+
+
+@pytest.mark.parametrize("name", ["siso", "mimo", "cancelled", "tf"])
+def test_steady_state_gain_at_a_pole_at_one_matches_control_dcgain(name):
+    import warnings
+
+    import control
+
+    system = _integrators()[name]
+    with pytest.warns(dc.UnstableModelWarning, match="z = 1"):
+        gain = dc.steady_state_gain(system)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        expected = np.reshape(control.dcgain(system),
+                              (system.noutputs, system.ninputs))
+    assert gain.shape == expected.shape
+    np.testing.assert_array_equal(gain, expected)
+    assert not np.all(np.isfinite(gain))
+    if name == "cancelled":
+        assert np.all(np.isnan(gain))
+    else:
+        assert np.all(np.isposinf(gain))
+
+
+def test_steady_state_gain_at_one_of_a_modal_system_and_the_limit_refuses_it():
+    modal = dc.SymmetricModalSystem.from_matrices(
+        np.diag([1.0, 0.5]), np.array([[1.0], [1.0]]), np.eye(2), 1.0)
+    with pytest.warns(dc.UnstableModelWarning, match="z = 1"):
+        gain = dc.steady_state_gain(modal)
+    assert np.all(np.isposinf(gain))
+    with pytest.warns(dc.UnstableModelWarning), \
+            pytest.raises(ValueError, match="pole at z = 1"):
+        dc.steady_state_limit(modal, [1.0, 1.0], 0.0, 1.0)
