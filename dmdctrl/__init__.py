@@ -23,6 +23,7 @@ from .analysis import (BalancedTruncation, ControllabilityComparison,
                        observability_gramian, output_controllability_gramian,
                        steady_state_gain, steady_state_limit,
                        symmetric_modal_form)
+from .analysis import balred, gram, hsvd, upper_cholesky_factor
 from .bounds import ErrorBoundTerms, error_bound_terms
 from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
@@ -56,6 +57,8 @@ __all__ = [
     "MinimumEnergyResult", "minimum_energy", "SteadyStateLimit",
     "steady_state_limit", "steady_state_gain", "hankel_singular_values",
     "BalancedTruncation", "balanced_truncation",
+    # python-control drop-ins (discrete-time correct)
+    "hsvd", "balred", "gram", "upper_cholesky_factor",
     # bounds
     "ErrorBoundTerms", "error_bound_terms",
     # mpc, proxy, closedloop

@@ -21,7 +21,8 @@ transforms instead of a dense O(n^3) Schur solve.
 - :mod:`~dmdctrl.analysis.reports`: controllability reports and comparisons;
 - :mod:`~dmdctrl.analysis.reachability`: minimum-energy inputs;
 - :mod:`~dmdctrl.analysis.steady_state`: steady-state gain and limit;
-- :mod:`~dmdctrl.analysis.reduction`: Hankel singular values, balanced truncation.
+- :mod:`~dmdctrl.analysis.reduction`: Hankel singular values, balanced truncation;
+- :mod:`~dmdctrl.analysis.pyctl`: drop-in discrete ``hsvd``, ``balred``, ``gram``.
 """
 
 from ..modal import SymmetricModalSystem
@@ -29,6 +30,7 @@ from ..systems import symmetric_modal_form
 from .gramians import (DENSE_LYAPUNOV_LIMIT, controllability_gramian,
                        controllability_gramian_factor, observability_gramian,
                        output_controllability_gramian)
+from .pyctl import balred, gram, hsvd, upper_cholesky_factor
 from .reachability import MinimumEnergyResult, minimum_energy
 from .reduction import BalancedTruncation, balanced_truncation, hankel_singular_values
 from .reports import (ControllabilityComparison, ControllabilityReport,
@@ -45,4 +47,5 @@ __all__ = [
     "MinimumEnergyResult", "minimum_energy",
     "SteadyStateLimit", "steady_state_limit", "steady_state_gain",
     "hankel_singular_values", "BalancedTruncation", "balanced_truncation",
+    "hsvd", "balred", "gram", "upper_cholesky_factor",
 ]

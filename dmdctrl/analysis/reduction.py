@@ -160,6 +160,13 @@ def _slycot_truncation(view, r):
     return BalancedTruncation(reduced, np.asarray(hsv), float(2 * np.sum(hsv[r:])))
 
 
+def numerical_order(singular, n):
+    """How many Hankel singular values lie above ``n * eps * sigma_1``."""
+    if singular.size == 0 or singular[0] <= 0:
+        return 0
+    return int(np.count_nonzero(singular > singular[0] * n * np.finfo(float).eps))
+
+
 def _square_root_truncation(view, r):
     """Square-root balancing from the discrete Gramians, truncated to `r`."""
     import control
@@ -167,7 +174,7 @@ def _square_root_truncation(view, r):
     state_space = view.to_statespace()
     n = view.n_states
     lc, lo, left, singular, right = _square_root_balancing(state_space, "auto")
-    if singular[r - 1] <= singular[0] * n * np.finfo(float).eps:
+    if r > numerical_order(singular, n):
         raise ValueError(f"r = {r} exceeds the numerical order of the system "
                          f"(Hankel singular value {r} is {singular[r - 1]:.3e})")
     scale = 1.0 / np.sqrt(singular[:r])
