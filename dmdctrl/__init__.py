@@ -23,7 +23,8 @@ from .analysis import (BalancedTruncation, ControllabilityComparison,
                        observability_gramian, output_controllability_gramian,
                        steady_state_gain, steady_state_limit,
                        symmetric_modal_form)
-from .analysis import balred, gram, hsvd, upper_cholesky_factor
+from .analysis import (balred, gram, hsvd, observability_gramian_factor,
+                       upper_cholesky_factor)
 from .bounds import ErrorBoundTerms, error_bound_terms
 from .systems import LinearSystemView, as_linear_system
 from .mpc import (MPC, MPCError, MPCInfeasibleError, MPCSolveInfo, SparseQP,
@@ -52,6 +53,7 @@ __all__ = [
     "SymmetricModalSystem", "symmetric_modal_form", "controllability_gramian",
     "controllability_gramian_factor",
     "observability_gramian", "output_controllability_gramian",
+    "observability_gramian_factor",
     "ControllabilityReport", "controllability_report",
     "ControllabilityComparison", "compare_controllability",
     "MinimumEnergyResult", "minimum_energy", "SteadyStateLimit",

@@ -29,6 +29,7 @@ from ..modal import SymmetricModalSystem
 from ..systems import symmetric_modal_form
 from .gramians import (DENSE_LYAPUNOV_LIMIT, controllability_gramian,
                        controllability_gramian_factor, observability_gramian,
+                       observability_gramian_factor,
                        output_controllability_gramian)
 from .pyctl import balred, gram, hsvd, upper_cholesky_factor
 from .reachability import MinimumEnergyResult, minimum_energy
@@ -40,7 +41,7 @@ from .steady_state import SteadyStateLimit, steady_state_gain, steady_state_limi
 __all__ = [
     "SymmetricModalSystem", "symmetric_modal_form",
     "controllability_gramian", "observability_gramian",
-    "controllability_gramian_factor",
+    "controllability_gramian_factor", "observability_gramian_factor",
     "output_controllability_gramian",
     "ControllabilityReport", "controllability_report",
     "ControllabilityComparison", "compare_controllability",

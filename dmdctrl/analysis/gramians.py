@@ -15,7 +15,8 @@ from .._validation import integer_argument
 from ..systems import as_linear_system
 
 __all__ = ["controllability_gramian", "observability_gramian",
-           "controllability_gramian_factor", "output_controllability_gramian"]
+           "controllability_gramian_factor", "observability_gramian_factor",
+           "output_controllability_gramian"]
 
 #: States above which ``method='auto'`` leaves the dense Lyapunov solvers.
 DENSE_LYAPUNOV_LIMIT = 1500
@@ -80,7 +81,13 @@ def _dense_lyapunov(a, q, horizon, method):
     return 0.5 * (solution + solution.T)
 
 
-def _smith_factor(apply_a, start, horizon, tol, max_steps, compress_every=8):
+#: Least factor by which the infinite-horizon Smith tolerance is tightened
+#: against the Gramian's scale (``||S||_F^2 / ||Z||_F^2``, see _smith_factor).
+_MIN_TOLERANCE_SCALE = 1e-3
+
+
+def _smith_factor(apply_a, start, horizon, tol, max_steps, compress_every=8,
+                  radius=0.0):
     """Low-rank Smith iteration: ``Z`` with ``Z Z' = sum_k A^k S S' A'^k``.
 
     The factor is kept as ``Z = Q diag(sigma)`` with orthonormal ``Q``.  New
@@ -90,25 +97,39 @@ def _smith_factor(apply_a, start, horizon, tol, max_steps, compress_every=8):
     re-diagonalised by an SVD, dropping singular values below
     ``sqrt(tol) * sigma_max`` (Gramian eigenvalues below ``tol *
     lambda_max``).  Memory stays ``O(n * rank)``; each step costs one product
-    of ``A`` with ``q`` columns.  Infinite horizon: stop once three
-    successive blocks add at most ``tol`` (relative) to the Gramian,
-    ``||A^k S||_F^2 <= tol ||Z||_F^2``.
+    of ``A`` with ``q`` columns.
+
+    Infinite horizon: the tolerance is adaptive against the Gramian's scale,
+    ``tol_k = tol * max(||S||_F^2 / ||Z_k||_F^2, 1e-3)``: a slow system
+    (``rho(A)`` near one) has ``||W|| >> ||S S'||``, so errors of ``tol
+    ||W||`` in the dropped directions and in the tail would dominate the
+    Stein residual ``A W A' - W + S S'`` (which is of the size of ``S
+    S'``); and the tail ``sum_{j>=k} ||A^j S||^2`` is bounded geometrically
+    with the spectral radius, ``||A^k S||_F^2 / (1 - rho^2)``.  Stop once
+    three successive tails are at most ``tol_k ||Z||_F^2``.
     """
     steps = max_steps if horizon is None else horizon
     basis, weights = np.zeros((start.shape[0], 0)), np.zeros(0)
     blocks, block, small = [], start, 0
+    start_sq = np.linalg.norm(start) ** 2
+    tail_factor = 1.0 / (1.0 - min(radius, 1.0 - 1e-12) ** 2)
+    step_tol = tol
     for step in range(steps):
         blocks.append(block)
         pending = len(blocks) * start.shape[1]
         if (len(blocks) >= compress_every and pending >= weights.size) or step == steps - 1:
-            basis, weights = _compress(basis, weights, np.hstack(blocks), tol)
+            basis, weights = _compress(basis, weights, np.hstack(blocks), step_tol)
             blocks = []
         if horizon is None:
-            scale = np.linalg.norm(weights) if weights.size else np.linalg.norm(start)
-            small = small + 1 if np.linalg.norm(block) ** 2 <= tol * scale ** 2 else 0
+            scale_sq = np.sum(weights ** 2) if weights.size else start_sq
+            if scale_sq > 0:
+                step_tol = tol * max(start_sq / scale_sq, _MIN_TOLERANCE_SCALE)
+            tail = tail_factor * np.linalg.norm(block) ** 2
+            small = small + 1 if tail <= step_tol * scale_sq else 0
             if small >= 3:
                 if blocks:
-                    basis, weights = _compress(basis, weights, np.hstack(blocks), tol)
+                    basis, weights = _compress(basis, weights, np.hstack(blocks),
+                                               step_tol)
                 return basis * weights
         block = apply_a(block)
     if horizon is None:
@@ -158,7 +179,12 @@ def controllability_gramian_factor(system, horizon=None, tol=1e-12,
     tol : float, optional
         Relative accuracy target of the Gramian: eigenvalues of ``Z Z'``
         below ``tol * lambda_max`` are dropped, and the iteration stops once
-        new terms change the Gramian by less than `tol` (relative).
+        the remaining terms change the Gramian by less than `tol`
+        (relative).  With the infinite horizon `tol` is tightened against
+        the Gramian's scale, by ``||B||_F^2 / ||Z||_F^2`` (at most a factor
+        1000): a slow system has ``||W|| >> ||B B'||``, and the Stein
+        residual ``A W A' - W + B B'`` stays below ``1e-10 ||W||`` at the
+        default.
     max_steps : int, optional
         Iteration limit for the infinite horizon.
     output : {'window', 'full'}, optional
@@ -167,7 +193,12 @@ def controllability_gramian_factor(system, horizon=None, tol=1e-12,
     Returns
     -------
     numpy.ndarray, shape (n, k)
-        ``C Z`` is a factor of the output Gramian ``C W C'``.
+        ``Z`` with ``W ~ Z Z'`` (this library's convention: a tall factor on
+        the left).  ``C Z`` is a factor of the output Gramian ``C W C'``.
+        python-control's ``gram(sys, 'cf')`` returns instead an upper
+        triangular ``R`` with ``W = R' R``: convert with
+        :func:`~dmdctrl.upper_cholesky_factor` (``factor=Z``), the ``R`` of
+        the QR decomposition ``Z' = Q R``.
 
     Raises
     ------
@@ -191,10 +222,72 @@ def controllability_gramian_factor(system, horizon=None, tol=1e-12,
     return _view_factor(view, view.apply_A, view.B, horizon, tol, max_steps)
 
 
+def observability_gramian_factor(system, horizon=None, tol=1e-12,
+                                 max_steps=100000, output="window"):
+    """A low-rank factor ``Z`` of the observability Gramian, ``W_o ~ Z Z'``.
+
+    The controllability factor of the dual pair ``(A', C')``
+    (:func:`controllability_gramian_factor`, the same Smith iteration and
+    tolerances), so ``W_o = sum_k A'^k C' C A^k`` and ``A' W_o A - W_o + C' C
+    ~ 0``.  Each step applies ``A'`` to the ``p`` output columns: cheap for
+    few outputs, costly for a plate's 2500 pixels (use
+    :func:`observability_gramian` there, exact in the sine eigenbasis).
+
+    Parameters
+    ----------
+    system : control.StateSpace or DMD model or plate
+        A discrete-time system.
+    horizon : int, optional
+        ``None``: infinite horizon (requires ``rho(A) < 1``); ``N``: exactly
+        ``N`` terms.
+    tol : float, optional
+        As in :func:`controllability_gramian_factor`.
+    max_steps : int, optional
+        Iteration limit for the infinite horizon.
+    output : {'window', 'full'}, optional
+        Output selection of a system offering ``modal_form(output)`` (a plate).
+
+    Returns
+    -------
+    numpy.ndarray, shape (n, k)
+        ``Z`` with ``W_o ~ Z Z'``; python-control's ``gram(sys, 'of')`` is
+        ``upper_cholesky_factor(factor=Z)``.
+
+    Raises
+    ------
+    ValueError
+        For an unstable ``A`` with ``horizon=None`` (the dual has the same
+        spectrum).
+    RuntimeError
+        If the iteration does not converge in `max_steps`.
+
+    Examples
+    --------
+    A two-output system (python-control's ``'of'`` needs SLICOT):
+
+    >>> import numpy as np, control
+    >>> import dmdctrl as dc
+    >>> sys = control.ss([[0.6, 0.1], [0.0, 0.2]], [[1.0], [0.0]],
+    ...                  [[1.0, 1.0], [0.0, 2.0]], 0, 1.0)
+    >>> Z = dc.observability_gramian_factor(sys)
+    >>> bool(abs(Z @ Z.T - dc.observability_gramian(sys)).max() < 1e-12)
+    True
+    >>> R = dc.upper_cholesky_factor(factor=Z)      # python-control's 'of'
+    >>> bool(np.allclose(R, control.gram(sys, 'of')))
+    True
+    """
+    horizon = _horizon(horizon)
+    view = as_linear_system(system, output)
+    return _view_factor(view, view.apply_At, as_dense(view.C).T, horizon, tol,
+                        max_steps)
+
+
 def _view_factor(view, apply_a, start, horizon, tol=1e-12, max_steps=100000):
+    radius = 0.0
     if horizon is None:
-        _require_stable(view.spectral_radius, "system", horizon)
-    return _smith_factor(apply_a, start, horizon, tol, max_steps)
+        radius = view.spectral_radius
+        _require_stable(radius, "system", horizon)
+    return _smith_factor(apply_a, start, horizon, tol, max_steps, radius=radius)
 
 
 def _gramian(system, kind, horizon, method, output, project=False):

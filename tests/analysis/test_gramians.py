@@ -117,3 +117,52 @@ def test_low_rank_smith_factor(rng, plate15):
         dc.controllability_gramian_factor(random_stable_system(rng, radius=1.01))
     with pytest.raises(RuntimeError, match="did not converge"):
         dc.controllability_gramian_factor(sys, max_steps=5)
+
+
+# ------------------------------------ factor accuracy on slow systems (issue 13)
+def _slow_systems():
+    rng = np.random.default_rng(13)
+    n = 20
+    general = rng.standard_normal((n, n))
+    laplacian = -2 * np.eye(n) + np.eye(n, k=1) + np.eye(n, k=-1)
+    return {
+        # a sampled 1-D heat equation: rho(A) = 0.99996, ||W|| ~ 1e3 ||B B'||
+        "heat": scipy.linalg.expm(0.01 * laplacian),
+        "nonnormal": 0.999 * general / np.max(np.abs(np.linalg.eigvals(general))),
+    }
+
+
+@pytest.mark.parametrize("name", ["heat", "nonnormal"])
+@pytest.mark.parametrize("kind", ["c", "o"])
+def test_gramian_factors_meet_a_1e10_stein_residual_on_slow_systems(name, kind):
+    a = _slow_systems()[name]
+    rng = np.random.default_rng(1)
+    b, c = rng.standard_normal((20, 2)), rng.standard_normal((1, 20))
+    sys = control.ss(a, b, c, 0, 1.0)
+    if kind == "c":
+        z, q, step = dc.controllability_gramian_factor(sys), b @ b.T, a
+    else:
+        z, q, step = dc.observability_gramian_factor(sys), c.T @ c, a.T
+    w = z @ z.T
+    residual = np.linalg.norm(step @ w @ step.T - w + q)
+    assert residual <= 1e-10 * np.linalg.norm(w)
+    # pyMOR's measure, relative to the right-hand side, holds too
+    assert residual <= 1e-10 * np.linalg.norm(q)
+    dense = scipy.linalg.solve_discrete_lyapunov(step, q)
+    assert relative(w, dense) <= 1e-10
+    # python-control's convention: W = R' R with R upper triangular
+    r = dc.upper_cholesky_factor(factor=z)
+    np.testing.assert_allclose(r.T @ r, w, rtol=0, atol=1e-12 * np.linalg.norm(w))
+
+
+def test_observability_factor_is_the_dual_and_refuses_unstable(rng):
+    sys = random_stable_system(rng, n=6, q=2, p=3)
+    z = dc.observability_gramian_factor(sys)
+    dense = scipy.linalg.solve_discrete_lyapunov(sys.A.T, sys.C.T @ sys.C)
+    np.testing.assert_allclose(z @ z.T, dense, atol=1e-11 * np.linalg.norm(dense))
+    np.testing.assert_allclose(dc.observability_gramian_factor(sys, horizon=4)
+                               @ dc.observability_gramian_factor(sys, horizon=4).T,
+                               explicit_sum(sys.A.T, sys.C.T @ sys.C, 4), atol=1e-10)
+    unstable = control.ss(np.diag([1.2, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], 0, 1.0)
+    with pytest.raises(ValueError, match="horizon"):
+        dc.observability_gramian_factor(unstable)
