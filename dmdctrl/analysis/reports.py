@@ -60,6 +60,11 @@ class ControllabilityReport:
     krylov_rank : int or None
         Rank of the (output) Krylov matrix ``C [B, AB, ..., A^(n-1) B]`` via
         orthogonalised block Krylov iteration; None when not affordable.
+    note : str or None
+        Why fields are missing: for an unstable ``A`` without a `horizon`
+        the infinite-horizon Gramian does not exist, so only the Krylov rank
+        (which needs no Gramian) is reported; the Gramian's fields are then
+        None (arrays, counts, ranks) or NaN (the scalars).
 
     Examples
     --------
@@ -94,6 +99,7 @@ class ControllabilityReport:
     weakest_eigenvalues: np.ndarray
     weakest_directions: np.ndarray
     krylov_rank: object = None
+    note: object = None
 
     def summary(self):
         """A few lines of text describing the report.
@@ -113,6 +119,10 @@ class ControllabilityReport:
         >>> print(dc.controllability_report(sys).summary().splitlines()[0])
         output controllability Gramian (1 x 1, horizon inf)
         """
+        if self.ranks is None:
+            return (f"{self.space} controllability ({self.dimension} outputs"
+                    f"{'' if self.space == 'output' else ' / states'}): "
+                    f"Krylov rank {self.krylov_rank}\n  {self.note}")
         ranks = ", ".join(f"{tol:g}: {rank}" for tol, rank in self.ranks.items())
         return (f"{self.space} controllability Gramian ({self.dimension} x "
                 f"{self.dimension}, horizon {self.horizon or 'inf'})\n"
@@ -216,6 +226,14 @@ def controllability_report(system, horizon=None, space="output", method="auto",
     Returns
     -------
     ControllabilityReport
+        For an unstable ``A`` with ``horizon=None``: the Krylov rank only,
+        the Gramian's fields None / NaN and ``note`` saying why.
+
+    Raises
+    ------
+    ValueError
+        For an unstable ``A`` with ``horizon=None`` when the Krylov rank is
+        not affordable either (more than `krylov_max_states` states).
 
     Examples
     --------
@@ -227,6 +245,15 @@ def controllability_report(system, horizon=None, space="output", method="auto",
     (25, (5, 5))
     >>> report.directions_99 <= report.numerical_rank <= 25
     True
+
+    An unstable system still has a Krylov rank (no Gramian needed):
+
+    >>> import control
+    >>> unstable = control.ss([[1.2, 0.0], [0.0, 0.5]], [[1.0], [1.0]],
+    ...                       [[1.0, 1.0]], 0, 1.0)
+    >>> report = dc.controllability_report(unstable, space="state")
+    >>> report.krylov_rank, report.numerical_rank, report.trace
+    (2, None, nan)
     """
     if space not in ("output", "state"):
         raise ValueError(f"space must be 'output' or 'state', got {space!r}")
@@ -236,10 +263,29 @@ def controllability_report(system, horizon=None, space="output", method="auto",
         raise ValueError(f"rank_tolerances must lie in (0, 1), got {rank_tolerances!r}")
     horizon = _horizon(horizon)
     view = as_linear_system(system, output)
+    krylov_rank = _report_krylov_rank(view, space, krylov_max_states)
+    if horizon is None and krylov_rank is not None and not view.spectral_radius < 1.0:
+        return _krylov_only_report(view, space, tolerances, krylov_rank)
     values, vectors, shape = _gramian_and_lift(view, horizon, method, space)
     return _report(values, vectors, shape, space, horizon, tolerances, n_weakest,
                    lifted=view.reduced_basis is not None and space == "output",
-                   krylov_rank=_report_krylov_rank(view, space, krylov_max_states))
+                   krylov_rank=krylov_rank)
+
+
+def _krylov_only_report(view, space, tolerances, krylov_rank):
+    """An unstable ``A`` without a horizon: the Krylov rank, no Gramian."""
+    nan = float("nan")
+    note = (f"A is not asymptotically stable (spectral radius "
+            f"{view.spectral_radius:.6g} >= 1): the infinite-horizon Gramian "
+            "does not exist, its fields are None / NaN; the Krylov rank needs "
+            "no Gramian. Pass horizon=N for a finite-horizon Gramian.")
+    return ControllabilityReport(
+        space=space, dimension=view.n_outputs if space == "output" else view.n_states,
+        horizon=None, eigenvalues=None, rank_tolerances=tolerances, ranks=None,
+        numerical_rank=None, eigenvalue_max=nan, eigenvalue_min=nan,
+        condition_number=nan, trace=nan, log_det=nan, log_pseudo_det=nan,
+        directions_99=None, directions_999=None, weakest_eigenvalues=None,
+        weakest_directions=None, krylov_rank=krylov_rank, note=note)
 
 
 def _report(values, vectors, shape, space, horizon, tolerances, n_weakest, lifted,

@@ -96,3 +96,31 @@ def test_compare_controllability_small_plate():
     assert errors[1].principal_angles.max() < 1e-2
     with pytest.raises(ValueError, match="outputs"):
         dc.compare_controllability(plant.to_statespace("full"), model)
+
+
+# ------------------------------------------- unstable A without a horizon
+def test_report_of_an_unstable_system_gives_the_krylov_rank_only():
+    rng = np.random.default_rng(5)
+    # unstable, with an uncontrollable direction: Krylov rank 3 of 4
+    a = np.diag([1.5, 0.9, 0.5, 0.2])
+    b = np.array([[1.0], [1.0], [1.0], [0.0]])
+    q = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    sys = control.ss(q @ a @ q.T, q @ b, np.array([[1.0, 0.0, 0.0, 0.0]]) @ q.T,
+                     0, 1.0)
+    report = dc.controllability_report(sys, space="state")
+    # the independent rank: of the dense Krylov matrix [B, AB, A^2 B, A^3 B]
+    krylov = np.hstack([np.linalg.matrix_power(sys.A, k) @ sys.B for k in range(4)])
+    assert report.krylov_rank == np.linalg.matrix_rank(krylov) == 3
+    assert report.numerical_rank is None and report.eigenvalues is None
+    assert np.isnan(report.trace) and np.isnan(report.condition_number)
+    assert "not asymptotically stable" in report.note and "horizon=N" in report.note
+    assert "Krylov rank 3" in report.summary()
+    output = dc.controllability_report(sys)
+    assert output.dimension == 1 and output.krylov_rank == 1
+    # with a horizon the Gramian exists and the report is complete
+    finite = dc.controllability_report(sys, horizon=8, space="state")
+    assert finite.note is None and finite.numerical_rank == 3
+    assert finite.krylov_rank == report.krylov_rank
+    # when the Krylov rank is not affordable either, the old error remains
+    with pytest.raises(ValueError, match="horizon=N"):
+        dc.controllability_report(sys, krylov_max_states=2)
