@@ -32,8 +32,10 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ``(m, H, W)`` (pixels flattened row-major; the model remembers
         ``(H, W)``).  Or a list of trajectories ``[(X_1, U_1), ...]`` (then
         `U` is None): snapshot pairs are formed inside each trajectory only.
-    U : array_like, shape (q, m - 1)
-        Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1``.
+    U : array_like, shape (q, m - 1) or (m - 1,)
+        Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1`` (1-D:
+        a single input).  Time-major data (``X`` (m, n), ``U`` (m - 1, q))
+        is refused, or warned about when its shapes also fit, naming ``X.T``.
     r : int, float, 'auto' or None
         Order of the model = rank of the ``Y`` truncation.  An int is the
         rank, a float in (0, 1] the smallest rank whose cumulative energy

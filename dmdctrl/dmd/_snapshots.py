@@ -8,6 +8,7 @@ no pair straddles two trajectories.
 
 import dataclasses
 import functools
+import warnings
 
 import numpy as np
 
@@ -47,16 +48,45 @@ def _snapshot_matrix(X, name):
                      f"(m, H, W) image stack, got an array of shape {X.shape}")
 
 
-def _input_matrix(U, pairs, name):
+def _input_matrix(U, pairs, name, time_major_pairs=None):
+    """``(q, pairs)`` inputs; a 1-D `U` is one input (as PyDMD's ``u``).
+
+    `time_major_pairs` (``X.shape[0] - 1`` for a 2-D ``X``) is the pair count
+    of the transposed reading, named in the error when only it would fit.
+    """
     U = _real_finite_array(U, name)
+    if U.ndim == 1 and U.size == pairs:
+        return U.reshape(1, pairs)
+    hint = ""
+    if U.ndim in (1, 2) and (U.shape[0] == time_major_pairs
+                             or (U.ndim == 1 and U.size == time_major_pairs)):
+        hint = ("; X and U look time-major ((m, n) and (m - 1, q), as in "
+                "pykoopman): pass X.T and U.T")
+    elif U.ndim == 2 and U.shape[0] == pairs:
+        hint = "; U looks time-major (m - 1, q): pass U.T"
+    if U.ndim == 1:
+        raise ValueError(f"{name} as a 1-D array is a single input and needs "
+                         f"{pairs} entries (snapshots - 1), got {U.size}{hint}")
     if U.ndim != 2:
-        raise ValueError(f"{name} must be a 2-D (q, m - 1) input array, got "
-                         f"shape {U.shape}; reshape a single input to (1, -1)")
+        raise ValueError(f"{name} must be a 2-D (q, m - 1) input array (or 1-D "
+                         f"for a single input), got shape {U.shape}")
     if U.shape[1] != pairs:
         raise ValueError(f"{name} must have one column per snapshot pair: "
                          f"expected {pairs} columns (snapshots - 1), got "
-                         f"{U.shape[1]}")
+                         f"{U.shape[1]}{hint}")
     return U
+
+
+def _warn_if_time_major(D, U, label):
+    """Both readings fit but the standard one has more inputs than pairs."""
+    n, m = D.shape
+    q, pairs = U.shape
+    if q == n - 1 and q > pairs:
+        warnings.warn(
+            f"{label}: read as {n} states x {m} snapshots with {q} inputs over "
+            f"{pairs} pairs (more inputs than pairs, nothing identifiable); the "
+            f"shapes also fit time-major data ({n} snapshots of {m} states, as "
+            "in pykoopman): if so, pass X.T and U.T", UserWarning, stacklevel=4)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -138,7 +168,11 @@ def _trajectory_snapshots(X, U):
             raise ValueError(f"{label} must hold at least 2 snapshots, got "
                              f"{D_i.shape[1]}")
         u_label = "U" if U is not None else f"X[{index}][1] (inputs)"
-        U_i = _input_matrix(U_i, D_i.shape[1] - 1, u_label)
+        flat = shape is None
+        U_i = _input_matrix(U_i, D_i.shape[1] - 1, u_label,
+                            D_i.shape[0] - 1 if flat else None)
+        if flat:
+            _warn_if_time_major(D_i, U_i, label)
         if index == 0:
             image_shape, n_states, n_inputs = shape, D_i.shape[0], U_i.shape[0]
         elif D_i.shape[0] != n_states or shape != image_shape:

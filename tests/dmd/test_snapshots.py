@@ -1,6 +1,8 @@
 """Every data layout fit_dmdc accepts: image stacks, flat snapshots, lists of
 trajectories, and the errors bad data raise (dmdctrl.dmd._snapshots)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -77,7 +79,10 @@ def with_value(array, index, value):
     (lambda X, U: (with_value(X, (0, 0), 1j), U), "X must be real"),
     (lambda X, U: (X, with_value(U, (0, 0), 1j)), "U must be real"),
     (lambda X, U: (X[0], U), "X must be a 2-D"),
-    (lambda X, U: (X, U[0]), "U must be a 2-D"),
+    # issue 13: a 1-D U of the right length is one input now; a wrong one
+    # is refused
+    (lambda X, U: (X, U[0, :-1]), "U as a 1-D array is a single input"),
+    (lambda X, U: (X, U[None]), "U must be a 2-D"),
     (lambda X, U: (X, U[:, :-1]), "U must have one column per snapshot pair"),
     (lambda X, U: (X[:, :1], U[:, :0]), "X must hold at least 2"),
     (lambda X, U: ([(X, U), (X[:5], U)], None), r"X\[1\] has 5 states"),
@@ -88,3 +93,37 @@ def test_bad_data(good_data, change, message):
     X, U = change(*good_data)
     with pytest.raises(ValueError, match=message):
         dc.fit_dmdc(X, U, r=2, s=3)
+
+
+# ------------------------------------------- 1-D inputs, time-major data
+def test_one_dimensional_u_is_a_single_input(good_data):
+    X, U = good_data
+    flat = dc.fit_dmdc(X, U[0], r=2, s=3)
+    column = dc.fit_dmdc(X, U[:1], r=2, s=3)
+    np.testing.assert_array_equal(flat.A, column.A)
+    np.testing.assert_array_equal(flat.B, column.B)
+    assert flat.B.shape == (2, 1)
+
+
+def test_time_major_data_is_flagged(rng):
+    A = np.array([[0.9, 0.1], [0.0, 0.7]])
+    B = np.array([[1.0], [0.5]])
+    u = rng.standard_normal((1, 9))
+    X = simulate_lti(A, B, u, np.zeros(2))          # (2, 10), snapshots as columns
+    # pykoopman's layout: X (10, 2), u (9, 1); both readings fit the shapes
+    with pytest.warns(UserWarning, match="time-major"):
+        dc.fit_dmdc(X.T, u.T, r=1, s=1)
+    # the warning's advice is right: transposed, the system is identified
+    model = dc.fit_dmdc(X, u, r=2, s=3)
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(model.A)), [0.7, 0.9],
+                               atol=1e-8)
+    # only the transposed reading fits: the error says so
+    with pytest.raises(ValueError, match="look time-major.*X.T and U.T"):
+        dc.fit_dmdc(X.T, u[0, :], r=1, s=2)
+    with pytest.raises(ValueError, match="U looks time-major"):
+        dc.fit_dmdc(X, np.vstack([u, u]).T, r=1, s=2)
+    # ordinary data (many pixels, fewer inputs than pairs) does not warn
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dc.fit_dmdc(rng.standard_normal((30, 12)), rng.standard_normal((2, 11)),
+                    r=2, s=3)
