@@ -423,7 +423,8 @@ def _discrete_statespace(system, name):
                         f"SymmetricModalSystem, got {type(system).__name__}")
     if not system.isdtime(strict=True):
         raise ValueError(f"{name} must be a discrete-time system (dt > 0 or "
-                         f"True), got dt = {system.dt!r}")
+                         f"True), got dt = {system.dt!r}: discretise it first "
+                         "with control.c2d (control.sample_system)")
     return system
 
 

@@ -237,3 +237,11 @@ def test_balred_unstable_keeps_the_unstable_modes(rng, method):
                                np.sort(moduli[moduli >= 0.5]), rtol=1e-9)
     with pytest.raises(ValueError, match="orders"):
         dc.balred(sys, kept - 1, alpha=0.5, method=method)
+
+
+def test_continuous_systems_elsewhere_are_told_to_discretise():
+    continuous = control.tf([1.0], [1.0, 1.0])
+    with pytest.raises(ValueError, match=r"discrete-time.*control\.c2d"):
+        dc.steady_state_gain(continuous)
+    # the drop-ins hand it to python-control instead
+    np.testing.assert_allclose(dc.hsvd(continuous), control.hsvd(control.ss(continuous)))
