@@ -21,14 +21,17 @@ transforms instead of a dense O(n^3) Schur solve.
 - :mod:`~dmdctrl.analysis.reports`: controllability reports and comparisons;
 - :mod:`~dmdctrl.analysis.reachability`: minimum-energy inputs;
 - :mod:`~dmdctrl.analysis.steady_state`: steady-state gain and limit;
-- :mod:`~dmdctrl.analysis.reduction`: Hankel singular values, balanced truncation.
+- :mod:`~dmdctrl.analysis.reduction`: Hankel singular values, balanced truncation;
+- :mod:`~dmdctrl.analysis.pyctl`: drop-in discrete ``hsvd``, ``balred``, ``gram``.
 """
 
 from ..modal import SymmetricModalSystem
 from ..systems import symmetric_modal_form
 from .gramians import (DENSE_LYAPUNOV_LIMIT, controllability_gramian,
                        controllability_gramian_factor, observability_gramian,
+                       observability_gramian_factor,
                        output_controllability_gramian)
+from .pyctl import balred, gram, hsvd, upper_cholesky_factor
 from .reachability import MinimumEnergyResult, minimum_energy
 from .reduction import BalancedTruncation, balanced_truncation, hankel_singular_values
 from .reports import (ControllabilityComparison, ControllabilityReport,
@@ -38,11 +41,12 @@ from .steady_state import SteadyStateLimit, steady_state_gain, steady_state_limi
 __all__ = [
     "SymmetricModalSystem", "symmetric_modal_form",
     "controllability_gramian", "observability_gramian",
-    "controllability_gramian_factor",
+    "controllability_gramian_factor", "observability_gramian_factor",
     "output_controllability_gramian",
     "ControllabilityReport", "controllability_report",
     "ControllabilityComparison", "compare_controllability",
     "MinimumEnergyResult", "minimum_energy",
     "SteadyStateLimit", "steady_state_limit", "steady_state_gain",
     "hankel_singular_values", "BalancedTruncation", "balanced_truncation",
+    "hsvd", "balred", "gram", "upper_cholesky_factor",
 ]
