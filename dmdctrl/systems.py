@@ -494,3 +494,10 @@ def dense_model(model, name="model"):
     offset = np.zeros(r) if view.offset is None else view.offset
     return DenseModel(A=A, B=B, C=C, offset=offset, dt=view.dt,
                       image_shape=view.image_shape)
+
+
+def signal_names(state_space):
+    """``inputs=``/``outputs=`` keywords that give a new ``control.StateSpace``
+    the signal names of `state_space` (reductions keep what they reduce)."""
+    return dict(inputs=list(state_space.input_labels),
+                outputs=list(state_space.output_labels))
