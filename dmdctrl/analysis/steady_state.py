@@ -198,7 +198,28 @@ def steady_state_limit(sys_or_gain, y_ref, u_min, u_max, y_min=None, y_max=None,
                          f"the gain), got shape {shape}")
     bounds = (_bound_pair(u_min, u_max, n_inputs, "u")
               + _bound_pair(y_min, y_max, n_outputs, "y"))
-    return _solve_limit(gain, reference, shape, bounds, eps, max_iter)
+    offset = (None if isinstance(sys_or_gain, (np.ndarray, list, tuple))
+              else _steady_output_offset(sys_or_gain, output))
+    return _solve_limit(gain, reference, shape, bounds, eps, max_iter, offset)
+
+
+def _steady_output_offset(system, output):
+    """Steady outputs at zero input of an affine system, or None if zero.
+
+    A plate with a warm boundary or a heat load offers its zero-input steady
+    field (``steady_state_offset``); an affine model (``x+ = A x + B u + c``)
+    has ``C (I - A)^-1 c``.  The steady outputs are then ``G u + offset``.
+    """
+    field = getattr(system, "steady_state_offset", None)
+    if field is not None:
+        offset = system.output_matrix(output) @ system.grid_to_state(field)
+    else:
+        view = as_linear_system(system, output)
+        if view.offset is None:
+            return None
+        offset = view.C @ np.linalg.solve(np.eye(view.n_states) - view.A, view.offset)
+    offset = np.asarray(offset, dtype=float).ravel()
+    return offset if np.any(offset != 0) else None
 
 
 def _bound_pair(low, high, size, name):
@@ -209,22 +230,24 @@ def _bound_pair(low, high, size, name):
     return lower, upper
 
 
-def _solve_limit(gain, reference, shape, bounds, eps, max_iter):
-    """PIQP on ``min ||G u - y_ref||^2`` under input and output bounds."""
+def _solve_limit(gain, reference, shape, bounds, eps, max_iter, offset=None):
+    """PIQP on ``min ||G u + offset - y_ref||^2`` under input and output bounds."""
     import piqp
 
     lower, upper, out_lower, out_upper = bounds
+    offset = np.zeros(gain.shape[0]) if offset is None else offset
     solver = piqp.DenseSolver()
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = eps
     solver.settings.max_iter = int(max_iter)
     hessian = np.asfortranarray(gain.T @ gain)
-    linear = -(gain.T @ reference)
+    linear = -(gain.T @ (reference - offset))
     bounded = np.isfinite(out_lower) | np.isfinite(out_upper)
     if bounded.any():
         rows = np.asfortranarray(gain[bounded])
-        solver.setup(hessian, linear, None, None, rows, out_lower[bounded],
-                     out_upper[bounded], lower, upper)
+        solver.setup(hessian, linear, None, None, rows,
+                     (out_lower - offset)[bounded], (out_upper - offset)[bounded],
+                     lower, upper)
     else:
         solver.setup(hessian, linear, None, None, None, None, None, lower, upper)
     status = solver.solve()
@@ -233,7 +256,7 @@ def _solve_limit(gain, reference, shape, bounds, eps, max_iter):
                            "(check that the input and output bounds are "
                            "compatible)")
     u = np.array(solver.result.x)
-    steady = gain @ u
+    steady = gain @ u + offset
     error = float(np.linalg.norm(steady - reference))
     norm = np.linalg.norm(reference)
     active_out = (np.abs(steady - out_lower) <= 1e-6) | (np.abs(steady - out_upper) <= 1e-6)
