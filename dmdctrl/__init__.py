@@ -37,6 +37,7 @@ from .closedloop import ClosedLoopResult, closed_loop
 from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
                         format_table, run_case_study, write_case_study)
+from .io import ImageStack, read_images, read_inputs, write_images
 from .plotting import (plot_energy, plot_field, plot_fields, plot_final_fields,
                        plot_inputs, plot_plant_layout, plot_prediction,
                        plot_prediction_error, plot_surface_with_bounds,
@@ -75,6 +76,8 @@ __all__ = [
     # case study
     "CaseStudyConfig", "CaseStudyResult", "ControllerRun", "run_case_study",
     "write_case_study", "format_table",
+    # image files
+    "ImageStack", "read_images", "write_images", "read_inputs",
     # plotting
     "plot_field", "plot_fields", "plot_plant_layout", "plot_energy",
     "plot_prediction", "plot_prediction_error", "plot_inputs",
