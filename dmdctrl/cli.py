@@ -85,6 +85,8 @@ def _run_plant(args, parser):
     plant = HeatPlant2D()
     u = random_steps(plant.n_inputs, args.steps, hold=50, seed=args.seed)
     images = plant.observe(plant.simulate(u))
+    if args.save_images:
+        _save_experiment(args.save_images, images, u, parser)
     frames = np.unique(np.linspace(0, args.steps, args.frames + 1).astype(int)[1:])
     figure, _ = plot_fields(images[frames], titles=[f"k = {k}" for k in frames],
                             heaters=plant.heater_positions_in_window)
@@ -125,6 +127,94 @@ def _run_casestudy(args, parser):
     return 0
 
 
+def _save_experiment(path, images, u, parser):
+    """Write the plant's camera frames to `path` and its inputs next to it."""
+    import numpy as np
+
+    from ._files import write_file_atomically
+    from .io import write_images
+
+    path = pathlib.Path(path)
+    inputs = path.with_name(path.name.rsplit(".", 1)[0] + ".inputs.npy")
+    try:
+        write_images(path, images)
+    except (OSError, ValueError, ImportError) as error:
+        parser.error(f"--save-images: {error}")
+    write_file_atomically(inputs, functools.partial(np.save, arr=u,
+                                                    allow_pickle=False))
+    print(f"images {images.shape} written to {path}, inputs {u.shape} to {inputs}")
+
+
+def _rank(text):
+    """--r / --s: an int (rank), a float in (0, 1] (energy) or 'auto'."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected an integer rank, an energy in (0, 1] or 'auto', got "
+            f"{text!r}") from None
+
+
+def _frame_range(text):
+    """--frames a:b or a:b:c (Python slice syntax, parts may be empty)."""
+    parts = text.split(":")
+    try:
+        if len(parts) not in (2, 3):
+            raise ValueError
+        return slice(*(int(part) if part else None for part in parts))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected start:stop or start:stop:step, got {text!r}") from None
+
+
+def _aligned_inputs(u, total, frames, parser):
+    """The inputs between the selected frames: (q, m - 1) of a (q, total - 1) record."""
+    selected = range(total)[frames]
+    if u.shape[1] == len(selected) - 1:
+        return u
+    if u.shape[1] == total - 1 and selected.step == 1:
+        return u[:, selected.start:selected.stop - 1]
+    parser.error(f"--inputs has {u.shape[1]} time steps; the {len(selected)} "
+                 f"frames selected of {total} need {len(selected) - 1} "
+                 f"(or {total - 1} for the whole record with a step-1 --frames)")
+
+
+def _run_identify(args, parser):
+    import numpy as np
+
+    from .dmd import fit_dmdc
+    from .io import read_images, read_inputs
+
+    try:
+        stack = read_images(args.file, dataset=args.dataset, dtype=np.float64)
+        u = read_inputs(args.inputs)
+    except (OSError, ValueError, ImportError) as error:
+        parser.error(str(error))
+    frames = args.frames or slice(None)
+    u = _aligned_inputs(u, len(stack), frames, parser)
+    images = stack[frames]
+    try:
+        model = fit_dmdc(images, u, args.r, args.s)
+    except (ValueError, TypeError) as error:
+        parser.error(str(error))
+    # save appends .npz when missing, as NumPy does
+    target = args.out if args.out.endswith(".npz") else args.out + ".npz"
+    try:
+        model.save(args.out)
+    except OSError as error:
+        parser.error(f"--out {args.out!r}: {error}")
+    print(f"DMDc model r = {model.r}, s = {model.s} from {images.shape[0]} "
+          f"frames of {images.shape[1]} x {images.shape[2]} and {u.shape[0]} "
+          f"inputs; saved to {target}")
+    return 0
+
+
 def build_parser():
     """The argument parser of the ``dmdctrl`` command.
 
@@ -146,7 +236,29 @@ def build_parser():
                        help="seed of the random step excitation (default: %(default)s)")
     plant.add_argument("--frames", type=_positive_int, default=5,
                        help="number of frames in the figure (default: %(default)s)")
+    plant.add_argument("--save-images", metavar="PATH",
+                       help="also write the camera frames (.zarr, .h5, .tif or "
+                            ".npy) and the inputs to PATH's stem + .inputs.npy")
     plant.set_defaults(run=_run_plant)
+
+    identify = commands.add_parser(
+        "identify", help="fit a DMDc model to an image file and its inputs")
+    identify.add_argument("file", help="images: TIFF, PNG folder/glob, HDF5, "
+                                       "zarr, .npy or video")
+    identify.add_argument("--inputs", required=True,
+                          help="heater commands (q, T) .npy, or a .csv of T rows")
+    identify.add_argument("--r", type=_rank, default=None,
+                          help="model order: rank, energy or 'auto' "
+                               "(default: the energy threshold)")
+    identify.add_argument("--s", type=_rank, default=None,
+                          help="rank of [X; U] (same conventions as --r)")
+    identify.add_argument("--out", default="model.npz",
+                          help="model file (default: %(default)s)")
+    identify.add_argument("--dataset", default=None,
+                          help="array name in an HDF5 file or zarr group")
+    identify.add_argument("--frames", type=_frame_range, default=None,
+                          help="frame range start:stop[:step]")
+    identify.set_defaults(run=_run_identify)
 
     from .signals import REFERENCE_FIELDS
 
