@@ -225,6 +225,9 @@ class ImageStack:
         return images
 
     def __array__(self, dtype=None, copy=None):
+        if copy is False:
+            raise ValueError("an ImageStack is read from its file: "
+                             "numpy.asarray(stack, copy=False) cannot avoid a copy")
         images = self[:]
         return images if dtype is None else images.astype(dtype, copy=False)
 

@@ -163,3 +163,30 @@ def test_read_inputs_npy_and_transposed_csv(tmp_path):
         dc.read_inputs(tmp_path / "bad.csv")
     with pytest.raises(ValueError, match="path"):
         dc.read_inputs(tmp_path / "u.txt")
+
+
+def test_fit_dmdc_takes_the_stack_as_its_array(tmp_path):
+    rng = np.random.default_rng(5)
+    images, u = rng.random((30, 8, 9)), rng.random((2, 29))
+    stack = dc.read_images(dc.write_images(tmp_path / "s.zarr", images),
+                           dtype=np.float64)
+    assert np.array_equal(dc.fit_dmdc(stack, u, 3, 4).A,
+                          dc.fit_dmdc(images, u, 3, 4).A)
+    with pytest.raises(ValueError, match="copy"):
+        np.asarray(stack, copy=False) if np.lib.NumpyVersion(np.__version__) >= "2.0.0" \
+            else stack.__array__(copy=False)
+
+
+def test_missing_reader_names_the_extra(tmp_path, images, monkeypatch):
+    import importlib
+
+    real = importlib.import_module
+
+    def refuse_h5py(name, *args):
+        if name == "h5py":
+            raise ImportError("no h5py")
+        return real(name, *args)
+
+    monkeypatch.setattr(importlib, "import_module", refuse_h5py)
+    with pytest.raises(ImportError, match=r"pip install dmdctrl\[io\]"):
+        dc.write_images(tmp_path / "x.h5", images)
