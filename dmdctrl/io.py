@@ -260,8 +260,9 @@ def read_images(path_or_pattern, *, dataset=None, crop=None, frames=None,
         the file holds more than one 3-D array.
     crop : (slice, slice) or ((int, int), (int, int)), optional
         Camera window ``(rows, cols)`` on each frame.
-    frames : slice or (int, int, int), optional
-        Frame range ``start, stop, step`` (Python slice rules).
+    frames : slice, (int, int) or (int, int, int), optional
+        Frame range ``start, stop[, step]`` (Python slice rules; None for
+        an open end).
     dtype : numpy dtype, optional
         Type of the returned images (default float32).
     scale : (float, float), optional
@@ -335,12 +336,12 @@ def _frame_slice(frames):
     if isinstance(frames, slice):
         return frames
     try:
-        start, stop, step = frames
-        return slice(*(None if value is None else int(value)
-                       for value in (start, stop, step)))
+        if isinstance(frames, (str, bytes)) or len(frames) not in (2, 3):
+            raise ValueError
+        return slice(*(None if value is None else int(value) for value in frames))
     except (TypeError, ValueError):
-        raise ValueError(f"frames must be a slice or (start, stop, step), "
-                         f"got {frames!r}") from None
+        raise ValueError(f"frames must be a slice, (start, stop) or (start, "
+                         f"stop, step), got {frames!r}") from None
 
 
 def _crop_window(crop, height, width):

@@ -133,6 +133,10 @@ def test_bad_arguments_name_themselves(tmp_path, images):
         dc.read_images(path, frames=(10, 20, 1))
     with pytest.raises(ValueError, match="frames"):
         dc.read_images(path, frames="1:3")
+    with pytest.raises(ValueError, match="frames"):
+        dc.read_images(path, frames=(1, 2, 3, 4))
+    np.testing.assert_array_equal(dc.read_images(path, frames=(2, None))[:],
+                                  images[2:])
     with pytest.raises(ValueError, match="scale"):
         dc.read_images(path, scale=(0.0, 0.0))
     with pytest.raises(ValueError, match="scale or celsius"):
