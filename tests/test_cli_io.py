@@ -72,3 +72,9 @@ def test_plant_save_images_writes_the_experiment(tmp_path, capsys):
     np.testing.assert_array_equal(
         dc.read_images(run, dtype=np.float64)[:], plant.observe(plant.simulate(u)))
     np.testing.assert_array_equal(dc.read_inputs(tmp_path / "run.inputs.npy"), u)
+    # file in, file out: identify the saved run
+    code = main(["identify", str(run), "--inputs", str(tmp_path / "run.inputs.npy"),
+                 "--r", "5", "--s", "6", "--out", str(tmp_path / "m.npz")])
+    assert code == 0
+    expected = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, 5, 6)
+    assert np.array_equal(dc.DMDcModel.load(tmp_path / "m.npz").A, expected.A)
