@@ -35,6 +35,8 @@ from .mpc import create_image_mpc_iosystem
 from .proxy import proxy_model, proxy_mpc, sensor_reference
 from .closedloop import ClosedLoopResult, closed_loop
 from .estimation import KalmanFilter, NoiseEstimate, noise_from_residuals
+from .robustness import (ActuatorReport, RobustnessConfig, RobustnessResult,
+                         flag_actuators, plot_robustness, run_robustness_study)
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
                         format_table, run_case_study, write_case_study)
 from .plotting import (plot_energy, plot_field, plot_fields, plot_final_fields,
@@ -72,6 +74,9 @@ __all__ = [
     "closed_loop", "ClosedLoopResult",
     # estimation
     "KalmanFilter", "NoiseEstimate", "noise_from_residuals",
+    # robustness
+    "ActuatorReport", "flag_actuators", "RobustnessConfig", "RobustnessResult",
+    "run_robustness_study", "plot_robustness",
     # case study
     "CaseStudyConfig", "CaseStudyResult", "ControllerRun", "run_case_study",
     "write_case_study", "format_table",

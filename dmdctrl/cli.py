@@ -125,6 +125,27 @@ def _run_casestudy(args, parser):
     return 0
 
 
+def _run_robustness(args, parser):
+    from ._files import write_file_atomically
+    from .robustness import (RobustnessConfig, plot_robustness,
+                             run_robustness_study)
+
+    out = _output_directory(parser, args.out)
+    options = {} if args.steps is None else dict(steps=args.steps)
+    config = (RobustnessConfig.quick(**options) if args.quick
+              else RobustnessConfig(**options))
+    result = run_robustness_study(config, progress=not args.no_progress)
+    print(result.format_table())
+    figure, _ = plot_robustness(result)
+    figure_path = write_file_atomically(out / "robustness.png", functools.partial(
+        figure.savefig, format="png", dpi=110))
+    json_path = write_file_atomically(
+        out / "robustness.json",
+        lambda handle: handle.write(result.to_json().encode()))
+    print(f"figure {figure_path}, numbers {json_path}")
+    return 0
+
+
 def build_parser():
     """The argument parser of the ``dmdctrl`` command.
 
@@ -167,6 +188,18 @@ def build_parser():
     study.add_argument("--no-progress", action="store_true",
                        help="no progress bars")
     study.set_defaults(run=_run_casestudy)
+
+    robust = commands.add_parser(
+        "robustness", help="real-camera scenarios: paper MPC vs offset-free MPC")
+    robust.add_argument("--out", default="dmdctrl-output",
+                        help="output directory (default: %(default)s)")
+    robust.add_argument("--quick", action="store_true",
+                        help="30 closed-loop steps per run (about 6 s)")
+    robust.add_argument("--steps", type=_loop_steps, default=None,
+                        help="closed-loop steps (default: 100, 30 with --quick)")
+    robust.add_argument("--no-progress", action="store_true",
+                        help="no line per run")
+    robust.set_defaults(run=_run_robustness)
     return parser
 
 

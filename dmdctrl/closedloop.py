@@ -57,6 +57,12 @@ class ClosedLoopResult:
     completed : bool
         False when ``on_failure='raise'`` stopped the run early (then the
         arrays hold the steps before the failure).
+    input_disturbance : numpy.ndarray, shape (q, steps), or None
+        The controller's estimated input disturbance ``d`` after each step
+        (in input units) when it has an input-disturbance estimator
+        (``MPC(..., disturbance='input')``), else None; a heater whose ``d``
+        is far from zero acts unlike the model's
+        (:func:`~dmdctrl.robustness.flag_actuators`).
 
     Examples
     --------
@@ -92,6 +98,7 @@ class ClosedLoopResult:
     applied_inputs: np.ndarray = None
     failures: list = dataclasses.field(default_factory=list)
     completed: bool = True
+    input_disturbance: np.ndarray = None
 
     @property
     def final_error(self):
@@ -239,8 +246,16 @@ def _finite_input(u, n_inputs):
     return u
 
 
+def _input_disturbance(controller):
+    """The input-disturbance estimate of the controller's estimator, or None."""
+    estimator = getattr(controller, "estimator", None)
+    if getattr(estimator, "disturbance_model", None) != "input":
+        return None
+    return estimator.disturbance
+
+
 def _loop_result(plant, fields, inputs, applied, reference, bounds, times,
-                 statuses, infos, failures, completed):
+                 statuses, infos, failures, completed, disturbances=()):
     """The :class:`ClosedLoopResult` of the first ``len(fields)`` fields."""
     low, high = bounds
     images = plant.observe(fields)
@@ -260,7 +275,9 @@ def _loop_result(plant, fields, inputs, applied, reference, bounds, times,
                             solve_times=times, max_violation=violation,
                             statuses=statuses, infos=infos,
                             applied_inputs=applied, failures=failures,
-                            completed=completed)
+                            completed=completed, input_disturbance=(
+                                np.array(disturbances).T if len(disturbances)
+                                and disturbances[0] is not None else None))
 
 
 def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
@@ -378,7 +395,7 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
     inputs = np.empty((plant.n_inputs, steps))
     applied = np.empty((plant.n_inputs, steps))
     solve_times = np.empty(steps)
-    statuses, infos, failures = [], [], []
+    statuses, infos, failures, disturbances = [], [], [], []
     last_input = np.zeros(plant.n_inputs)
     iterator = range(steps)
     if progress:
@@ -397,12 +414,13 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
                 error.closed_loop_result = _loop_result(
                     plant, fields[:k + 1], inputs[:, :k], applied[:, :k],
                     reference, bounds, solve_times[:k], statuses, infos,
-                    failures, False)
+                    failures, False, disturbances)
                 raise
             u, status = last_input, "failed"
         else:
             solve_times[k] = time.perf_counter() - start
         inputs[:, k] = last_input = u
+        disturbances.append(_input_disturbance(controller))
         applied[:, k] = scenario.applied(u)
         info = None if status else getattr(controller, "last", None)
         infos.append(info)
@@ -411,4 +429,5 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
             fields[k + 1] = scenario.disturb(
                 plant.step(fields[k], applied[:, k]), k)
     return _loop_result(plant, fields, inputs, applied, reference, bounds,
-                        solve_times, statuses, infos, failures, True)
+                        solve_times, statuses, infos, failures, True,
+                        disturbances)

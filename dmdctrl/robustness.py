@@ -1,0 +1,538 @@
+"""Robustness of the image MPC: actuator diagnostics and a scenario study.
+
+:func:`flag_actuators` reads the input disturbance ``d`` that an
+input-disturbance estimator (``MPC(model, disturbance='input')``) keeps per
+heater: the plate behaves as if heater ``i`` delivered ``u_i + d_i`` where
+the controller sent ``u_i``, so ``(u_i + d_i) / u_i`` is the heater's effect
+relative to the model's (1 for a healthy heater, 0.5 for one at half gain,
+about 0 for a failed one).
+
+:func:`run_robustness_study` runs the real-camera scenarios of issue 10
+(nominal, camera noise, a heater gain error, a heat load, dead pixels), each
+with the paper's MPC and with the offset-free, tightened MPC
+(``MPC(model, disturbance='input', output_margin=constraint_margins(...))``),
+and measures every run against the *true* plant's steady-state limit.
+"""
+
+import dataclasses
+import json
+import time
+
+import numpy as np
+
+__all__ = ["ActuatorReport", "flag_actuators", "RobustnessConfig",
+           "RobustnessResult", "run_robustness_study", "plot_robustness"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ActuatorReport:
+    """Which heaters act unlike the model (result of :func:`flag_actuators`).
+
+    Attributes
+    ----------
+    relative_effect : numpy.ndarray, shape (q,)
+        ``(u + d) / u`` averaged over the last steps: the heater's effect
+        relative to the model's; NaN where the heater was (nearly) off, so
+        its effect cannot be judged.
+    input_disturbance : numpy.ndarray, shape (q,)
+        The averaged disturbance estimate ``d``.
+    inputs : numpy.ndarray, shape (q,)
+        The averaged commanded inputs ``u``.
+    flagged : tuple of int
+        Heaters with ``|relative_effect - 1| > threshold``.
+    threshold : float
+        The threshold used.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> report = dc.flag_actuators([0.0, -1.0], [2.0, 2.0], threshold=0.2)
+    >>> report.relative_effect.tolist(), report.flagged
+    ([1.0, 0.5], (1,))
+    """
+
+    relative_effect: np.ndarray
+    input_disturbance: np.ndarray
+    inputs: np.ndarray
+    flagged: tuple
+    threshold: float
+
+
+def _signal(values, name):
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 1:
+        values = values[:, None]
+    if values.ndim != 2 or values.shape[1] == 0 or not np.all(np.isfinite(values)):
+        raise ValueError(f"{name} must be a finite (q,) or (q, T) array with "
+                         f"T >= 1, got shape {values.shape}")
+    return values
+
+
+def flag_actuators(input_disturbance, inputs, threshold=0.2, window=5,
+                   min_input=1e-2):
+    """Flag heaters whose estimated effect differs from the model's.
+
+    Parameters
+    ----------
+    input_disturbance : array_like, shape (q,) or (q, T)
+        Estimated input disturbance ``d`` (e.g.
+        ``ClosedLoopResult.input_disturbance``).
+    inputs : array_like, shape (q,) or (q, T)
+        The inputs the *controller* sent (``ClosedLoopResult.inputs``, not
+        ``applied_inputs``: ``d`` is what the plate did on top of them).
+    threshold : float, optional
+        Flag heater ``i`` when ``|(u_i + d_i) / u_i - 1| > threshold``
+        (default 0.2).
+    window : int, optional
+        Average ``u`` and ``d`` over the last `window` steps (default 5): the
+        estimate is meaningful once it has settled.
+    min_input : float, optional
+        Heaters with ``|u_i| <= min_input`` are not judged (NaN effect): an
+        idle heater shows no gain error (default 1e-2).
+
+    Returns
+    -------
+    ActuatorReport
+
+    Examples
+    --------
+    A heater at half gain carries ``d = -u / 2``; one stuck at 3 units while
+    commanded 5 carries ``d = -2``:
+
+    >>> import dmdctrl as dc
+    >>> report = dc.flag_actuators([0.01, -2.0, -2.0, 0.0], [4.0, 4.0, 5.0, 0.0])
+    >>> report.flagged
+    (1, 2)
+    >>> [round(float(v), 3) for v in report.relative_effect[:3]]
+    [1.002, 0.5, 0.6]
+    """
+    from ._validation import integer_argument
+
+    d = _signal(input_disturbance, "input_disturbance")
+    u = _signal(inputs, "inputs")
+    if d.shape != u.shape:
+        raise ValueError(f"input_disturbance {d.shape} and inputs {u.shape} "
+                         "must have the same shape")
+    window = integer_argument(window, "window")
+    if window < 1:
+        raise ValueError(f"window must be >= 1, got {window}")
+    for value, name in ((threshold, "threshold"), (min_input, "min_input")):
+        if not (np.isscalar(value) and np.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    d, u = d[:, -window:].mean(axis=1), u[:, -window:].mean(axis=1)
+    active = np.abs(u) > min_input
+    effect = np.full(u.shape, np.nan)
+    effect[active] = (u[active] + d[active]) / u[active]
+    flagged = tuple(int(i) for i in np.flatnonzero(
+        active & (np.abs(np.where(active, effect, 1.0) - 1.0) > threshold)))
+    return ActuatorReport(relative_effect=effect, input_disturbance=d,
+                          inputs=u, flagged=flagged, threshold=float(threshold))
+
+
+# ------------------------------------------------------------------ study
+SCENARIOS = ("nominal", "noise 0.01", "noise 0.03", "gain 0.8", "heat load",
+             "dead pixels")
+CONTROLLERS = ("paper MPC", "offset-free + tightened")
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustnessConfig:
+    """Settings of :func:`run_robustness_study`.
+
+    Attributes
+    ----------
+    plant : HeatPlant2D or None
+        The true plate (default None: the reference 71 x 71 plate).
+    steps : int
+        Closed-loop steps per run (default 100).
+    scenarios : tuple of str
+        A subset of ``SCENARIOS`` (default all six).
+    identification_steps, training_steps, hold : int
+        Excitation length (default 4000), training pairs (default 3000; the
+        rest is the validation data of the margins) and hold (default 50).
+    r, s : int
+        DMDc orders (default 40, 50, the README's fit).
+    horizon : int
+        MPC horizon (default 10).
+    reference_decay, reference_peak : float
+        The Gaussian reference (:func:`~dmdctrl.gaussian_field`; defaults
+        1e-3 and 1, the case study's on the 50 x 50 window).
+    heat_load : float
+        Peak of the Gaussian heat load of the ``'heat load'`` scenario (a
+        plant ``source``; default 0.05 per step, centred on the plate).
+    seed : int
+        Seed of the excitation and of the camera noise (default 0).
+
+    Examples
+    --------
+    >>> import dmdctrl as dc
+    >>> dc.RobustnessConfig.quick().steps
+    30
+    """
+
+    plant: object = None
+    steps: int = 100
+    scenarios: tuple = SCENARIOS
+    identification_steps: int = 4000
+    training_steps: int = 3000
+    hold: int = 50
+    r: int = 40
+    s: int = 50
+    horizon: int = 10
+    reference_decay: float = 1e-3
+    reference_peak: float = 1.0
+    heat_load: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self):
+        unknown = sorted(set(self.scenarios) - set(SCENARIOS))
+        if unknown or not self.scenarios:
+            raise ValueError(f"scenarios must be a non-empty subset of "
+                             f"{SCENARIOS}, got {self.scenarios!r}")
+        if not 0 < self.training_steps < self.identification_steps:
+            raise ValueError("training_steps must be in (0, identification_steps)"
+                             f", got {self.training_steps}")
+        if self.steps < 1:
+            raise ValueError(f"steps must be >= 1, got {self.steps}")
+
+    @classmethod
+    def quick(cls, **changes):
+        """The quick study: 30 steps (every scenario; about 6 s on the reference plate).
+
+        Parameters
+        ----------
+        **changes
+            Other fields to set.
+
+        Returns
+        -------
+        RobustnessConfig
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> dc.RobustnessConfig.quick(steps=10).steps
+        10
+        """
+        options = dict(steps=30)
+        options.update(changes)
+        return cls(**options)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobustnessResult:
+    """Result of :func:`run_robustness_study`.
+
+    Attributes
+    ----------
+    config : RobustnessConfig
+    rows : tuple of dict
+        One per (scenario, controller): ``scenario``, ``controller``,
+        ``final_error``, ``limit`` (the true plant's steady-state limit),
+        ``ratio`` (final error / limit), ``max_violation`` (largest excess
+        of the true plate's image over ``y_max`` in the run),
+        ``final_violation`` (the same at the last step), ``median_ms``,
+        ``worst_ms`` (controller step times), ``failed_steps``.
+    errors : dict
+        ``(scenario, controller) -> (steps + 1,)`` error curve.
+    timings : dict
+        Seconds of the set-up and of the runs.
+
+    Examples
+    --------
+    >>> import dmdctrl as dc
+    >>> result = dc.RobustnessResult(dc.RobustnessConfig.quick(), (), {}, {})
+    >>> result.to_dict()["rows"]
+    []
+    """
+
+    config: RobustnessConfig
+    rows: tuple
+    errors: dict
+    timings: dict
+
+    def format_table(self):
+        """The table as Markdown.
+
+        Returns
+        -------
+        str
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> row = dict(scenario="nominal", controller="paper MPC",
+        ...            final_error=1.0, limit=1.0, ratio=1.0,
+        ...            max_violation=0.0, final_violation=0.0,
+        ...            median_ms=5.0, worst_ms=9.0,
+        ...            failed_steps=0)
+        >>> print(dc.RobustnessResult(None, (row,), {}, {}).format_table())
+        ... # doctest: +NORMALIZE_WHITESPACE
+        | scenario | controller | final error | limit | ratio | max violation | final violation | median ms | worst ms | failed |
+        |---|---|---|---|---|---|---|---|---|---|
+        | nominal | paper MPC | 1.0000 | 1.0000 | 1.0000 | 0.0000 | 0.0000 | 5.0 | 9.0 | 0 |
+        """
+        lines = ["| scenario | controller | final error | limit | ratio | "
+                 "max violation | final violation | median ms | worst ms | "
+                 "failed |",
+                 "|---|---|---|---|---|---|---|---|---|---|"]
+        for row in self.rows:
+            lines.append(
+                f"| {row['scenario']} | {row['controller']} | "
+                f"{row['final_error']:.4f} | {row['limit']:.4f} | "
+                f"{row['ratio']:.4f} | {row['max_violation']:.4f} | "
+                f"{row['final_violation']:.4f} | "
+                f"{row['median_ms']:.1f} | {row['worst_ms']:.1f} | "
+                f"{row['failed_steps']} |")
+        return "\n".join(lines)
+
+    def to_dict(self):
+        """JSON-ready numbers (rows, error curves, timings).
+
+        Returns
+        -------
+        dict
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> sorted(dc.RobustnessResult(None, (), {}, {}).to_dict())
+        ['errors', 'rows', 'timings']
+        """
+        return {"rows": [dict(row) for row in self.rows],
+                "errors": {f"{s} / {c}": np.asarray(e).tolist()
+                           for (s, c), e in self.errors.items()},
+                "timings": dict(self.timings)}
+
+    def to_json(self):
+        """:meth:`to_dict` as a JSON string.
+
+        Returns
+        -------
+        str
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> import json
+        >>> json.loads(dc.RobustnessResult(None, (), {}, {}).to_json())["rows"]
+        []
+        """
+        return json.dumps(self.to_dict(), indent=1)
+
+
+def _with_source(plant, source):
+    """A copy of `plant` with the constant heat load `source` (interior)."""
+    cls, args = plant.__reduce__()
+    return cls(*args[:-1], source)
+
+
+def _heat_load(plant, peak):
+    rows, cols = plant.interior_shape
+    r, c = np.mgrid[0:rows, 0:cols]
+    width = min(rows, cols) / 6.0
+    return peak * np.exp(-((r - (rows - 1) / 2) ** 2 + (c - (cols - 1) / 2) ** 2)
+                         / (2 * width ** 2))
+
+
+def _scenario(name, plant, config):
+    """``(true plant, closed_loop keywords, heater gain)`` of scenario `name`."""
+    if name == "nominal":
+        return plant, {}, 1.0
+    if name.startswith("noise"):
+        return plant, dict(measurement_noise=float(name.split()[1]),
+                           seed=config.seed), 1.0
+    if name == "gain 0.8":
+        return plant, dict(input_gain=0.8), 0.8
+    if name == "heat load":
+        return _with_source(plant, _heat_load(plant, config.heat_load)), {}, 1.0
+    # Two dead pixels, on the first heater of the window and next to it.
+    row, col = plant.heater_positions_in_window[0]
+    width = plant.image_shape[1]
+    return plant, dict(dead_pixels=np.array([row * width + col,
+                                             row * width + col + 1])), 1.0
+
+
+def _controllers(model, margins, noise):
+    from .estimation import KalmanFilter
+    from .mpc import MPC
+
+    def paper(horizon):
+        return MPC(model, horizon=horizon)
+
+    def offset_free(horizon):
+        estimator = KalmanFilter(model, measurement_std=max(noise, 0.01),
+                                 disturbance="input")
+        return MPC(model, horizon=horizon, estimator=estimator,
+                   output_margin=margins)
+    return dict(zip(CONTROLLERS, (paper, offset_free)))
+
+
+def _run_row(true_plant, build, keywords, reference, limit, config):
+    from .closedloop import closed_loop
+
+    mpc = build(config.horizon)
+    mpc.set_target(reference)
+    result = closed_loop(true_plant, mpc, steps=config.steps,
+                         on_failure="hold", **keywords)
+    times = result.solve_times * 1e3
+    return result.error, dict(
+        final_error=result.final_error, limit=limit,
+        ratio=result.final_error / limit,
+        max_violation=float(max(0.0, (result.images - 1.0).max())),
+        final_violation=float(max(0.0, (result.images[-1] - 1.0).max())),
+        median_ms=float(np.median(times)), worst_ms=float(times.max()),
+        failed_steps=len(result.failures))
+
+
+def _identify(plant, config):
+    from .dmd import fit_dmdc
+    from .mpc import constraint_margins
+    from .signals import random_steps
+
+    u = random_steps(plant.n_inputs, config.identification_steps,
+                     hold=config.hold, seed=config.seed)
+    images = plant.observe(plant.simulate(u))
+    m = config.training_steps
+    model = fit_dmdc(images[:m + 1], u[:, :m], r=config.r, s=config.s)
+    margins = constraint_margins(model, images[m:], u[:, m:],
+                                 horizon=config.horizon)
+    return model, margins
+
+
+def run_robustness_study(config=None, *, quick=False, progress=False):
+    """Run the real-camera scenarios with the paper's and the offset-free MPC.
+
+    Identifies the reference DMDc model on the (nominal) plate as in the
+    README, computes the output margins on the validation part, then runs
+    every scenario of `config` with both controllers (``CONTROLLERS``),
+    ``on_failure='hold'`` so that a controller that cannot take dead
+    pixels keeps its last input (counted in ``failed_steps``).  Each run's
+    final error is divided by the steady-state limit of the *true* plant
+    (its heater gain, heat load and the bounds ``0 <= u <= 10``,
+    ``0 <= y <= 1``).
+
+    Parameters
+    ----------
+    config : RobustnessConfig, optional
+        Default :class:`RobustnessConfig` (or ``RobustnessConfig.quick()``
+        with `quick`).
+    quick : bool, optional
+        Use ``RobustnessConfig.quick()`` when `config` is None (default
+        False).
+    progress : bool, optional
+        Print one line per run (default False).
+
+    Returns
+    -------
+    RobustnessResult
+
+    Examples
+    --------
+    A tiny plate with one heater:
+
+    >>> import dmdctrl as dc
+    >>> plant = dc.HeatPlant2D(grid_shape=11, length=5.0, alpha=0.5,
+    ...     heater_positions=[[5, 5]], window=((2, 9), (2, 9)))
+    >>> config = dc.RobustnessConfig.quick(
+    ...     plant=plant, steps=5, scenarios=("nominal",), identification_steps=200,
+    ...     training_steps=150, hold=20, r=4, s=5, horizon=3,
+    ...     reference_decay=5e-2, reference_peak=0.5)
+    >>> result = dc.run_robustness_study(config)
+    >>> [row["controller"] for row in result.rows]
+    ['paper MPC', 'offset-free + tightened']
+    """
+    from .analysis import steady_state_limit
+    from .plant import HeatPlant2D
+    from .signals import gaussian_field
+
+    if config is None:
+        config = RobustnessConfig.quick() if quick else RobustnessConfig()
+    if not isinstance(config, RobustnessConfig):
+        raise TypeError(f"config must be a RobustnessConfig, got "
+                        f"{type(config).__name__}")
+    plant = HeatPlant2D() if config.plant is None else config.plant
+    start = time.perf_counter()
+    model, margins = _identify(plant, config)
+    reference = gaussian_field(shape=plant.image_shape,
+                               decay=config.reference_decay,
+                               peak=config.reference_peak)
+    timings = {"identification": time.perf_counter() - start}
+    rows, errors = [], {}
+    start = time.perf_counter()
+    for name in config.scenarios:
+        true_plant, keywords, gain = _scenario(name, plant, config)
+        limit = steady_state_limit(true_plant, reference, u_min=0.0,
+                                   u_max=10.0 * gain, y_min=0.0,
+                                   y_max=1.0).error
+        noise = keywords.get("measurement_noise", 0.0)
+        for label, build in _controllers(model, margins, noise).items():
+            error, row = _run_row(true_plant, build, keywords, reference,
+                                  limit, config)
+            rows.append(dict(scenario=name, controller=label, **row))
+            errors[name, label] = error
+            if progress:
+                print(f"{name} / {label}: ratio {row['ratio']:.4f}")
+    timings["runs"] = time.perf_counter() - start
+    return RobustnessResult(config=config, rows=tuple(rows), errors=errors,
+                            timings=timings)
+
+
+def plot_robustness(result, axes=None, figsize=(11, 4)):
+    """Figure of a robustness study: error ratio and violation per scenario.
+
+    Left: final error over the true plant's limit, right: max violation of
+    ``y_max``, grouped bars per scenario for each controller.  Made as a
+    :class:`matplotlib.figure.Figure` (no pyplot state).
+
+    Parameters
+    ----------
+    result : RobustnessResult
+    axes : sequence of two matplotlib Axes, optional
+        Draw there (default a new figure).
+    figsize : tuple, optional
+        Size of a new figure (default (11, 4)).
+
+    Returns
+    -------
+    figure : matplotlib.figure.Figure
+    axes : numpy.ndarray of Axes
+
+    Examples
+    --------
+    >>> import dmdctrl as dc
+    >>> rows = tuple(dict(scenario="nominal", controller=c, ratio=1.0,
+    ...                   max_violation=0.0) for c in dc.robustness.CONTROLLERS)
+    >>> figure, axes = dc.plot_robustness(dc.RobustnessResult(None, rows, {}, {}))
+    >>> len(axes)
+    2
+    """
+    if axes is None:
+        from matplotlib.figure import Figure
+
+        figure = Figure(figsize=figsize, layout="constrained")
+        axes = np.array(figure.subplots(1, 2))
+    else:
+        axes = np.asarray(axes)
+        if axes.size != 2:
+            raise ValueError(f"axes must be two Axes, got {axes.size}")
+        figure = axes.flat[0].figure
+    scenarios = list(dict.fromkeys(row["scenario"] for row in result.rows))
+    controllers = list(dict.fromkeys(row["controller"] for row in result.rows))
+    width = 0.8 / max(len(controllers), 1)
+    for ax, key, label in zip(axes.flat, ("ratio", "max_violation"),
+                              ("final error / true plant's limit",
+                               "max violation of y_max")):
+        for j, controller in enumerate(controllers):
+            values = [next((row[key] for row in result.rows
+                            if row["scenario"] == s
+                            and row["controller"] == controller), np.nan)
+                      for s in scenarios]
+            ax.bar(np.arange(len(scenarios)) + (j - (len(controllers) - 1) / 2)
+                   * width, values, width, label=controller)
+        ax.set_xticks(np.arange(len(scenarios)), scenarios, rotation=20)
+        ax.set_ylabel(label)
+    axes.flat[0].axhline(1.0, color="k", linewidth=0.8)
+    axes.flat[0].legend()
+    return figure, axes
