@@ -77,6 +77,8 @@ def _image_mpc_iosystem_call(**extra):
 VALID_CALLS = {"proxy_mpc": _proxy_mpc_call,
                "create_image_mpc_iosystem": _image_mpc_iosystem_call,
                "CaseStudyConfig.quick": lambda **extra: dc.CaseStudyConfig.quick(
+                   steps=5, **extra),
+               "RobustnessConfig.quick": lambda **extra: dc.RobustnessConfig.quick(
                    steps=5, **extra)}
 
 
