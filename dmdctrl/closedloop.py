@@ -105,6 +105,52 @@ class ClosedLoopResult:
         """``error[-1]``, the window error after the last step."""
         return float(self.error[-1])
 
+    def actuator_report(self, threshold=0.2, window=5):
+        """Heaters acting unlike the model, from :attr:`input_disturbance`.
+
+        :func:`~dmdctrl.robustness.flag_actuators` of the estimated input
+        disturbance and the commanded `inputs`.
+
+        Parameters
+        ----------
+        threshold, window : optional
+            As in :func:`~dmdctrl.robustness.flag_actuators` (0.2, 5).
+
+        Returns
+        -------
+        ActuatorReport
+
+        Raises
+        ------
+        ValueError
+            If the run has no input-disturbance estimate (the controller
+            had no ``disturbance='input'`` estimator).
+
+        Examples
+        --------
+        Heater 1 delivers half of what the controller sends:
+
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, length=4.0, alpha=0.5,
+        ...                        heater_positions=[[3, 3], [5, 5]],
+        ...                        window=((1, 8), (1, 8)))
+        >>> mpc = dc.MPC(plant.to_statespace(), horizon=3, disturbance="input")
+        >>> _ = mpc.set_target(np.full(49, 0.3))
+        >>> result = dc.closed_loop(plant, mpc, steps=40, input_gain=[1.0, 0.5])
+        >>> report = result.actuator_report()
+        >>> report.flagged, np.round(report.relative_effect, 1).tolist()
+        ((1,), [1.0, 0.5])
+        """
+        from .robustness import flag_actuators
+
+        if self.input_disturbance is None:
+            raise ValueError("input_disturbance is None: run the loop with "
+                             "an input-disturbance estimator (MPC(..., "
+                             "disturbance='input'))")
+        return flag_actuators(self.input_disturbance, self.inputs,
+                              threshold=threshold, window=window)
+
 
 def _reference_image(plant, controller, reference):
     if reference is None:

@@ -151,3 +151,18 @@ def test_cli_robustness_writes_table_figure_and_json(tmp_path, monkeypatch, caps
     assert (tmp_path / "robustness.png").stat().st_size > 0
     data = json.loads((tmp_path / "robustness.json").read_text())
     assert [row["controller"] for row in data["rows"]] == list(robustness.CONTROLLERS)
+
+
+def test_result_actuator_report_matches_flag_actuators(plate_model):
+    plant, model, reference = plate_model
+    mpc = dc.MPC(model, horizon=5, disturbance="input")
+    mpc.set_target(reference)
+    result = dc.closed_loop(plant, mpc, steps=30, input_gain=[1, 1, 1, 0.0])
+    report = result.actuator_report(threshold=0.3)
+    direct = dc.flag_actuators(result.input_disturbance, result.inputs, 0.3)
+    np.testing.assert_array_equal(report.relative_effect, direct.relative_effect)
+    assert report.flagged == (3,)      # a failed heater: effect ~0
+    paper = dc.MPC(model, horizon=5)
+    paper.set_target(reference)
+    with pytest.raises(ValueError, match="input_disturbance"):
+        dc.closed_loop(plant, paper, steps=1).actuator_report()
