@@ -482,8 +482,8 @@ def run_robustness_study(config=None, *, quick=False, progress=False):
 def plot_robustness(result, axes=None, figsize=(11, 4)):
     """Figure of a robustness study: error ratio and violation per scenario.
 
-    Left: final error over the true plant's limit, right: max violation of
-    ``y_max``, grouped bars per scenario for each controller.  Made as a
+    Left: final error over the true plant's limit (log scale), right: max
+    violation of ``y_max``, grouped bars per scenario for each controller.  Made as a
     :class:`matplotlib.figure.Figure` (no pyplot state).
 
     Parameters
@@ -533,6 +533,9 @@ def plot_robustness(result, axes=None, figsize=(11, 4)):
                    * width, values, width, label=controller)
         ax.set_xticks(np.arange(len(scenarios)), scenarios, rotation=20)
         ax.set_ylabel(label)
+    # Log scale: a controller that loses the loop (dead pixels: 20x the
+    # limit) must not flatten the differences of a few per cent.
+    axes.flat[0].set_yscale("log")
     axes.flat[0].axhline(1.0, color="k", linewidth=0.8)
     axes.flat[0].legend()
     return figure, axes
