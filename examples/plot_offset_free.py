@@ -101,3 +101,29 @@ ax.plot(estimator.disturbance, "x", label="estimated $d$")
 ax.set_xlabel("heater")
 ax.set_ylabel("input offset (scaled units)")
 ax.legend()
+
+# %%
+# Which heater is weak?
+# ---------------------
+# The estimated offset ``d`` is also a diagnostic: on the nominal plate with
+# only heater 14 at half gain, the heaters' effects relative to the model's,
+# ``(u + d) / u``, single it out (``ClosedLoopResult.actuator_report``, or
+# :func:`dmdctrl.flag_actuators` on any run).
+
+gain = np.ones(plant.n_inputs)
+gain[14] = 0.5
+diagnosed = dc.MPC(model, disturbance="input")
+diagnosed.set_target(target)
+report = dc.closed_loop(plant, diagnosed, steps=40,
+                        input_gain=gain).actuator_report(threshold=0.2)
+print(f"flagged heaters {report.flagged}, relative effect of heater 14 "
+      f"{report.relative_effect[14]:.2f}, of the others "
+      f"{np.nanmin(np.delete(report.relative_effect, 14)):.2f} to "
+      f"{np.nanmax(np.delete(report.relative_effect, 14)):.2f}")
+
+figure = Figure(figsize=(6, 3.5), layout="constrained")
+ax = figure.add_subplot()
+ax.bar(np.arange(plant.n_inputs), report.relative_effect)
+ax.axhline(1.0, color="k", linewidth=0.8)
+ax.set_xlabel("heater")
+ax.set_ylabel("relative effect $(u + d) / u$")
