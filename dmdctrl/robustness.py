@@ -163,6 +163,10 @@ class RobustnessConfig:
         plant ``source``; default 0.05 per step, centred on the plate).
     seed : int
         Seed of the excitation and of the camera noise (default 0).
+    disturbance : {'input', 'output'}
+        Disturbance model of the offset-free MPC's Kalman filter (default
+        'input': heater offsets; 'output' also follows loads the heaters
+        cannot reproduce, see :ref:`actuator-diagnostics`).
 
     Examples
     --------
@@ -184,8 +188,12 @@ class RobustnessConfig:
     reference_peak: float = 1.0
     heat_load: float = 0.05
     seed: int = 0
+    disturbance: str = "input"
 
     def __post_init__(self):
+        if self.disturbance not in ("input", "output"):
+            raise ValueError("disturbance must be 'input' or 'output', got "
+                             f"{self.disturbance!r}")
         unknown = sorted(set(self.scenarios) - set(SCENARIOS))
         if unknown or not self.scenarios:
             raise ValueError(f"scenarios must be a non-empty subset of "
@@ -354,7 +362,7 @@ def _scenario(name, plant, config):
                                              row * width + col + 1])), 1.0
 
 
-def _controllers(model, margins, noise):
+def _controllers(model, margins, noise, disturbance):
     from .estimation import KalmanFilter
     from .mpc import MPC
 
@@ -363,7 +371,7 @@ def _controllers(model, margins, noise):
 
     def offset_free(horizon):
         estimator = KalmanFilter(model, measurement_std=max(noise, 0.01),
-                                 disturbance="input")
+                                 disturbance=disturbance)
         return MPC(model, horizon=horizon, estimator=estimator,
                    output_margin=margins)
     return dict(zip(CONTROLLERS, (paper, offset_free)))
@@ -467,7 +475,8 @@ def run_robustness_study(config=None, *, quick=False, progress=False):
                                    u_max=10.0 * gain, y_min=0.0,
                                    y_max=1.0).error
         noise = keywords.get("measurement_noise", 0.0)
-        for label, build in _controllers(model, margins, noise).items():
+        for label, build in _controllers(model, margins, noise,
+                                          config.disturbance).items():
             error, row = _run_row(true_plant, build, keywords, reference,
                                   limit, config)
             rows.append(dict(scenario=name, controller=label, **row))

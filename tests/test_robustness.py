@@ -134,6 +134,8 @@ def test_config_checks():
         dc.RobustnessConfig(scenarios=("windy",))
     with pytest.raises(ValueError, match="training_steps"):
         dc.RobustnessConfig(training_steps=5000)
+    with pytest.raises(ValueError, match="disturbance"):
+        dc.RobustnessConfig(disturbance="state")
     with pytest.raises(TypeError, match="config"):
         dc.run_robustness_study(config="quick")
 
@@ -166,3 +168,11 @@ def test_result_actuator_report_matches_flag_actuators(plate_model):
     paper.set_target(reference)
     with pytest.raises(ValueError, match="input_disturbance"):
         dc.closed_loop(plant, paper, steps=1).actuator_report()
+
+
+def test_output_disturbance_study_follows_the_heat_load():
+    config = _small_config(scenarios=("heat load",), disturbance="output")
+    rows = {row["controller"]: row for row in
+            dc.run_robustness_study(config).rows}
+    assert (abs(rows["offset-free + tightened"]["ratio"] - 1)
+            < abs(rows["paper MPC"]["ratio"] - 1))
