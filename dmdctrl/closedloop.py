@@ -57,6 +57,12 @@ class ClosedLoopResult:
     completed : bool
         False when ``on_failure='raise'`` stopped the run early (then the
         arrays hold the steps before the failure).
+    input_disturbance : numpy.ndarray, shape (q, steps), or None
+        The controller's estimated input disturbance ``d`` after each step
+        (in input units) when it has an input-disturbance estimator
+        (``MPC(..., disturbance='input')``), else None; a heater whose ``d``
+        is far from zero acts unlike the model's
+        (:func:`~dmdctrl.robustness.flag_actuators`).
 
     Examples
     --------
@@ -92,11 +98,58 @@ class ClosedLoopResult:
     applied_inputs: np.ndarray = None
     failures: list = dataclasses.field(default_factory=list)
     completed: bool = True
+    input_disturbance: np.ndarray = None
 
     @property
     def final_error(self):
         """``error[-1]``, the window error after the last step."""
         return float(self.error[-1])
+
+    def actuator_report(self, threshold=0.2, window=5):
+        """Heaters acting unlike the model, from :attr:`input_disturbance`.
+
+        :func:`~dmdctrl.robustness.flag_actuators` of the estimated input
+        disturbance and the commanded `inputs`.
+
+        Parameters
+        ----------
+        threshold, window : optional
+            As in :func:`~dmdctrl.robustness.flag_actuators` (0.2, 5).
+
+        Returns
+        -------
+        ActuatorReport
+
+        Raises
+        ------
+        ValueError
+            If the run has no input-disturbance estimate (the controller
+            had no ``disturbance='input'`` estimator).
+
+        Examples
+        --------
+        Heater 1 delivers half of what the controller sends:
+
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=9, length=4.0, alpha=0.5,
+        ...                        heater_positions=[[3, 3], [5, 5]],
+        ...                        window=((1, 8), (1, 8)))
+        >>> mpc = dc.MPC(plant.to_statespace(), horizon=3, disturbance="input")
+        >>> _ = mpc.set_target(np.full(49, 0.3))
+        >>> result = dc.closed_loop(plant, mpc, steps=40, input_gain=[1.0, 0.5])
+        >>> report = result.actuator_report()
+        >>> report.flagged, np.round(report.relative_effect, 1).tolist()
+        ((1,), [1.0, 0.5])
+        """
+        from .robustness import flag_actuators
+
+        if self.input_disturbance is None:
+            raise ValueError("input_disturbance is None: run the loop with "
+                             "an input-disturbance estimator (MPC(..., "
+                             "disturbance='input'))")
+        return flag_actuators(self.input_disturbance, self.inputs,
+                              threshold=threshold, window=window)
 
 
 def _reference_image(plant, controller, reference):
@@ -239,8 +292,16 @@ def _finite_input(u, n_inputs):
     return u
 
 
+def _input_disturbance(controller):
+    """The input-disturbance estimate of the controller's estimator, or None."""
+    estimator = getattr(controller, "estimator", None)
+    if getattr(estimator, "disturbance_model", None) != "input":
+        return None
+    return estimator.disturbance
+
+
 def _loop_result(plant, fields, inputs, applied, reference, bounds, times,
-                 statuses, infos, failures, completed):
+                 statuses, infos, failures, completed, disturbances=()):
     """The :class:`ClosedLoopResult` of the first ``len(fields)`` fields."""
     low, high = bounds
     images = plant.observe(fields)
@@ -260,7 +321,9 @@ def _loop_result(plant, fields, inputs, applied, reference, bounds, times,
                             solve_times=times, max_violation=violation,
                             statuses=statuses, infos=infos,
                             applied_inputs=applied, failures=failures,
-                            completed=completed)
+                            completed=completed, input_disturbance=(
+                                np.array(disturbances).T if len(disturbances)
+                                and disturbances[0] is not None else None))
 
 
 def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
@@ -378,7 +441,7 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
     inputs = np.empty((plant.n_inputs, steps))
     applied = np.empty((plant.n_inputs, steps))
     solve_times = np.empty(steps)
-    statuses, infos, failures = [], [], []
+    statuses, infos, failures, disturbances = [], [], [], []
     last_input = np.zeros(plant.n_inputs)
     iterator = range(steps)
     if progress:
@@ -397,12 +460,13 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
                 error.closed_loop_result = _loop_result(
                     plant, fields[:k + 1], inputs[:, :k], applied[:, :k],
                     reference, bounds, solve_times[:k], statuses, infos,
-                    failures, False)
+                    failures, False, disturbances)
                 raise
             u, status = last_input, "failed"
         else:
             solve_times[k] = time.perf_counter() - start
         inputs[:, k] = last_input = u
+        disturbances.append(_input_disturbance(controller))
         applied[:, k] = scenario.applied(u)
         info = None if status else getattr(controller, "last", None)
         infos.append(info)
@@ -411,4 +475,5 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
             fields[k + 1] = scenario.disturb(
                 plant.step(fields[k], applied[:, k]), k)
     return _loop_result(plant, fields, inputs, applied, reference, bounds,
-                        solve_times, statuses, infos, failures, True)
+                        solve_times, statuses, infos, failures, True,
+                        disturbances)
