@@ -302,18 +302,3 @@ def system_name(value, name="name"):
         raise TypeError(f"{name} must be None or a non-empty string, got "
                         f"{value!r}")
     return value
-
-
-def model_signal_names(model, n_inputs, n_outputs, image_shape):
-    """``(input names, output names)`` of the model an MPC controls."""
-    if is_dmd_model(model) and callable(getattr(model, "_labels", None)):
-        labels = model._labels()
-        inputs, outputs = labels["inputs"], labels["outputs"]
-    else:
-        inputs = getattr(model, "input_labels", None)
-        outputs = getattr(model, "output_labels", None)
-    if inputs is None or len(inputs) != n_inputs:
-        inputs = signal_names("u", n_inputs, "inputs", "u")
-    if outputs is None or len(outputs) != n_outputs:
-        outputs = signal_names("y", n_outputs, "outputs", "y", image_shape)
-    return tuple(inputs), tuple(outputs)

@@ -37,8 +37,7 @@ import numpy as np
 import scipy.linalg
 
 from ._threads import blas_threads_argument, limited_blas
-from ._validation import (model_signal_names, real_scalar, signal_names,
-                          system_name)
+from ._validation import real_scalar, signal_names, system_name
 from .systems import dense_model
 
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
@@ -333,8 +332,7 @@ class KalmanFilter:
                                                self._information)
         self._x0 = None if x0 is None else self._initial_state(x0)
         self._dt = parts.dt
-        self._signal_names = model_signal_names(model, self.n_inputs, p,
-                                                parts.image_shape)
+        self._signal_names = parts.signal_names
         self.reset()
 
     # ----------------------------------------------------------- set-up

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ._linalg import as_dense, spectral_radius
-from ._validation import SYMMETRY_TOL, is_dmd_model, is_symmetric
+from ._validation import SYMMETRY_TOL, is_dmd_model, is_symmetric, signal_names
 from .modal import SymmetricModalSystem
 
 __all__ = ["LinearSystemView", "as_linear_system", "symmetric_modal_form"]
@@ -470,6 +470,7 @@ class DenseModel:
     offset: np.ndarray
     dt: float
     image_shape: tuple = None
+    signal_names: tuple = ((), ())    # (input names, output names)
 
 
 def dense_model(model, name="model"):
@@ -493,11 +494,29 @@ def dense_model(model, name="model"):
         raise ValueError(f"{name} matrices contain NaN or inf")
     offset = np.zeros(r) if view.offset is None else view.offset
     return DenseModel(A=A, B=B, C=C, offset=offset, dt=view.dt,
-                      image_shape=view.image_shape)
+                      image_shape=view.image_shape,
+                      signal_names=model_signal_names(model, B.shape[1], C.shape[0],
+                                                      view.image_shape))
 
 
-def signal_names(state_space):
+def same_signal_names(state_space):
     """``inputs=``/``outputs=`` keywords that give a new ``control.StateSpace``
     the signal names of `state_space` (reductions keep what they reduce)."""
     return dict(inputs=list(state_space.input_labels),
                 outputs=list(state_space.output_labels))
+
+
+def model_signal_names(model, n_inputs, n_outputs, image_shape):
+    """``(input names, output names)`` of a model (its own, else ``u[i]`` /
+    ``y[i]`` or ``y[row,col]``)."""
+    if is_dmd_model(model) and callable(getattr(model, "_labels", None)):
+        labels = model._labels()
+        inputs, outputs = labels["inputs"], labels["outputs"]
+    else:
+        inputs = getattr(model, "input_labels", None)
+        outputs = getattr(model, "output_labels", None)
+    if inputs is None or len(inputs) != n_inputs:
+        inputs = signal_names("u", n_inputs, "inputs", "u")
+    if outputs is None or len(outputs) != n_outputs:
+        outputs = signal_names("y", n_outputs, "outputs", "y", image_shape)
+    return tuple(inputs), tuple(outputs)

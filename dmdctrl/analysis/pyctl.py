@@ -20,7 +20,7 @@ import numpy as np
 import scipy.linalg
 
 from .._linalg import psd_factor
-from ..systems import as_linear_system, signal_names
+from ..systems import as_linear_system, same_signal_names
 from .gramians import controllability_gramian, observability_gramian
 from .reduction import balanced_truncation, hankel_singular_values, numerical_order
 
@@ -308,7 +308,7 @@ def _balred_discrete(state_space, split, order, method):
     a, b, c, d = (_residualise(a, b, c, d, order - n_unstable) if method == "matchdc"
                   else _truncate(a, b, c, d, order - n_unstable))
     return control.StateSpace(scipy.linalg.block_diag(a, a_u), np.vstack([b, b_u]),
-                              np.hstack([c, c_u]), d, dt, **signal_names(state_space))
+                              np.hstack([c, c_u]), d, dt, **same_signal_names(state_space))
 
 
 def _truncate(a, b, c, d, r):

@@ -6,7 +6,7 @@ import numpy as np
 
 from .._linalg import psd_factor
 from .._validation import integer_argument
-from ..systems import as_linear_system, signal_names
+from ..systems import as_linear_system, same_signal_names
 from .gramians import (_require_stable, controllability_gramian,
                        observability_gramian)
 
@@ -156,7 +156,7 @@ def _slycot_truncation(view, r):
         raise ValueError(f"r = {r} exceeds the order {nr} of a minimal "
                          "realisation (slycot AB09AD)")
     reduced = control.StateSpace(ar, br, cr, np.asarray(state_space.D, dtype=float),
-                                 state_space.dt, **signal_names(state_space))
+                                 state_space.dt, **same_signal_names(state_space))
     return BalancedTruncation(reduced, np.asarray(hsv), float(2 * np.sum(hsv[r:])))
 
 
@@ -184,6 +184,6 @@ def _square_root_truncation(view, r):
     c, d = np.asarray(state_space.C, dtype=float), np.asarray(state_space.D, dtype=float)
     reduced = control.StateSpace(left_projection @ a @ right_projection,
                                  left_projection @ b, c @ right_projection, d,
-                                 state_space.dt, **signal_names(state_space))
+                                 state_space.dt, **same_signal_names(state_space))
     return BalancedTruncation(reduced, singular, float(2 * np.sum(singular[r:])),
                               right_projection, left_projection)

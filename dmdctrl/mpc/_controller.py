@@ -7,7 +7,7 @@ import numpy as np
 import piqp
 
 from .._threads import limited_blas
-from .._validation import magnitude_within, model_signal_names, real_array
+from .._validation import magnitude_within, real_array
 from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._layout import _block_matrix, _check_horizon, _stage_layout
@@ -169,8 +169,8 @@ class MPC:
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C = A, B, C
         self.dt, self.image_shape = parts.dt, parts.image_shape
-        self._signal_names = model_signal_names(model, B.shape[1], C.shape[0],
-                                                parts.image_shape)
+        self._signal_names = parts.signal_names
+        self._output_gain = C @ B        # first-stage reach, every target
         # An affine model's constant c (x+ = A x + B u + c) enters the target
         # equations and the tracking dynamics like a known disturbance.
         self._model_offset = parts.offset
@@ -377,13 +377,9 @@ class MPC:
 
     def _prepare_tracking(self):
         """Tracking engines and predictor around the new target."""
-        x_s, u_s = self.target.x, self.target.u
+        u_s = self.target.u
         self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
-        # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
-        # dynamics carry the residual so the model is not perturbed.
-        self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
-        self._reach = first_stage_reach(self.C, self.B, self.u_min - u_s,
-                                        self.u_max - u_s)
+        self._target_terms()
         self._predictor = None
         if (self.active_set_prediction
                 and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
@@ -393,6 +389,15 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self.u_min - u_s, self.u_max - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
+
+    def _target_terms(self):
+        """Residual and first-stage reach of the deviation QP around the target."""
+        x_s, u_s = self.target.x, self.target.u
+        # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
+        # dynamics carry the residual so the model is not perturbed.
+        self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
+        self._reach = first_stage_reach(self._output_gain, self.u_min - u_s,
+                                        self.u_max - u_s)
 
     # ----------------------------------------------------------- control
     def _initial(self, y, x0=None):

@@ -33,7 +33,6 @@ import scipy.linalg
 
 from ..estimation import KalmanFilter
 from ._results import StepResult
-from ._working_set import first_stage_reach
 
 
 def offset_free_estimator(mpc, estimator, disturbance):
@@ -114,8 +113,7 @@ def recenter(mpc):
     target, without a new PIQP set-up or predictor: only vectors change.
     """
     x_s, u_s = mpc.target.x, mpc.target.u
-    mpc._residual = mpc.A @ x_s + mpc.B @ u_s - x_s + mpc._drift
-    mpc._reach = first_stage_reach(mpc.C, mpc.B, mpc.u_min - u_s, mpc.u_max - u_s)
+    mpc._target_terms()
     low, high = mpc._y_bounds
     y_s = mpc.C @ x_s
     for engine in mpc._tracking.engines():

@@ -446,8 +446,9 @@ class _SoftenedQP:
                 other.set_rows(engine.members)
 
 
-def first_stage_reach(C, B, du_min, du_max):
-    """Least and largest ``C B du`` per output over the input box.
+def first_stage_reach(gain, du_min, du_max):
+    """Least and largest ``C B du`` per output over the input box
+    (`gain` = ``C B``, formed once per model).
 
     ``x_1 = A x_0 + B u_0`` is the only stage the first input alone decides:
     if an output cannot reach its bound there whatever ``u_0`` does, the
@@ -455,7 +456,6 @@ def first_stage_reach(C, B, du_min, du_max):
     start: the whole plate above ``y_max``), skipping a hard attempt that
     fails only after its working set has grown.
     """
-    gain = C @ B
     with np.errstate(invalid="ignore"):          # 0 * inf: that input no effect
         at_min, at_max = gain * du_min, gain * du_max
     at_min, at_max = (np.where(gain == 0, 0.0, part) for part in (at_min, at_max))

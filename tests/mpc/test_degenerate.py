@@ -96,7 +96,7 @@ def test_first_stage_reach_is_the_box_corners_extremes():
     C, B = rng.standard_normal((7, 4)), rng.standard_normal((4, 3))
     B[:, 2] = 0.0                       # an input with no effect, unbounded
     du_min, du_max = np.array([-1.0, 0.0, -np.inf]), np.array([2.0, 0.5, np.inf])
-    low, high = first_stage_reach(C, B, du_min, du_max)
+    low, high = first_stage_reach(C @ B, du_min, du_max)
     corners = np.array([C @ B @ np.array([a, b, 0.0])
                         for a, b in product((-1.0, 2.0), (0.0, 0.5))])
     np.testing.assert_allclose(low, corners.min(axis=0), atol=1e-12)
