@@ -11,7 +11,6 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
-from ..systems import dense_model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,12 +76,6 @@ def _weight(value, size, name, positive):
         raise ValueError(f"{name} must be positive semidefinite, smallest "
                          f"eigenvalue {smallest:.3g}")
     return 0.5 * (array + array.T)
-
-
-def _model_matrices(model):
-    """``(A, B, C, dt, image_shape)`` of a reduced model or discrete StateSpace."""
-    parts = dense_model(model)
-    return parts.A, parts.B, parts.C, parts.dt, parts.image_shape
 
 
 def _step_bytes(r, q, p, horizon, prediction):

@@ -25,7 +25,7 @@ import numbers
 import numpy as np
 
 from .._validation import integer_argument
-from ._layout import _model_matrices
+from ..systems import dense_model
 
 #: Statistics accepted by :func:`constraint_margins` besides a quantile.
 MARGIN_STATISTICS = ("steady", "max")
@@ -183,7 +183,8 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     >>> float(m.lower.max())
     0.0
     """
-    A, B, C, _, _ = _model_matrices(model)
+    parts = dense_model(model)
+    A, B, C = parts.A, parts.B, parts.C
     p, q = C.shape[0], B.shape[1]
     horizon = integer_argument(horizon, "horizon")
     statistic = _statistic(statistic)
@@ -198,7 +199,8 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     samples = np.zeros(horizon, dtype=int)
     for k in range(1, horizon + 1):
         count = m - k + 1                                   # starts 0..m-k
-        predicted = A @ predicted[:, :count] + B @ U[:, k - 1:k - 1 + count]
+        predicted = (A @ predicted[:, :count] + B @ U[:, k - 1:k - 1 + count]
+                     + parts.offset[:, None])            # an affine model's c
         error = Y[:, k:k + count] - C @ predicted           # (p, count)
         if statistic == "steady":
             error = error[:, _steady_windows(U, settle, k, count)]

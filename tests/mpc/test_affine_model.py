@@ -40,3 +40,14 @@ def test_kalman_filter_predicts_with_the_offset():
     kalman.predict(np.array([0.3]))
     # x+ = 0.5 x + u + c from the estimate, by hand
     assert kalman.state[0] == pytest.approx(0.5 * estimate + 0.3 + 0.2, abs=1e-12)
+
+
+def test_margins_of_an_exact_affine_model_are_zero():
+    # data from x+ = 0.5 x + u + 0.2 itself: the prediction errors vanish
+    model = _affine_model(0.2)
+    u = np.tile([0.0, 0.3, 0.1], 20)[None, :]
+    x = np.zeros(u.shape[1] + 1)
+    for k in range(u.shape[1]):
+        x[k + 1] = 0.5 * x[k] + u[0, k] + 0.2
+    margins = dc.constraint_margins(model, x[None, :], u, horizon=3, statistic="max")
+    assert margins.upper.max() < 1e-12 and margins.lower.max() < 1e-12
