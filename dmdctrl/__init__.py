@@ -13,6 +13,7 @@ from .signals import (REFERENCE_FIELDS, constant_field, gaussian_field,
                       random_steps, reference_field, sliced_gaussian_field)
 from .dmd import (DEFAULT_ENERGY, DMDcFactors, DMDcModel, UnstableModelWarning,
                   dmdc_factors, fit_dmdc)
+from .dmd import StreamingDMDc, StreamingState
 from .analysis import (BalancedTruncation, ControllabilityComparison,
                        ControllabilityReport, MinimumEnergyResult,
                        SteadyStateLimit, SymmetricModalSystem,
@@ -51,6 +52,7 @@ __all__ = [
     "reference_field", "REFERENCE_FIELDS",
     "fit_dmdc", "DMDcModel", "UnstableModelWarning", "DEFAULT_ENERGY",
     "dmdc_factors", "DMDcFactors",
+    "StreamingDMDc", "StreamingState",
     # systems
     "as_linear_system", "LinearSystemView",
     # analysis

@@ -9,13 +9,15 @@ theory page of the documentation ("DMD with control").
 Modules: ``_snapshots`` (every accepted data layout), ``_svd`` (exact and
 randomized SVDs, their acceptance test and the rank selection), ``_model``
 (:class:`DMDcModel`, save/load), ``_fit`` (:func:`fit_dmdc`,
-:func:`dmdc_factors`).
+:func:`dmdc_factors`), ``_streaming`` (:class:`StreamingDMDc`,
+:meth:`DMDcModel.update`: incremental updates).
 """
 
 from ._fit import DMDcFactors, _projected_operators, dmdc_factors, fit_dmdc
 from ._model import DMDcModel, UnstableModelWarning
 from ._snapshots import _trajectory_data
 from ._svd import DEFAULT_ENERGY
+from ._streaming import StreamingDMDc, StreamingState
 
 __all__ = ["fit_dmdc", "DMDcModel", "UnstableModelWarning", "DEFAULT_ENERGY",
-           "dmdc_factors", "DMDcFactors"]
+           "dmdc_factors", "DMDcFactors", "StreamingDMDc", "StreamingState"]

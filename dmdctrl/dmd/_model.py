@@ -136,6 +136,10 @@ class DMDcModel:
     name : str, optional
         System name of :attr:`ss` and :attr:`reduced_ss` (default None:
         python-control's ``sys[i]``).
+    streaming : StreamingState, optional
+        The thin factors that make the model updatable by :meth:`update`
+        (set by :class:`StreamingDMDc`; default None: not updatable).  Kept
+        by :meth:`save` and :meth:`load`.
 
     Attributes
     ----------
@@ -160,6 +164,8 @@ class DMDcModel:
         Energy curves of the two SVDs.
     save(path), load(path)
         ``.npz`` storage without pickle.
+    update(images, inputs)
+        Fold a new trajectory segment in (a model with `streaming`).
 
     Examples
     --------
@@ -197,6 +203,7 @@ class DMDcModel:
     inputs: tuple = None
     outputs: tuple = None
     name: str = None
+    streaming: object = None
 
     def __post_init__(self):
         # Every field is checked and copied into read-only storage: the
@@ -257,6 +264,9 @@ class DMDcModel:
         set_("outputs", signal_names(self.outputs, basis.shape[0], "outputs",
                                      "y", image_shape if self.outputs else None))
         set_("name", system_name(_item(self.name)))
+        if self.streaming is not None:
+            _check_streaming_state(self.streaming, basis.shape[0], B.shape[1],
+                                   r, self.s, self.offset is not None)
 
     def _labels(self):
         """``inputs=``, ``outputs=``, ``name=`` keywords of :attr:`ss`."""
@@ -551,6 +561,66 @@ class DMDcModel:
             blocks[k] = self.A @ blocks[k - 1]
         return np.einsum("nr,krq->knq", self.basis, blocks)
 
+    # ------------------------------------------------------------ streaming
+    def update(self, images, inputs, *, new_trajectory=False,
+               warn_unstable=True):
+        """The model updated with a new trajectory segment (streaming DMDc).
+
+        The segment is a trajectory as :func:`fit_dmdc` takes it (``m``
+        frames, ``m - 1`` inputs) and continues the recording: its first
+        frame is the last frame already seen (checked against the one the
+        model keeps), so a model of frames ``0..k`` updated with frames
+        ``k..m`` is the model of frames ``0..m``.  The new pairs are folded
+        into :attr:`streaming` by Brand's incremental SVD,
+        ``O(n (s + k)^2)`` for ``k`` frames; ranks, forgetting factor and
+        buffer are the state's (:class:`StreamingDMDc` explains them and
+        the approximation under truncation).  This model is unchanged.
+
+        Parameters
+        ----------
+        images : array_like
+            ``(m, H, W)`` image stack or ``(n, m)`` snapshots, ``m >= 2``.
+        inputs : array_like, shape (q, m - 1) or (m - 1,)
+            Inputs between the frames.
+        new_trajectory : bool, optional
+            The segment is a separate trajectory (its frame 0 need not be
+            the last frame seen; no pair joins the two).  Default False.
+        warn_unstable : bool, optional
+            Emit :class:`UnstableModelWarning` when the updated model's
+            spectral radius exceeds 1 (default True).
+
+        Returns
+        -------
+        DMDcModel
+            The model of all data seen, with the new :attr:`streaming`
+            state; ``dt``, image shape and signal names are this model's.
+
+        Raises
+        ------
+        ValueError
+            The model has no :attr:`streaming` state (made by
+            :class:`StreamingDMDc`), or the segment is unlike the data:
+            another pixel count, image shape or input count, fewer than 2
+            frames, a first frame other than the last frame seen.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> rng = np.random.default_rng(0)
+        >>> X, U = rng.standard_normal((4, 61)), rng.standard_normal((2, 60))
+        >>> first = dc.StreamingDMDc(r=4, s=6).update(X[:, :31], U[:, :30])
+        >>> model = first.update(X[:, 30:], U[:, 30:])     # frames 30..60
+        >>> batch = dc.fit_dmdc(X, U, r=4, s=6, svd_method="exact")
+        >>> bool(np.allclose(model.markov_parameters(4),
+        ...                  batch.markov_parameters(4), atol=1e-10))
+        True
+        """
+        from ._streaming import updated_model
+
+        return updated_model(self, images, inputs, new_trajectory,
+                             warn_unstable)
+
     # ------------------------------------------------------------ storage
     def save(self, path):
         """Write the model to a ``.npz`` file (plain arrays, no pickle), atomically.
@@ -602,6 +672,9 @@ class DMDcModel:
                     continue
                 value = np.asarray(value, dtype=np.int64)
             elif value is None:
+                continue
+            elif field.name == "streaming":
+                fields.update(value._file_fields())
                 continue
             else:
                 # Real floats only: an object array would need pickle to load.
@@ -655,6 +728,9 @@ class DMDcModel:
                 raise ValueError(f"path {name!r} is not a DMDcModel file of "
                                  f"format {_FORMAT_VERSION} (found {version!r})")
             kwargs = {}
+            state = _stored_streaming_state(data, name)
+            if state is not None:
+                kwargs["streaming"] = state
             for field in dataclasses.fields(cls):
                 if field.name not in data:
                     continue
@@ -676,3 +752,26 @@ class DMDcModel:
             return cls(**kwargs)
         except (TypeError, ValueError) as error:
             raise ValueError(f"path {name!r}: {error}") from None
+
+
+def _check_streaming_state(state, n, q, r, s, affine):
+    """Refuse a :class:`StreamingState` that is not this model's."""
+    from ._streaming import StreamingState
+
+    if not isinstance(state, StreamingState):
+        raise TypeError(f"streaming must be a StreamingState or None, got "
+                        f"{type(state).__name__}")
+    mine = (n, q, r, s, affine)
+    theirs = (state.n_states, state.n_inputs, state.r, state.s, state.affine)
+    if mine != theirs:
+        raise ValueError(f"streaming state is of another model: (n, q, r, s, "
+                         f"affine) = {theirs}, the model's {mine}")
+
+
+def _stored_streaming_state(data, name):
+    from ._streaming import _state_from_file
+
+    try:
+        return _state_from_file(data, name)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"path {name!r}: {error}") from None
