@@ -392,13 +392,20 @@ class StreamingDMDc:
     ...                        window=((1, 11), (1, 11)))
     >>> u = dc.random_steps(2, 300, hold=10, seed=0)
     >>> images = plant.observe(plant.simulate(u))        # 301 frames
-    >>> stream = dc.StreamingDMDc(r=6, s=102)            # s = n + q: no truncation
+    >>> batch = dc.fit_dmdc(images, u, r=6, s=8, svd_method="exact")
+    >>> def gap(model):                  # relative, in the Markov parameters
+    ...     M = batch.markov_parameters(5)
+    ...     return float(np.abs(model.markov_parameters(5) - M).max()
+    ...                  / np.abs(M).max())
+    >>> stream = dc.StreamingDMDc(r=6, s=8)
     >>> model = stream.update(images[:201], u[:, :200])
     >>> model = stream.update(images[200:], u[:, 200:])  # starts at frame 200
-    >>> batch = dc.fit_dmdc(images, u, r=6, s=102, svd_method="exact")
-    >>> stream.n_pairs, bool(np.allclose(model.markov_parameters(5),
-    ...                                  batch.markov_parameters(5), atol=1e-9))
+    >>> stream.n_pairs, bool(1e-8 < gap(model) < 1e-3)   # the lost tail
     (300, True)
+    >>> stream = dc.StreamingDMDc(r=6, s=8, buffer_rank=10)
+    >>> model = stream.update(images[:201], u[:, :200])
+    >>> bool(gap(stream.update(images[200:], u[:, 200:])) < 1e-10)
+    True
     """
 
     def __init__(self, r, s, *, dt=1.0, affine=False, forgetting=1.0,

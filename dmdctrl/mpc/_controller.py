@@ -608,3 +608,89 @@ class MPC:
         True
         """
         return mpc_iosystem(self, name, inputs, outputs)
+
+    # ------------------------------------------------------- model swap
+    def update_model(self, model):
+        """Swap in an updated model of the same sizes between steps.
+
+        For streaming identification (:meth:`DMDcModel.update
+        <dmdctrl.DMDcModel.update>`): the model-dependent parts are rebuilt
+        by the constructor's own path (the same problem and solver options),
+        the reference of the last :meth:`set_target` is kept and its target
+        re-solved with the new model, and the carried working set of output
+        rows (pixel and stage indices, valid for any model of these sizes)
+        is kept as the warm start.  The tightened output bounds
+        (`output_margin`), :attr:`measure` and :attr:`last` stay.  The QP
+        matrices change with the model, so PIQP is set up again, and the
+        active-set prediction starts afresh.  After the swap, :meth:`control`
+        gives what a new MPC of the new model with the same reference would
+        (to solver tolerance).
+
+        Parameters
+        ----------
+        model : DMDcModel or control.StateSpace
+            The new model: same ``r``, ``q``, ``p``, image shape and ``dt``.
+
+        Returns
+        -------
+        SteadyStateTarget or None
+            The re-solved target (None when no target was set).
+
+        Raises
+        ------
+        ValueError
+            A model of other sizes, image shape or sampling time (build a
+            new MPC for it), or an MPC with an estimator (its filter state
+            lives in the old model's coordinates; build a new MPC).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> plant = dc.HeatPlant2D(grid_shape=8, length=4.0, alpha=0.5,
+        ...                        heater_positions=[[3, 3], [4, 5]],
+        ...                        window=((1, 7), (1, 7)))
+        >>> u = dc.random_steps(2, 300, hold=10, seed=0)
+        >>> images = plant.observe(plant.simulate(u))
+        >>> stream = dc.StreamingDMDc(r=4, s=6)
+        >>> mpc = dc.MPC(stream.update(images[:201], u[:, :200]), horizon=5,
+        ...              u_max=5.0)
+        >>> target = mpc.set_target(np.full((6, 6), 0.2))
+        >>> u0 = mpc.control(images[200])
+        >>> target = mpc.update_model(stream.update(images[200:], u[:, 200:]))
+        >>> fresh = dc.MPC(stream.model, horizon=5, u_max=5.0)
+        >>> _ = fresh.set_target(np.full((6, 6), 0.2))
+        >>> bool(np.allclose(mpc.control(images[300]),
+        ...                  fresh.control(images[300]), atol=1e-6))
+        True
+        """
+        parts = dense_model(model)
+        sizes = (("states", self.n_states, parts.A.shape[0]),
+                 ("inputs", self.n_inputs, parts.B.shape[1]),
+                 ("outputs", self.n_outputs, parts.C.shape[0]),
+                 ("image shape", self.image_shape, parts.image_shape),
+                 ("dt", self.dt, parts.dt))
+        for label, mine, theirs in sizes:
+            if (tuple(np.ravel(mine)) if mine is not None else None) != (
+                    tuple(np.ravel(theirs)) if theirs is not None else None):
+                raise ValueError(f"model has {label} {theirs}, this MPC's "
+                                 f"model {mine}: build a new MPC for it")
+        if self.estimator is not None:
+            raise ValueError("model cannot be swapped into an MPC with an "
+                             "estimator (its state is in the old model's "
+                             "coordinates): build a new MPC")
+        fresh = type(self)(model, problem=self.problem,
+                           solver=self.solver_options, measure=self.measure)
+        carried = (None if self._tracking is None else
+                   (self._tracking.hard.members, self._tracking.prefer_soft))
+        kept = dict(_y_bounds=self._y_bounds, last=self.last)
+        y_ref = self.y_ref
+        vars(self).update(vars(fresh))
+        vars(self).update(kept)
+        if y_ref is None:
+            return None
+        self.set_target(y_ref)
+        if carried is not None:
+            self._tracking.hard.set_rows(carried[0])
+            self._tracking.prefer_soft = carried[1]
+        return self.target
