@@ -20,7 +20,7 @@ import numpy as np
 
 from .._validation import integer_argument
 from ._fit import _projected_operators
-from ._model import DMDcModel, UnstableModelWarning, _frozen
+from ._model import DMDcModel, UnstableModelWarning, _frozen, _item
 from ._snapshots import _input_matrix, _snapshot_matrix
 from ._svd import _check_numerical_rank, _numerical_rank_tolerance
 
@@ -105,10 +105,10 @@ class StreamingState:
             set_(self, name, _frozen(getattr(self, name), name))
         for name, smallest in (("n_pairs", 0), ("r", 1), ("s", 1),
                                ("buffer_rank", 0)):
-            set_(self, name, integer_argument(_scalar(getattr(self, name)),
+            set_(self, name, integer_argument(_item(getattr(self, name)),
                                               name, minimum=smallest))
-        set_(self, "forgetting", _forgetting(_scalar(self.forgetting)))
-        set_(self, "affine", _flag(_scalar(self.affine), "affine"))
+        set_(self, "forgetting", _forgetting(_item(self.forgetting)))
+        set_(self, "affine", _flag(_item(self.affine), "affine"))
         n, k_o = self.y_times_v.shape if self.y_times_v.ndim == 2 else (0, -1)
         expected = {"omega_basis": (self.omega_basis.shape[0], k_o),
                     "omega_values": (k_o,), "y_values": (self.y_basis.shape[-1],),
@@ -137,12 +137,6 @@ class StreamingState:
         fields.update({f"streaming_{name}": np.asarray(getattr(self, name))
                        for name in _SCALAR_FIELDS})
         return fields
-
-
-def _scalar(value):
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        return value.item()
-    return value
 
 
 def _forgetting(value):
@@ -388,10 +382,10 @@ class StreamingDMDc:
     --------
     >>> import numpy as np
     >>> import dmdctrl as dc
-    >>> plant = dc.HeatPlant2D(grid_shape=12, heater_positions=[[3, 3], [7, 8]],
-    ...                        window=((1, 11), (1, 11)))
-    >>> u = dc.random_steps(2, 300, hold=10, seed=0)
-    >>> images = plant.observe(plant.simulate(u))        # 301 frames
+    >>> plant = dc.HeatPlant2D(grid_shape=12, heater_positions=[[4, 4], [7, 7]],
+    ...                        window=((2, 10), (2, 10)))
+    >>> u = dc.random_steps(2, 300, hold=12, seed=1)
+    >>> images = plant.observe(plant.simulate(u))        # 301 frames of 8 x 8
     >>> batch = dc.fit_dmdc(images, u, r=6, s=8, svd_method="exact")
     >>> def gap(model):                  # relative, in the Markov parameters
     ...     M = batch.markov_parameters(5)
@@ -441,11 +435,10 @@ class StreamingDMDc:
         --------
         >>> import numpy as np
         >>> import dmdctrl as dc
-        >>> rng = np.random.default_rng(0)
-        >>> X, U = rng.standard_normal((3, 41)), rng.standard_normal((1, 40))
-        >>> model = dc.StreamingDMDc(r=3, s=4).update(X[:, :21], U[:, :20])
-        >>> stream = dc.StreamingDMDc.from_model(model)
-        >>> stream.update(X[:, 20:], U[:, 20:]).streaming.n_pairs
+        >>> X = np.random.default_rng(0).standard_normal((3, 41))
+        >>> model = dc.StreamingDMDc(r=3, s=4).update(X[:, :21], np.ones(20))
+        >>> stream = dc.StreamingDMDc.from_model(model)    # e.g. after load
+        >>> stream.update(X[:, 20:], np.zeros(20)).streaming.n_pairs
         40
         """
         if not isinstance(model, DMDcModel):
