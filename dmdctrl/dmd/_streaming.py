@@ -17,6 +17,8 @@ import numbers
 import warnings
 
 import numpy as np
+import scipy.linalg
+import scipy.linalg.blas
 
 from .._validation import integer_argument
 from ._fit import _projected_operators
@@ -166,6 +168,37 @@ def _state_from_file(data, name):
 
 
 # --------------------------------------------------------- Brand's update
+def _thin_qr(W):
+    """``Q, R`` of the tall ``W`` (``N x k``).
+
+    CholeskyQR2 (two Gram-Cholesky passes, Yamamoto et al. 2015): BLAS-3
+    throughout, several times faster than Householder on the skinny
+    residuals of an update, and orthonormal to round-off when ``cond(W)``
+    is below about ``eps^-1/2``.  ``cond(W)`` is that of the first
+    Cholesky factor (a ``k x k`` matrix, cheap); above 1e6 (a nearly
+    dependent residual: the new frames barely leave the kept subspace), or
+    when the factorisation fails, LAPACK's Householder QR is used.
+    """
+    rows, columns = W.shape
+    if rows >= columns:
+        try:
+            Q, first = _cholesky_qr(W)
+            if np.linalg.cond(first) <= 1e6:
+                Q, second = _cholesky_qr(Q)
+                return Q, second @ first
+        except np.linalg.LinAlgError:
+            pass
+    return np.linalg.qr(W)
+
+
+def _cholesky_qr(W):
+    R = np.linalg.cholesky(W.T @ W).T
+    if not np.all(np.isfinite(R)):
+        raise np.linalg.LinAlgError("not positive definite")
+    Q = scipy.linalg.solve_triangular(R, W.T, trans="T", check_finite=False).T
+    return Q, R
+
+
 def _add_columns(basis, values, columns, keep, products=()):
     """Brand's update of a thin SVD ``M ~ basis diag(values) V'`` by `columns`.
 
@@ -176,13 +209,15 @@ def _add_columns(basis, values, columns, keep, products=()):
     """
     t = values.shape[0]
     P = basis.T @ columns
-    residual = columns - basis @ P
+    residual = basis @ P
+    np.subtract(columns, residual, out=residual)
     # A second Gram-Schmidt pass: the residual of nearly dependent columns
     # is mostly round-off, which one pass leaves far from orthogonal.
     again = basis.T @ residual
     residual -= basis @ again
     P += again
-    Q, R = np.linalg.qr(residual)
+    Q, R = _thin_qr(residual)
+    del residual
     core = np.zeros((t + R.shape[0], t + columns.shape[1]))
     core[:t, :t] = np.diag(values)
     core[:t, t:] = P
@@ -191,9 +226,23 @@ def _add_columns(basis, values, columns, keep, products=()):
     tol = _numerical_rank_tolerance(new_values, core.shape) if new_values.size else 0
     kept = min(keep, int(np.count_nonzero(new_values > tol)))
     left, right = left[:, :kept], right_t[:kept].T
-    new_basis = basis @ left[:t] + Q @ left[t:]
-    rotated = [product @ right[:t] + new @ right[t:] for product, new in products]
-    return new_basis, new_values[:kept], rotated
+    return (_rotated(basis, Q, left, t), new_values[:kept],
+            [_rotated(product, new, right, t) for product, new in products])
+
+
+def _rotated(old, new, rotation, t):
+    """``[old, new] @ rotation`` without forming ``[old, new]``.
+
+    The second product accumulates into the first in place (BLAS ``gemm``
+    with ``beta = 1`` on the transposes, which are Fortran-ordered views):
+    at 65,536 pixels each avoided ``n x s`` temporary saves tens of ms.
+    """
+    out = old @ rotation[:t]
+    if new.shape[1]:
+        total = scipy.linalg.blas.dgemm(1.0, rotation[t:].T, np.asarray(new).T,
+                                        beta=1.0, c=out.T, overwrite_c=True)
+        out = total.T          # out itself, unless the wrapper had to copy
+    return out
 
 
 def _segment(state_n, images, inputs, n_inputs, image_shape):
@@ -232,9 +281,12 @@ def _folded(state, D, U):
     k = U.shape[1]
     weights = state.forgetting ** np.arange(k - 1, -1, -1.0)
     aged = state.forgetting ** k             # every old column ages k pairs
-    X, Y = D[:, :-1] * weights, D[:, 1:] * weights
-    rows = [X, U * weights] + ([weights[None, :]] if state.affine else [])
+    X, Y = D[:, :-1], D[:, 1:]
+    rows = [X, U] + ([np.ones((1, k))] if state.affine else [])
     omega_new = np.vstack(rows)
+    if state.forgetting < 1.0:
+        omega_new *= weights
+        Y = Y * weights
     omega_basis, omega_values, (y_times_v,) = _add_columns(
         state.omega_basis, aged * state.omega_values, omega_new,
         state.s + state.buffer_rank, [(aged * state.y_times_v, Y)])
@@ -242,10 +294,28 @@ def _folded(state, D, U):
         state.y_basis, aged * state.y_values, Y, state.r + state.buffer_rank)
     squared = aged ** 2 * state.squared_norms + [
         np.einsum("ij,ij->", omega_new, omega_new), np.einsum("ij,ij->", Y, Y)]
-    return dataclasses.replace(
+    return _trusted_state(
         state, omega_basis=omega_basis, omega_values=omega_values,
         y_times_v=y_times_v, y_basis=y_basis, y_values=y_values,
-        last_frame=D[:, -1], squared_norms=squared, n_pairs=state.n_pairs + k)
+        last_frame=D[:, -1].copy(), squared_norms=squared,
+        n_pairs=state.n_pairs + k)
+
+
+def _trusted_state(state, **changes):
+    """``dataclasses.replace(state, **changes)`` for arrays computed here.
+
+    They are new, finite and of the right shapes, so they are made read-only
+    in place rather than checked and copied (at 65,536 pixels the copies of
+    the ``n x s`` factors would cost about a tenth of an update).
+    """
+    new = object.__new__(StreamingState)
+    for field in dataclasses.fields(StreamingState):
+        value = changes.get(field.name, getattr(state, field.name))
+        if isinstance(value, np.ndarray):
+            value = np.asarray(value, dtype=float)
+            value.flags.writeable = False
+        object.__setattr__(new, field.name, value)
+    return new
 
 
 def _empty_state(n, q, r, s, buffer_rank, forgetting, affine):
