@@ -185,6 +185,14 @@ def main(quick=False, repeats=5, online_side=48):
           f"{relative_difference(updated.markov_parameters(10), markov):.2e}")
     print(f"  fit_dmdc auto                     : "
           f"{relative_difference(fits['auto'].markov_parameters(10), markov):.2e}")
+    # The scale of "the truncation error": how much the batch model itself
+    # moves when s changes by the buffer, and the singular values at the cut.
+    wider = dc.fit_dmdc(images, inputs, r=R, s=S + BUFFER, warn_unstable=False)
+    values = fits["exact"].singular_values_omega
+    print(f"  batch s = {S + BUFFER} vs s = {S} (truncation sensitivity): "
+          f"{relative_difference(wider.markov_parameters(10), markov):.2e}")
+    print(f"  sigma_(s+1) / sigma_1 = {values[S] / values[0]:.2e}, "
+          f"sigma_(s+buffer+1) / sigma_1 = {values[S + BUFFER] / values[0]:.2e}")
     print(f"load average (1, 5, 15 min) after: "
           f"{', '.join(f'{v:.1f}' for v in os.getloadavg())}")
 

@@ -23,8 +23,10 @@ import scipy.linalg.blas
 from .._validation import integer_argument
 from ._fit import _projected_operators
 from ._model import DMDcModel, UnstableModelWarning, _frozen, _item
-from ._snapshots import _input_matrix, _snapshot_matrix
-from ._svd import _check_numerical_rank, _numerical_rank_tolerance
+from ._snapshots import (Snapshots, _input_matrix, _snapshot_matrix,
+                         _with_constant_input)
+from ._svd import (SVDOptions, _check_numerical_rank, _numerical_rank_tolerance,
+                   truncated_svds)
 
 #: How far (relative to its norm) a segment's first frame may be from the
 #: last frame seen and still count as the same frame (float32 round trips).
@@ -332,6 +334,34 @@ def _empty_state(n, q, r, s, buffer_rank, forgetting, affine):
         affine=affine)
 
 
+def _batch_state(D, U, shape, settings, svd_method):
+    """The state of a first segment from ``fit_dmdc``'s truncated SVDs.
+
+    Without forgetting the first segment is a batch fit: its ``s + b`` and
+    ``r + b`` leading triplets (randomized or exact, as `svd_method` and
+    fit_dmdc decide) seed the factors.  With forgetting its columns carry
+    different weights, which the snapshot layout cannot express: then it
+    is folded into empty factors (one Brand update, a QR and an SVD of the
+    whole segment).
+    """
+    r, s, buffer_rank, forgetting, affine = settings
+    state = _empty_state(D.shape[0], U.shape[0], r, s, buffer_rank, forgetting,
+                         affine)
+    if forgetting < 1.0:
+        return _folded(state, D, U)
+    data = Snapshots(D, slice(0, D.shape[1] - 1), slice(1, D.shape[1]), U, shape)
+    if affine:
+        data = _with_constant_input(data)
+    requests = tuple(("rank", min(rank + buffer_rank, min(data_shape)))
+                     for rank, data_shape in zip((s, r), data.shapes))
+    svds = truncated_svds(data, requests, SVDOptions(method=svd_method))
+    return _trusted_state(
+        state, omega_basis=svds.omega.U, omega_values=svds.omega.s[:svds.s],
+        y_times_v=svds.Y_V, y_basis=svds.y.U, y_values=svds.y.s[:svds.r],
+        last_frame=D[:, -1].copy(), squared_norms=np.array(data.squared_norms),
+        n_pairs=data.n_pairs)
+
+
 def _model_of_state(state, dt, image_shape, labels, warn_unstable):
     """The :class:`DMDcModel` of `state` (ranks checked against the data)."""
     shapes = ((state.omega_basis.shape[0], state.n_pairs),
@@ -420,6 +450,10 @@ class StreamingDMDc:
     buffer_rank : int, optional
         Singular triplets kept beyond ``s`` and ``r`` (default 0); see
         Notes.
+    svd_method : {'auto', 'exact', 'randomized'}, optional
+        How the first segment's truncated SVDs are found, as in
+        :func:`fit_dmdc` (default 'auto'); the later updates are
+        incremental.
     warn_unstable : bool, optional
         Emit :class:`UnstableModelWarning` when a model's spectral radius
         exceeds 1 (default True).
@@ -445,8 +479,10 @@ class StreamingDMDc:
     approximation of the batch fit, exact when the data have rank at most
     the kept one; a larger `buffer_rank` makes it closer at the cost of
     ``O(n (s + buffer_rank + k)^2)`` per update (theory page, "Streaming
-    identification").  The first segment costs a batch (QR and SVD) fit of
-    its frames and must hold at least ``s`` pairs of rank ``s``.
+    identification").  The first segment is a batch fit (the truncated SVDs
+    of :func:`fit_dmdc`, at ranks ``s + buffer_rank`` and ``r +
+    buffer_rank``; with forgetting, one incremental update of empty
+    factors) and must hold at least ``s`` pairs of rank ``s``.
 
     Examples
     --------
@@ -473,14 +509,15 @@ class StreamingDMDc:
     """
 
     def __init__(self, r, s, *, dt=1.0, affine=False, forgetting=1.0,
-                 buffer_rank=0, warn_unstable=True, inputs=None, outputs=None,
-                 name=None):
+                 buffer_rank=0, svd_method="auto", warn_unstable=True,
+                 inputs=None, outputs=None, name=None):
         self.r = integer_argument(r, "r", why=" (the model order)")
         self.s = integer_argument(s, "s", why=" (the rank of Omega)")
         self.buffer_rank = integer_argument(buffer_rank, "buffer_rank", minimum=0)
         self.forgetting = _forgetting(forgetting)
         self.affine = _flag(affine, "affine")
         self.warn_unstable = _flag(warn_unstable, "warn_unstable")
+        self.svd_method = SVDOptions(method=svd_method).method
         self.dt = dt
         self._labels = dict(inputs=inputs, outputs=outputs, name=name)
         self.model = None
@@ -566,8 +603,9 @@ class StreamingDMDc:
                                            warn_unstable=self.warn_unstable)
             return self.model
         D, U, shape = _segment(None, images, inputs, None, None)
-        state = _empty_state(D.shape[0], U.shape[0], self.r, self.s,
-                             self.buffer_rank, self.forgetting, self.affine)
-        self.model = _model_of_state(_folded(state, D, U), self.dt, shape,
-                                     self._labels, self.warn_unstable)
+        settings = (self.r, self.s, self.buffer_rank, self.forgetting,
+                    self.affine)
+        self.model = _model_of_state(
+            _batch_state(D, U, shape, settings, self.svd_method), self.dt,
+            shape, self._labels, self.warn_unstable)
         return self.model
