@@ -63,15 +63,19 @@ def recording(side, frames, seed=0):
 
 
 def traced(function):
-    """``(result, peak MB)`` of one call: NumPy's allocations, traced."""
+    """``(result, peak MB, seconds)`` of one call: NumPy's allocations
+    traced (tracemalloc's overhead is per allocation: negligible for these
+    few large arrays)."""
     tracemalloc.start()
     try:
         tracemalloc.reset_peak()
+        start = time.perf_counter()
         result = function()
+        seconds = time.perf_counter() - start
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    return result, peak / 2**20
+    return result, peak / 2**20, seconds
 
 
 def relative_difference(a, b):
@@ -114,14 +118,14 @@ def online_peer(side, repeats):
     images, inputs = recording(side, 300 + SEGMENT + 1, seed=1)
     D = images.reshape(images.shape[0], -1).T
     Z = np.vstack([D[:, :-1], inputs])
-    online, init_peak = traced(lambda: OnlineDMDc(Z[:, :300], D[:, 1:301]))
+    online, init_peak, _ = traced(lambda: OnlineDMDc(Z[:, :300], D[:, 1:301]))
 
     def segment():
         for k in range(300, 300 + SEGMENT):
             online.update(Z[:, k], D[:, k + 1])
 
     _, median, _ = timed(segment, repeats)
-    _, peak = traced(segment)
+    _, peak, _ = traced(segment)
     state = (online.A.nbytes + online.P.nbytes) / 2**20
     return D.shape[0], median, max(peak, init_peak), state
 
@@ -142,25 +146,24 @@ def main(quick=False, repeats=5, online_side=48):
     head = (images[:first], inputs[:, :first - 1])
     segment = (images[first - 1:], inputs[:, first - 1:])
 
-    base, first_time, _ = timed(lambda: dc.StreamingDMDc(
-        r=R, s=S, buffer_rank=BUFFER, warn_unstable=False).update(*head), 1)
+    base, _, first_time = traced(lambda: dc.StreamingDMDc(
+        r=R, s=S, buffer_rank=BUFFER, warn_unstable=False).update(*head))
     updated, update_time, update_times = timed(
         lambda: base.update(*segment, warn_unstable=False), repeats)
-    _, update_peak = traced(lambda: base.update(*segment, warn_unstable=False))
+    update_peak = traced(lambda: base.update(*segment, warn_unstable=False))[1]
 
     rows = [("StreamingDMDc: one 50-frame update", update_time, update_peak)]
     fits = {}
+    # one run each (timed and traced together): they take tens of seconds
     for label, method in (("auto", "auto"), ("exact", "exact")):
-        fit = lambda: dc.fit_dmdc(images, inputs, r=R, s=S, svd_method=method,
-                                  warn_unstable=False)
-        fits[label], median, _ = timed(fit, max(1, repeats // 2))
-        rows.append((f"refit fit_dmdc ({label}), all {total} pairs", median,
-                     traced(fit)[1]))
-    peer, peer_time, _ = timed(lambda: pydmd_refit(images, inputs), 1)
-    rows.append((f"refit PyDMD DMDc(40, 50), all {total} pairs", peer_time,
-                 traced(lambda: pydmd_refit(images, inputs))[1]))
+        fits[label], peak, seconds = traced(lambda: dc.fit_dmdc(
+            images, inputs, r=R, s=S, svd_method=method, warn_unstable=False))
+        rows.append((f"refit fit_dmdc ({label}), all {total} pairs", seconds,
+                     peak))
+    _, peak, seconds = traced(lambda: pydmd_refit(images, inputs))
+    rows.append((f"refit PyDMD DMDc(40, 50), all {total} pairs", seconds, peak))
 
-    print(f"first segment ({first} frames, a batch QR + SVD): {first_time:.2f} s")
+    print(f"first segment ({first} frames, a batch fit): {first_time:.2f} s")
     print(f"{'':44s} {'median s':>9s} {'/ update':>9s} {'peak MB':>9s}")
     for label, median, peak in rows:
         print(f"{label:44s} {median:9.3f} {median / update_time:8.1f}x "

@@ -170,34 +170,32 @@ def _state_from_file(data, name):
 
 
 # --------------------------------------------------------- Brand's update
+#: Rows per block of the tall-skinny QR (a 2048 x 50 block fits in cache).
+_QR_BLOCK_ROWS = 2048
+
+
 def _thin_qr(W):
-    """``Q, R`` of the tall ``W`` (``N x k``).
+    """``Q, R`` of the tall ``W`` (``N x k``) by a one-level TSQR.
 
-    CholeskyQR2 (two Gram-Cholesky passes, Yamamoto et al. 2015): BLAS-3
-    throughout, several times faster than Householder on the skinny
-    residuals of an update, and orthonormal to round-off when ``cond(W)``
-    is below about ``eps^-1/2``.  ``cond(W)`` is that of the first
-    Cholesky factor (a ``k x k`` matrix, cheap); above 1e6 (a nearly
-    dependent residual: the new frames barely leave the kept subspace), or
-    when the factorisation fails, LAPACK's Householder QR is used.
+    Householder QR of blocks of rows, then of their stacked ``R`` factors;
+    ``Q`` is each block's ``Q`` times its slice of the second one.  As
+    stable as LAPACK's Householder QR of the whole (it is one, reordered),
+    but each block works in cache: on the skinny residuals of an update at
+    65,536 pixels about twice as fast (LAPACK's panel factorisation sweeps
+    the whole tall matrix once per column).
     """
-    rows, columns = W.shape
-    if rows >= columns:
-        try:
-            Q, first = _cholesky_qr(W)
-            if np.linalg.cond(first) <= 1e6:
-                Q, second = _cholesky_qr(Q)
-                return Q, second @ first
-        except np.linalg.LinAlgError:
-            pass
-    return np.linalg.qr(W)
-
-
-def _cholesky_qr(W):
-    R = np.linalg.cholesky(W.T @ W).T
-    if not np.all(np.isfinite(R)):
-        raise np.linalg.LinAlgError("not positive definite")
-    Q = scipy.linalg.solve_triangular(R, W.T, trans="T", check_finite=False).T
+    rows = W.shape[0]
+    if rows <= 2 * _QR_BLOCK_ROWS:
+        return np.linalg.qr(W)
+    starts = range(0, rows, _QR_BLOCK_ROWS)
+    blocks = [np.linalg.qr(W[start:start + _QR_BLOCK_ROWS]) for start in starts]
+    top, R = np.linalg.qr(np.vstack([r for _, r in blocks]))
+    Q = np.empty((rows, top.shape[1]))
+    offset = 0
+    for start, (q, _) in zip(starts, blocks):
+        np.matmul(q, top[offset:offset + q.shape[1]],
+                  out=Q[start:start + q.shape[0]])
+        offset += q.shape[1]
     return Q, R
 
 

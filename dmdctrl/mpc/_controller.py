@@ -615,16 +615,14 @@ class MPC:
 
         For streaming identification (:meth:`DMDcModel.update
         <dmdctrl.DMDcModel.update>`): the model-dependent parts are rebuilt
-        by the constructor's own path (the same problem and solver options),
-        the reference of the last :meth:`set_target` is kept and its target
-        re-solved with the new model, and the carried working set of output
-        rows (pixel and stage indices, valid for any model of these sizes)
-        is kept as the warm start.  The tightened output bounds
-        (`output_margin`), :attr:`measure` and :attr:`last` stay.  The QP
-        matrices change with the model, so PIQP is set up again, and the
-        active-set prediction starts afresh.  After the swap, :meth:`control`
-        gives what a new MPC of the new model with the same reference would
-        (to solver tolerance).
+        by the constructor's own path (same problem and solver options), the
+        last reference's target is re-solved with the new model, and the
+        carried working set of output rows (pixel and stage indices) is kept
+        as the warm start; the output bounds (with `output_margin`),
+        :attr:`measure` and :attr:`last` stay.  PIQP is set up again (the QP
+        matrices change) and the active-set prediction starts afresh.
+        :meth:`control` then gives what a new MPC of the new model with the
+        same reference would, to solver tolerance.
 
         Parameters
         ----------
@@ -671,8 +669,7 @@ class MPC:
                  ("image shape", self.image_shape, parts.image_shape),
                  ("dt", self.dt, parts.dt))
         for label, mine, theirs in sizes:
-            if (tuple(np.ravel(mine)) if mine is not None else None) != (
-                    tuple(np.ravel(theirs)) if theirs is not None else None):
+            if np.ravel(mine).tolist() != np.ravel(theirs).tolist():
                 raise ValueError(f"model has {label} {theirs}, this MPC's "
                                  f"model {mine}: build a new MPC for it")
         if self.estimator is not None:
