@@ -17,7 +17,8 @@ compared with what a user without streaming does after 50 new frames:
   at ``--online-side`` (default 48 x 48 pixels) and its 65,536-pixel cost
   is extrapolated by ``n^2`` (labelled as such).
 
-Printed: medians, ratios (peer / update) and the peak traced memory
+Printed: wall and CPU (``process_time``) seconds, ratios (peer / update)
+and the peak traced memory
 (tracemalloc: NumPy's allocations) of each, the agreement of the updated
 model with the exact batch fit of the same frames (Markov parameters), and
 the machine load.  Target of issue 12: one 50-frame update at 65,536 pixels
@@ -69,13 +70,14 @@ def traced(function):
     tracemalloc.start()
     try:
         tracemalloc.reset_peak()
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         result = function()
         seconds = time.perf_counter() - start
+        cpu = time.process_time() - cpu
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    return result, peak / 2**20, seconds
+    return result, peak / 2**20, seconds, cpu
 
 
 def relative_difference(a, b):
@@ -118,14 +120,14 @@ def online_peer(side, repeats):
     images, inputs = recording(side, 300 + SEGMENT + 1, seed=1)
     D = images.reshape(images.shape[0], -1).T
     Z = np.vstack([D[:, :-1], inputs])
-    online, init_peak, _ = traced(lambda: OnlineDMDc(Z[:, :300], D[:, 1:301]))
+    online, init_peak, _, _ = traced(lambda: OnlineDMDc(Z[:, :300], D[:, 1:301]))
 
     def segment():
         for k in range(300, 300 + SEGMENT):
             online.update(Z[:, k], D[:, k + 1])
 
     _, median, _ = timed(segment, repeats)
-    _, peak, _ = traced(segment)
+    _, peak, _, _ = traced(segment)
     state = (online.A.nbytes + online.P.nbytes) / 2**20
     return D.shape[0], median, max(peak, init_peak), state
 
@@ -146,28 +148,34 @@ def main(quick=False, repeats=5, online_side=48):
     head = (images[:first], inputs[:, :first - 1])
     segment = (images[first - 1:], inputs[:, first - 1:])
 
-    base, _, first_time = traced(lambda: dc.StreamingDMDc(
+    base, _, first_time, _ = traced(lambda: dc.StreamingDMDc(
         r=R, s=S, buffer_rank=BUFFER, warn_unstable=False).update(*head))
-    updated, update_time, update_times = timed(
-        lambda: base.update(*segment, warn_unstable=False), repeats)
-    update_peak = traced(lambda: base.update(*segment, warn_unstable=False))[1]
+    update = lambda: base.update(*segment, warn_unstable=False)
+    updated, update_time, update_times = timed(update, repeats)
+    # CPU time (one BLAS thread): what the update takes on a core of its
+    # own; the wall time on a shared, loaded machine is longer.
+    update_cpu = float(np.median([traced(update)[3] for _ in range(repeats)]))
+    update_peak = traced(update)[1]
 
-    rows = [("StreamingDMDc: one 50-frame update", update_time, update_peak)]
+    rows = [("StreamingDMDc: one 50-frame update", update_time, update_cpu,
+             update_peak)]
     fits = {}
     # one run each (timed and traced together): they take tens of seconds
     for label, method in (("auto", "auto"), ("exact", "exact")):
-        fits[label], peak, seconds = traced(lambda: dc.fit_dmdc(
+        fits[label], peak, seconds, cpu = traced(lambda: dc.fit_dmdc(
             images, inputs, r=R, s=S, svd_method=method, warn_unstable=False))
         rows.append((f"refit fit_dmdc ({label}), all {total} pairs", seconds,
-                     peak))
-    _, peak, seconds = traced(lambda: pydmd_refit(images, inputs))
-    rows.append((f"refit PyDMD DMDc(40, 50), all {total} pairs", seconds, peak))
+                     cpu, peak))
+    _, peak, seconds, cpu = traced(lambda: pydmd_refit(images, inputs))
+    rows.append((f"refit PyDMD DMDc(40, 50), all {total} pairs", seconds, cpu,
+                 peak))
 
     print(f"first segment ({first} frames, a batch fit): {first_time:.2f} s")
-    print(f"{'':44s} {'median s':>9s} {'/ update':>9s} {'peak MB':>9s}")
-    for label, median, peak in rows:
-        print(f"{label:44s} {median:9.3f} {median / update_time:8.1f}x "
-              f"{peak:9.1f}")
+    print(f"{'':44s} {'wall s':>8s} {'/ update':>9s} {'CPU s':>8s} "
+          f"{'/ update':>9s} {'peak MB':>9s}")
+    for label, wall, cpu, peak in rows:
+        print(f"{label:44s} {wall:8.3f} {wall / update_time:8.1f}x {cpu:8.3f} "
+              f"{cpu / update_cpu:8.1f}x {peak:9.1f}")
     n_small, online_time, online_peak, online_state = online_peer(
         online_side, max(1, repeats // 2))
     scale = (side * side / n_small) ** 2
@@ -177,10 +185,12 @@ def main(quick=False, repeats=5, online_side=48):
     print(f"  extrapolated (n^2) to {side * side:,} px: {online_time * scale:.1f} s "
           f"= {online_time * scale / update_time:.0f}x the update; A and P "
           f"{online_state * scale / 1024:.1f} GB")
-    verdict = ("not measured (quick run: smaller images)" if quick
-               else "met" if update_time <= 0.5 else "NOT met")
-    print(f"update: min {min(update_times):.3f} s over {repeats} runs; target "
-          f"<= 0.5 s at 65,536 px: {verdict}")
+    verdict = ("not measured (quick run: smaller images)" if quick else
+               f"wall {'met' if update_time <= 0.5 else 'NOT met'}, CPU "
+               f"{'met' if update_cpu <= 0.5 else 'NOT met'}")
+    print(f"update: wall min {min(update_times):.3f} s, median "
+          f"{update_time:.3f} s over {repeats} runs, CPU median "
+          f"{update_cpu:.3f} s; target <= 0.5 s at 65,536 px: {verdict}")
     markov = fits["exact"].markov_parameters(10)
     print("Markov parameters U_r A^k B, k < 10, vs the exact batch fit of all "
           "frames (max rel. difference):")
