@@ -29,6 +29,20 @@ only) and the update is the information-form update on the remaining rows,
 i.e. weighted least squares on the valid pixels combined with the prior.  A
 measurement whose valid rows do not determine the state (fewer than ``r``,
 or rank deficient) raises a ``ValueError``.
+
+The output residual (``residual_std``): the reduced model explains only the
+part of an image inside the span of ``C``, and near the heaters it misses
+the field by more than the camera noise.  With `residual_std` the filter
+also tracks, per pixel, the residual ``rho = y - C (x + C_d d)`` of each
+corrected estimate as a random walk seen through the camera noise: a
+scalar Kalman filter per pixel with the steady-state gain
+``g = P / (P + sigma^2)``, ``P = (w^2 + sqrt(w^4 + 4 w^2 sigma^2)) / 2``
+(``w`` = `residual_std`, ``sigma`` = `measurement_std`), run after the
+reduced update (a two-stage approximation of the joint filter: the
+residual does not feed back into ``[x; d]``).  An MPC with such an
+estimator bounds ``C x_k + rho`` instead of ``C x_k`` (constraint
+adaptation): the true pixels, not the model's, meet ``y_max`` at steady
+state (:ref:`constraint-adaptation`).
 """
 
 import dataclasses
@@ -208,6 +222,40 @@ def noise_from_residuals(model, X, U, floor=1e-3):
                          process_std=np.maximum(process.std(axis=1), 1e-12))
 
 
+def random_walk_gain(walk_std, measurement_std):
+    """Steady-state Kalman gain of a random walk seen through white noise.
+
+    For ``rho+ = rho + w``, ``y = rho + v`` (``w``, ``v`` white with stds
+    `walk_std`, `measurement_std`), elementwise: the a-priori variance
+    solves ``P = P sigma^2 / (P + sigma^2) + w^2``, i.e. ``P = (w^2 +
+    sqrt(w^4 + 4 w^2 sigma^2)) / 2``, and the gain is ``P / (P + sigma^2)``.
+
+    Parameters
+    ----------
+    walk_std, measurement_std : array_like
+        Non-negative stds (broadcast together).
+
+    Returns
+    -------
+    numpy.ndarray
+        Gains in [0, 1] (1 where ``sigma = 0``, 0 where ``w = 0``).
+
+    Examples
+    --------
+    Equal to the scalar DARE's gain:
+
+    >>> import numpy as np, scipy.linalg
+    >>> P = scipy.linalg.solve_discrete_are([[1.0]], [[1.0]], [[0.02 ** 2]], [[0.1 ** 2]])
+    >>> bool(np.isclose(random_walk_gain(0.02, 0.1), P[0, 0] / (P[0, 0] + 0.1 ** 2)))
+    True
+    """
+    w2 = np.asarray(walk_std, dtype=float) ** 2
+    s2 = np.asarray(measurement_std, dtype=float) ** 2
+    P = 0.5 * (w2 + np.sqrt(w2 * w2 + 4.0 * w2 * s2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(P + s2 > 0, P / np.where(P + s2 > 0, P + s2, 1.0), 1.0)
+
+
 class KalmanFilter:
     """Kalman filter on the reduced state of a model, with a disturbance model.
 
@@ -231,6 +279,11 @@ class KalmanFilter:
     disturbance_std : float or array_like, optional
         Std of the disturbance's random walk per step (default
         `process_std`'s mean); larger tracks offsets faster, noisier.
+    residual_std : float or array_like, optional
+        Std per step of the random walk of the per-pixel output residual
+        (module docstring); default None: no residual estimate.  Larger
+        follows a changing residual faster and passes more camera noise
+        (posterior std :attr:`output_residual_std`).
     steady_state : bool, optional
         Use the steady-state gain from the discrete algebraic Riccati
         equation (default); False propagates the covariance every step
@@ -257,6 +310,11 @@ class KalmanFilter:
         A-priori steady-state covariance (the DARE solution).
     valid_pixels : int or None
         Valid pixels of the last image.
+    output_residual : numpy.ndarray, shape (p,) or None
+        The per-pixel residual estimate ``rho`` (None without
+        `residual_std`); a missing pixel keeps its last value.
+    residual_gain, output_residual_std : numpy.ndarray, shape (p,) or None
+        Its steady-state gain ``g`` and posterior std ``sigma sqrt(g)``.
 
     Examples
     --------
@@ -289,8 +347,8 @@ class KalmanFilter:
     """
 
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
-                 disturbance=None, disturbance_std=None, steady_state=True,
-                 x0=None, blas_threads=1):
+                 disturbance=None, disturbance_std=None, residual_std=None,
+                 steady_state=True, x0=None, blas_threads=1):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
@@ -330,6 +388,11 @@ class KalmanFilter:
             np.linalg.inv(self._information))
         self._steady_gain = self._reduced_gain(self.steady_covariance,
                                                self._information)
+        self.residual_gain = self.output_residual_std = None
+        if residual_std is not None:
+            self.residual_gain = random_walk_gain(
+                _std_vector(residual_std, p, "residual_std"), self._sigma)
+            self.output_residual_std = self._sigma * np.sqrt(self.residual_gain)
         self._x0 = None if x0 is None else self._initial_state(x0)
         self._dt = parts.dt
         self._signal_names = parts.signal_names
@@ -374,6 +437,8 @@ class KalmanFilter:
         self.state = None if start is None else start.copy()
         self.covariance = self.steady_covariance.copy()
         self.valid_pixels = None
+        self.output_residual = (None if self.residual_gain is None
+                                else np.zeros(self.n_outputs))
 
     # ----------------------------------------------------------- access
     @property
@@ -535,7 +600,12 @@ class KalmanFilter:
         M = self._information_of(valid)
         if u is not None and self.state is not None:
             self.predict(u)
-        return self._correct(y, valid, M)
+        posterior = self._correct(y, valid, M)
+        if self.residual_gain is not None:
+            rho = self.output_residual
+            innovation = (y - self.C @ (self.H @ posterior) - rho)[valid]
+            rho[valid] += self.residual_gain[valid] * innovation
+        return posterior
 
     # --------------------------------------------------- python-control
     def to_iosystem(self, name=None, *, inputs=None, outputs=None):
@@ -605,7 +675,8 @@ class KalmanFilter:
         `predict`, the next I/O state), leaving the filter as it was."""
         n = self.n_states + self.n_disturbances
         x, w = np.asarray(x, dtype=float), np.asarray(w, dtype=float)
-        saved = (self.state, self.covariance, self.valid_pixels)
+        saved = (self.state, self.covariance, self.valid_pixels,
+                 None if self.output_residual is None else self.output_residual.copy())
         try:
             self.state = x[1:1 + n].copy() if x[0] > 0.5 else None
             self.covariance = (self.steady_covariance.copy()
@@ -620,4 +691,5 @@ class KalmanFilter:
                           else self.covariance.ravel())
             return np.concatenate([[1.0], self.state, covariance])
         finally:
-            self.state, self.covariance, self.valid_pixels = saved
+            (self.state, self.covariance, self.valid_pixels,
+             self.output_residual) = saved

@@ -10,8 +10,9 @@ about 0 for a failed one).
 :func:`run_robustness_study` runs the real-camera scenarios of issue 10
 (nominal, camera noise, a heater gain error, a heat load, dead pixels), each
 with the paper's MPC and with the offset-free, tightened MPC
-(``MPC(model, disturbance='input', output_margin=constraint_margins(...))``),
-and measures every run against the *true* plant's steady-state limit.
+(``MPC(model, estimator=KalmanFilter(model, disturbance='input',
+residual_std=1e-3), output_margin=constraint_margins(..., adapted=True))``:
+constraint adaptation, :ref:`constraint-adaptation`), and measures every run against the *true* plant's steady-state limit.
 """
 
 import dataclasses
@@ -167,6 +168,11 @@ class RobustnessConfig:
         Disturbance model of the offset-free MPC's Kalman filter (default
         'input': heater offsets; 'output' also follows loads the heaters
         cannot reproduce, see :ref:`actuator-diagnostics`).
+    residual_std : float or None
+        The filter's ``residual_std`` (default 1e-3): the offset-free MPC
+        adapts its output bounds to the estimated per-pixel residual and
+        uses ``constraint_margins(..., adapted=True)``; None: no adaptation,
+        the plain steady margins (:ref:`constraint-adaptation`).
 
     Examples
     --------
@@ -189,6 +195,7 @@ class RobustnessConfig:
     heat_load: float = 0.05
     seed: int = 0
     disturbance: str = "input"
+    residual_std: float = 1e-3
 
     def __post_init__(self):
         if self.disturbance not in ("input", "output"):
@@ -203,6 +210,12 @@ class RobustnessConfig:
                              f", got {self.training_steps}")
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
+        if self.residual_std is not None and not (
+                isinstance(self.residual_std, (int, float))
+                and not isinstance(self.residual_std, bool)
+                and np.isfinite(self.residual_std) and self.residual_std > 0):
+            raise ValueError("residual_std must be None or a positive finite "
+                             f"number, got {self.residual_std!r}")
 
     @classmethod
     def quick(cls, **changes):
@@ -362,7 +375,7 @@ def _scenario(name, plant, config):
                                              row * width + col + 1])), 1.0
 
 
-def _controllers(model, margins, noise, disturbance):
+def _controllers(model, margins, noise, disturbance, residual_std):
     from .estimation import KalmanFilter
     from .mpc import MPC
 
@@ -371,7 +384,8 @@ def _controllers(model, margins, noise, disturbance):
 
     def offset_free(horizon):
         estimator = KalmanFilter(model, measurement_std=max(noise, 0.01),
-                                 disturbance=disturbance)
+                                 disturbance=disturbance,
+                                 residual_std=residual_std)
         return MPC(model, horizon=horizon, estimator=estimator,
                    output_margin=margins)
     return dict(zip(CONTROLLERS, (paper, offset_free)))
@@ -405,7 +419,8 @@ def _identify(plant, config):
     m = config.training_steps
     model = fit_dmdc(images[:m + 1], u[:, :m], r=config.r, s=config.s)
     margins = constraint_margins(model, images[m:], u[:, m:],
-                                 horizon=config.horizon)
+                                 horizon=config.horizon,
+                                 adapted=config.residual_std is not None)
     return model, margins
 
 
@@ -476,7 +491,8 @@ def run_robustness_study(config=None, *, quick=False, progress=False):
                                    y_max=1.0).error
         noise = keywords.get("measurement_noise", 0.0)
         for label, build in _controllers(model, margins, noise,
-                                          config.disturbance).items():
+                                          config.disturbance,
+                                          config.residual_std).items():
             error, row = _run_row(true_plant, build, keywords, reference,
                                   limit, config)
             rows.append(dict(scenario=name, controller=label, **row))

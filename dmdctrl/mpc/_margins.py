@@ -118,7 +118,7 @@ def _steady_windows(U, settle, k, count):
 
 
 def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
-                       settle=None):
+                       settle=None, adapted=False):
     """Output margins from the model's ``k``-step prediction errors on data.
 
     Parameters
@@ -141,6 +141,11 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     settle : int, optional
         Steps of constant input before a window counts as steady (default
         ``N``).
+    adapted : bool, optional
+        Margins for an MPC with constraint adaptation (an estimator with
+        ``residual_std``, :ref:`constraint-adaptation`): each window's errors
+        less the residual of its start image, ``y_t - C C^+ y_t``, which
+        such an MPC already adds to its predictions (default False).
 
     Returns
     -------
@@ -195,13 +200,16 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     if m < horizon:
         raise ValueError(f"{m} steps of data are fewer than horizon = {horizon}")
     predicted = np.linalg.pinv(C) @ Y[:, :m]                # starts t = 0..m-1
+    if not isinstance(adapted, (bool, np.bool_)):
+        raise TypeError(f"adapted must be True or False, got {adapted!r}")
+    start_residual = Y[:, :m] - C @ predicted if adapted else np.zeros((p, m))
     upper, lower = np.zeros((horizon, p)), np.zeros((horizon, p))
     samples = np.zeros(horizon, dtype=int)
     for k in range(1, horizon + 1):
         count = m - k + 1                                   # starts 0..m-k
         predicted = (A @ predicted[:, :count] + B @ U[:, k - 1:k - 1 + count]
                      + parts.offset[:, None])            # an affine model's c
-        error = Y[:, k:k + count] - C @ predicted           # (p, count)
+        error = Y[:, k:k + count] - C @ predicted - start_residual[:, :count]
         if statistic == "steady":
             error = error[:, _steady_windows(U, settle, k, count)]
         samples[k - 1] = error.shape[1]

@@ -22,6 +22,11 @@ disturbance model ``x+ = A x + B u + B_d d``, measured reduced state
    factorisations depend only on the model and the active set;
 4. solves the tracking QP from the estimate ``xt_0 = x + C_d d``.
 
+With an estimator that tracks the per-pixel output residual ``rho``
+(``KalmanFilter(residual_std=...)``), steps 2-3 also move the output
+bounds of the target and tracking QPs to ``y_min - rho <= C xt <= y_max -
+rho`` (constraint adaptation): again vectors only.
+
 Without an estimator none of this runs and the MPC is unchanged.
 """
 
@@ -74,6 +79,8 @@ class OffsetFreeTracking:
                               + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output)
         self.last_input = None
         self._active_set = _TargetActiveSet(mpc)
+        # The bounds before adaptation (tightened by any output margin).
+        self._fixed_bounds = mpc._y_bounds
 
     def drift(self):
         """``e = B_d d + (I - A) C_d d`` of the current disturbance estimate."""
@@ -87,6 +94,8 @@ class OffsetFreeTracking:
         mpc._drift = mpc._model_offset + self.drift()
         start = time.perf_counter()
         x_ref = mpc._output_pinv @ mpc.y_ref
+        if self.estimator.output_residual is not None:
+            self._adapt_bounds(mpc, x_ref)
         step = self._active_set.solve(x_ref, mpc._drift)
         if step is None:
             target = mpc._solve_target(mpc._target_qp, x_ref, mpc.y_ref, start)
@@ -100,6 +109,17 @@ class OffsetFreeTracking:
         mpc.target = target
         recenter(mpc)
         return self.estimator.measured_state
+
+    def _adapt_bounds(self, mpc, x_ref):
+        """Move every output bound by the estimated residual (vectors only)."""
+        rho = self.estimator.output_residual
+        low, high = self._fixed_bounds
+        mpc._y_bounds = (low - rho, high - rho)
+        # The target QP's variables are deviations from x_ref.
+        y_ref = mpc.C @ x_ref
+        for engine in mpc._target_qp.engines():
+            engine.move_bounds(mpc.u_min, mpc.u_max, mpc._y_bounds[0] - y_ref,
+                               mpc._y_bounds[1] - y_ref)
 
     def applied(self, u):
         """Remember the input sent to the plant (the next prediction's)."""
@@ -154,12 +174,17 @@ class _TargetActiveSet:
         self.weight = mpc.problem.target_weight
         self.H = 2 * self.G.T @ (self.weight[:, None] * self.G)
         self.u_min, self.u_max = mpc.u_min, mpc.u_max
-        low, high = mpc._y_bounds
-        backoff = _BACKOFF * mpc.tolerance
-        self.low, self.high = low + np.where(high - low > 2 * backoff, backoff, 0.0), high - np.where(high - low > 2 * backoff, backoff, 0.0)
+        self._mpc = mpc      # its output bounds move with constraint adaptation
         self.tolerance = mpc.tolerance
         self.active = None
         self._factors = {}
+
+    def _bounds(self):
+        """The MPC's output bounds, backed off by ``_BACKOFF`` tolerances."""
+        low, high = self._mpc._y_bounds
+        backoff = np.where(high - low > 2 * _BACKOFF * self.tolerance,
+                           _BACKOFF * self.tolerance, 0.0)
+        return low + backoff, high - backoff
 
     def predict_from(self, target, x_ref):
         """The active set of a PIQP target (None if it needed slack)."""
@@ -167,11 +192,12 @@ class _TargetActiveSet:
             self.active = None
             return
         tol = 1e3 * self.tolerance
+        low, high = self._bounds()
         side = np.zeros(self.u_min.size, dtype=np.int8)
         side[target.u <= self.u_min + tol] = -1
         side[target.u >= self.u_max - tol] = 1
-        self.active = (side, np.flatnonzero(target.y >= self.high - tol),
-                       np.flatnonzero(target.y <= self.low + tol))
+        self.active = (side, np.flatnonzero(target.y >= high - tol),
+                       np.flatnonzero(target.y <= low + tol))
 
     def _factor(self, side, upper, lower):
         key = (side.tobytes(), upper.tobytes(), lower.tobytes())
@@ -205,7 +231,8 @@ class _TargetActiveSet:
         f = 2 * self.G.T @ (self.weight * base)
         Ch = self.C @ h
         u = np.where(side > 0, self.u_max, np.where(side < 0, self.u_min, 0.0))
-        rhs = np.concatenate([self.high[upper] - Ch[upper], Ch[lower] - self.low[lower]])
+        low, high = self._bounds()
+        rhs = np.concatenate([high[upper] - Ch[upper], Ch[lower] - low[lower]])
         rhs = rhs - E[:, fixed] @ u[fixed]
         u_free = -scipy.linalg.cho_solve(chol, f[free] + self.H[np.ix_(free, fixed)]
                                          @ u[fixed])
@@ -218,7 +245,7 @@ class _TargetActiveSet:
         y = self.CG @ u + Ch
         tol = self.tolerance
         scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
-        excess = np.maximum(y - self.high, self.low - y)
+        excess = np.maximum(y - high, low - y)
         if (excess.max(initial=0.0) > tol or np.any(u < self.u_min - tol)
                 or np.any(u > self.u_max + tol) or np.any(lam < -tol * scale)
                 or np.any(mu < -tol * scale)):
