@@ -17,7 +17,7 @@ from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
-                           first_stage_reach)
+                           FirstStageReach)
 
 
 def _is_default(value, default):
@@ -170,7 +170,7 @@ class MPC:
         self.A, self.B, self.C = A, B, C
         self.dt, self.image_shape = parts.dt, parts.image_shape
         self._signal_names = parts.signal_names
-        self._output_gain = C @ B        # first-stage reach, every target
+        self._first_stage_reach = FirstStageReach(C @ B)   # every target
         # An affine model's constant c (x+ = A x + B u + c) enters the target
         # equations and the tracking dynamics like a known disturbance.
         self._model_offset = parts.offset
@@ -396,8 +396,7 @@ class MPC:
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
         self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
-        self._reach = first_stage_reach(self._output_gain, self.u_min - u_s,
-                                        self.u_max - u_s)
+        self._reach = self._first_stage_reach(self.u_min - u_s, self.u_max - u_s)
 
     # ----------------------------------------------------------- control
     def _initial(self, y, x0=None):

@@ -461,3 +461,23 @@ def first_stage_reach(gain, du_min, du_max):
     at_min, at_max = (np.where(gain == 0, 0.0, part) for part in (at_min, at_max))
     return (np.minimum(at_min, at_max).sum(axis=1),
             np.maximum(at_min, at_max).sum(axis=1))
+
+
+class FirstStageReach:
+    """:func:`first_stage_reach` for one `gain`, called once per step.
+
+    The offset-free MPC re-centres on a new target every step; with finite
+    input bounds the extremes are two products with the positive and the
+    negative part of ``C B`` (split once), instead of six ``p x q``
+    temporaries.
+    """
+
+    def __init__(self, gain):
+        self.gain = gain
+        self._positive, self._negative = np.maximum(gain, 0.0), np.minimum(gain, 0.0)
+
+    def __call__(self, du_min, du_max):
+        if not (np.all(np.isfinite(du_min)) and np.all(np.isfinite(du_max))):
+            return first_stage_reach(self.gain, du_min, du_max)
+        return (self._positive @ du_min + self._negative @ du_max,
+                self._positive @ du_max + self._negative @ du_min)

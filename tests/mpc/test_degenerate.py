@@ -101,3 +101,22 @@ def test_first_stage_reach_is_the_box_corners_extremes():
                         for a, b in product((-1.0, 2.0), (0.0, 0.5))])
     np.testing.assert_allclose(low, corners.min(axis=0), atol=1e-12)
     np.testing.assert_allclose(high, corners.max(axis=0), atol=1e-12)
+
+
+def test_first_stage_reach_split_gain_equals_the_elementwise_extremes():
+    from dmdctrl.mpc._working_set import FirstStageReach, first_stage_reach
+
+    rng = np.random.default_rng(5)
+    gain = rng.standard_normal((9, 4))
+    reach = FirstStageReach(gain)
+    du_min, du_max = -rng.random(4), rng.random(4)
+    for got, want in zip(reach(du_min, du_max),
+                         first_stage_reach(gain, du_min, du_max)):
+        np.testing.assert_allclose(got, want, atol=1e-12)
+    # Infinite bounds go through the elementwise form (0 * inf = 0).
+    du_max[1] = np.inf
+    gain[:, 1] = 0.0
+    reach = FirstStageReach(gain)
+    for got, want in zip(reach(du_min, du_max),
+                         first_stage_reach(gain, du_min, du_max)):
+        np.testing.assert_allclose(got, want, atol=1e-12)
