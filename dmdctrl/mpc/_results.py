@@ -110,6 +110,13 @@ class MPCSolveInfo:
         column).
     inputs : numpy.ndarray, shape (q, N)
         Optimal inputs ``u_0 .. u_{N-1}`` (target QP: ``u_s``).
+    disturbance : numpy.ndarray or None
+        With an estimator (offset-free tracking), its disturbance estimate
+        ``d`` behind this step (one per heater for ``'input'``: what
+        :func:`~dmdctrl.flag_actuators` reads); None without one.
+    output_residual : numpy.ndarray or None
+        With an estimator with ``residual_std``, the per-pixel residual the
+        output bounds were moved by (:ref:`constraint-adaptation`).
 
     Examples
     --------
@@ -145,6 +152,8 @@ class MPCSolveInfo:
     states: np.ndarray
     inputs: np.ndarray
     polished: bool = False
+    disturbance: np.ndarray = None
+    output_residual: np.ndarray = None
 
 
 @dataclasses.dataclass

@@ -113,3 +113,24 @@ def test_robustness_config_checks_residual_std():
     with pytest.raises(ValueError, match="residual_std"):
         dc.RobustnessConfig(residual_std=0.0)
     assert dc.RobustnessConfig(residual_std=None).residual_std is None
+
+
+def test_last_step_carries_the_estimate_behind_it():
+    sys, C = _two_pixel_model()
+    kf = dc.KalmanFilter(sys, measurement_std=0.01, process_std=1e-3,
+                         disturbance="input", residual_std=0.05)
+    mpc = dc.MPC(sys, horizon=4, u_max=10.0, y_max=1.0, estimator=kf)
+    mpc.set_target([0.5, 0.5])
+    mpc.control(np.array([0.1, 0.2]))
+    mpc.control(np.array([0.3, 0.2]))
+    assert np.array_equal(mpc.last.disturbance, kf.disturbance)
+    assert mpc.last.disturbance.shape == (1,)
+    assert np.array_equal(mpc.last.output_residual, kf.output_residual)
+    # A copy: the next update does not rewrite the record.
+    recorded = mpc.last.output_residual.copy()
+    kf.update(np.array([0.9, 0.1]), np.zeros(1))
+    assert np.array_equal(mpc.last.output_residual, recorded)
+    plain = dc.MPC(sys, horizon=4, u_max=10.0, y_max=1.0)
+    plain.set_target([0.5, 0.5])
+    plain.control(np.array([0.1, 0.2]))
+    assert plain.last.disturbance is None and plain.last.output_residual is None
