@@ -256,6 +256,42 @@ def random_walk_gain(walk_std, measurement_std):
         return np.where(P + s2 > 0, P / np.where(P + s2 > 0, P + s2, 1.0), 1.0)
 
 
+def residual_walk_std(accuracy, measurement_std):
+    """The random-walk std whose steady filter has posterior std `accuracy`.
+
+    The inverse of :func:`random_walk_gain` for ``residual_std``: the gain
+    ``g = (a / sigma)^2`` gives the posterior std ``sigma sqrt(g) = a``, and
+    ``w = g sigma / sqrt(1 - g)`` is the walk with that steady gain.  A
+    fixed accuracy passes the same noise into an MPC's adapted bounds at
+    every camera noise level (a noisier camera adapts more slowly).
+
+    Parameters
+    ----------
+    accuracy : float or array_like
+        Wanted posterior std ``a``, positive and below `measurement_std`.
+    measurement_std : float or array_like
+        Camera noise std ``sigma``.
+
+    Returns
+    -------
+    numpy.ndarray or float
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> w = residual_walk_std(2.5e-3, 0.03)
+    >>> bool(np.isclose(0.03 * np.sqrt(random_walk_gain(w, 0.03)), 2.5e-3))
+    True
+    """
+    a = np.asarray(accuracy, dtype=float)
+    sigma = np.asarray(measurement_std, dtype=float)
+    if not (np.all(np.isfinite(a)) and np.all(a > 0) and np.all(a < sigma)):
+        raise ValueError("accuracy must be positive, finite and below "
+                         f"measurement_std ({measurement_std!r}), got {accuracy!r}")
+    g = (a / sigma) ** 2
+    return g * sigma / np.sqrt(1.0 - g)
+
+
 class KalmanFilter:
     """Kalman filter on the reduced state of a model, with a disturbance model.
 

@@ -11,7 +11,7 @@ about 0 for a failed one).
 (nominal, camera noise, a heater gain error, a heat load, dead pixels), each
 with the paper's MPC and with the offset-free, tightened MPC
 (``MPC(model, estimator=KalmanFilter(model, disturbance='input',
-residual_std=1e-3), output_margin=constraint_margins(..., adapted=True))``:
+residual_std=...), output_margin=constraint_margins(..., adapted=True))``:
 constraint adaptation, :ref:`constraint-adaptation`), and measures every run against the *true* plant's steady-state limit.
 """
 
@@ -168,11 +168,14 @@ class RobustnessConfig:
         Disturbance model of the offset-free MPC's Kalman filter (default
         'input': heater offsets; 'output' also follows loads the heaters
         cannot reproduce, see :ref:`actuator-diagnostics`).
-    residual_std : float or None
-        The filter's ``residual_std`` (default 1e-3): the offset-free MPC
-        adapts its output bounds to the estimated per-pixel residual and
-        uses ``constraint_margins(..., adapted=True)``; None: no adaptation,
-        the plain steady margins (:ref:`constraint-adaptation`).
+    residual_accuracy : float or None
+        Posterior std of the filter's per-pixel residual estimate (default
+        2.5e-3; its ``residual_std`` is
+        :func:`~dmdctrl.estimation.residual_walk_std` of it and the camera
+        noise): the offset-free MPC adapts its output bounds to the
+        estimated residual and uses ``constraint_margins(..., adapted=True)``;
+        None: no adaptation, the plain steady margins
+        (:ref:`constraint-adaptation`).
 
     Examples
     --------
@@ -195,7 +198,7 @@ class RobustnessConfig:
     heat_load: float = 0.05
     seed: int = 0
     disturbance: str = "input"
-    residual_std: float = 1e-3
+    residual_accuracy: float = 2.5e-3
 
     def __post_init__(self):
         if self.disturbance not in ("input", "output"):
@@ -210,12 +213,13 @@ class RobustnessConfig:
                              f", got {self.training_steps}")
         if self.steps < 1:
             raise ValueError(f"steps must be >= 1, got {self.steps}")
-        if self.residual_std is not None and not (
-                isinstance(self.residual_std, (int, float))
-                and not isinstance(self.residual_std, bool)
-                and np.isfinite(self.residual_std) and self.residual_std > 0):
-            raise ValueError("residual_std must be None or a positive finite "
-                             f"number, got {self.residual_std!r}")
+        if self.residual_accuracy is not None and not (
+                isinstance(self.residual_accuracy, (int, float))
+                and not isinstance(self.residual_accuracy, bool)
+                and 0 < self.residual_accuracy < 0.01):
+            raise ValueError("residual_accuracy must be None or a number in "
+                             "(0, 0.01) (below the filter's camera noise), got "
+                             f"{self.residual_accuracy!r}")
 
     @classmethod
     def quick(cls, **changes):
@@ -375,17 +379,19 @@ def _scenario(name, plant, config):
                                              row * width + col + 1])), 1.0
 
 
-def _controllers(model, margins, noise, disturbance, residual_std):
-    from .estimation import KalmanFilter
+def _controllers(model, margins, noise, disturbance, residual_accuracy):
+    from .estimation import KalmanFilter, residual_walk_std
     from .mpc import MPC
 
     def paper(horizon):
         return MPC(model, horizon=horizon)
 
     def offset_free(horizon):
-        estimator = KalmanFilter(model, measurement_std=max(noise, 0.01),
-                                 disturbance=disturbance,
-                                 residual_std=residual_std)
+        sigma = max(noise, 0.01)
+        estimator = KalmanFilter(
+            model, measurement_std=sigma, disturbance=disturbance,
+            residual_std=(None if residual_accuracy is None
+                          else residual_walk_std(residual_accuracy, sigma)))
         return MPC(model, horizon=horizon, estimator=estimator,
                    output_margin=margins)
     return dict(zip(CONTROLLERS, (paper, offset_free)))
@@ -420,7 +426,7 @@ def _identify(plant, config):
     model = fit_dmdc(images[:m + 1], u[:, :m], r=config.r, s=config.s)
     margins = constraint_margins(model, images[m:], u[:, m:],
                                  horizon=config.horizon,
-                                 adapted=config.residual_std is not None)
+                                 adapted=config.residual_accuracy is not None)
     return model, margins
 
 
@@ -492,7 +498,7 @@ def run_robustness_study(config=None, *, quick=False, progress=False):
         noise = keywords.get("measurement_noise", 0.0)
         for label, build in _controllers(model, margins, noise,
                                           config.disturbance,
-                                          config.residual_std).items():
+                                          config.residual_accuracy).items():
             error, row = _run_row(true_plant, build, keywords, reference,
                                   limit, config)
             rows.append(dict(scenario=name, controller=label, **row))

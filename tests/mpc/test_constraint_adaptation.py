@@ -109,10 +109,31 @@ def test_adapted_margins_drop_a_constant_out_of_basis_bias():
         dc.constraint_margins(sys, Y, u, horizon=3, adapted="yes")
 
 
-def test_robustness_config_checks_residual_std():
-    with pytest.raises(ValueError, match="residual_std"):
-        dc.RobustnessConfig(residual_std=0.0)
-    assert dc.RobustnessConfig(residual_std=None).residual_std is None
+def test_robustness_config_checks_residual_accuracy():
+    for bad in (0.0, 0.02, True):
+        with pytest.raises(ValueError, match="residual_accuracy"):
+            dc.RobustnessConfig(residual_accuracy=bad)
+    assert dc.RobustnessConfig(residual_accuracy=None).residual_accuracy is None
+
+
+@pytest.mark.parametrize("accuracy, sigma", [(2.5e-3, 0.01), (1e-3, 0.03), (0.05, 0.1)])
+def test_residual_walk_std_inverts_the_posterior_std(accuracy, sigma):
+    from dmdctrl.estimation import residual_walk_std
+
+    w = residual_walk_std(accuracy, sigma)
+    assert np.isclose(sigma * np.sqrt(random_walk_gain(w, sigma)), accuracy,
+                      rtol=1e-10)
+    sys, _ = _two_pixel_model()
+    kf = dc.KalmanFilter(sys, measurement_std=sigma, residual_std=w)
+    assert np.allclose(kf.output_residual_std, accuracy, rtol=1e-10)
+
+
+def test_residual_walk_std_refuses_an_accuracy_beyond_the_noise():
+    from dmdctrl.estimation import residual_walk_std
+
+    for bad in (0.0, 0.01, np.nan):
+        with pytest.raises(ValueError, match="accuracy"):
+            residual_walk_std(bad, 0.01)
 
 
 def test_last_step_carries_the_estimate_behind_it():
