@@ -60,7 +60,8 @@ class ClosedLoopResult:
     input_disturbance : numpy.ndarray, shape (q, steps), or None
         The controller's estimated input disturbance ``d`` after each step
         (in input units) when it has an input-disturbance estimator
-        (``MPC(..., disturbance='input')``), else None; a heater whose ``d``
+        (``MPC(..., disturbance='input')``; for ``'input_gain'`` the
+        equivalent ``theta * u`` of the input applied), else None; a heater whose ``d``
         is far from zero acts unlike the model's
         (:func:`~dmdctrl.robustness.flag_actuators`).
 
@@ -292,12 +293,14 @@ def _finite_input(u, n_inputs):
     return u
 
 
-def _input_disturbance(controller):
-    """The input-disturbance estimate of the controller's estimator, or None."""
+def _input_disturbance(controller, u):
+    """The input-disturbance estimate of the controller's estimator behind
+    input `u` (``theta * u`` for a gain model), or None."""
     estimator = getattr(controller, "estimator", None)
-    if getattr(estimator, "disturbance_model", None) != "input":
-        return None
-    return estimator.disturbance
+    model = getattr(estimator, "disturbance_model", None)
+    if model == "input_gain":
+        return estimator.disturbance * u
+    return estimator.disturbance if model == "input" else None
 
 
 def _loop_result(plant, fields, inputs, applied, reference, bounds, times,
@@ -466,7 +469,7 @@ def closed_loop(plant, controller, steps=30, x0=None, *, reference=None,
         else:
             solve_times[k] = time.perf_counter() - start
         inputs[:, k] = last_input = u
-        disturbances.append(_input_disturbance(controller))
+        disturbances.append(_input_disturbance(controller, u))
         applied[:, k] = scenario.applied(u)
         info = None if status else getattr(controller, "last", None)
         infos.append(info)

@@ -9,6 +9,13 @@ Rawlings, 2003):
 
 - ``disturbance="input"``: unknown constant heater offsets ``d`` (one per
   input), ``x+ = A x + B (u + d)``, ``y = C x``;
+- ``disturbance="input_gain"``: unknown constant relative heater gain
+  errors ``theta`` (heater ``i`` delivers ``(1 + theta_i) u_i``), ``x+ = A x
+  + B u + B diag(u) theta``: the equivalent input offset ``theta * u``
+  follows the input at once instead of lagging it when the input changes
+  (a drifted or weak heater).  The model is linear time-varying (``B_d = B
+  diag(u)``), so the covariance is propagated every step (``steady_state``
+  does not apply);
 - ``disturbance="output"``: a constant offset ``d`` of the field in the
   reduced coordinates, ``x+ = A x + B u``, ``y = C (x + d)``;
 - ``None``: no disturbance.
@@ -57,7 +64,7 @@ from .systems import dense_model
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
 
 #: Disturbance models accepted by :class:`KalmanFilter`.
-DISTURBANCE_MODELS = (None, "input", "output")
+DISTURBANCE_MODELS = (None, "input", "input_gain", "output")
 
 #: Relative size of the smallest eigenvalue of ``C' W C`` below which the
 #: valid rows of a measurement no longer determine the state.
@@ -85,7 +92,8 @@ def disturbance_matrices(A, B, disturbance):
     ``x+ = A x + B u + B_d d`` and the measured reduced state ``x + C_d d``.
     """
     r, q = B.shape
-    if disturbance == "input":
+    if disturbance in ("input", "input_gain"):
+        # 'input_gain': B diag(u), checked (and started) at u = 1.
         return B.copy(), np.zeros((r, q))
     if disturbance == "output":
         return np.zeros((r, r)), np.eye(r)
@@ -310,8 +318,8 @@ class KalmanFilter:
     process_std : float or array_like, optional
         Std of the process noise on each reduced coordinate (default 0.01;
         it also stands for the model error).
-    disturbance : {None, 'input', 'output'}, optional
-        Disturbance model (default None).
+    disturbance : {None, 'input', 'input_gain', 'output'}, optional
+        Disturbance model (default None; module docstring).
     disturbance_std : float or array_like, optional
         Std of the disturbance's random walk per step (default
         `process_std`'s mean); larger tracks offsets faster, noisier.
@@ -320,10 +328,10 @@ class KalmanFilter:
         (module docstring); default None: no residual estimate.  Larger
         follows a changing residual faster and passes more camera noise
         (posterior std :attr:`output_residual_std`).
-    steady_state : bool, optional
+    steady_state : bool or None, optional
         Use the steady-state gain from the discrete algebraic Riccati
-        equation (default); False propagates the covariance every step
-        (time-varying gain).
+        equation (default None: True, except for ``'input_gain'``); False
+        propagates the covariance every step (time-varying gain).
     x0 : array_like, optional
         Initial reduced state estimate; default: the least-squares state of
         the first image (disturbance 0).
@@ -384,14 +392,15 @@ class KalmanFilter:
 
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
                  disturbance=None, disturbance_std=None, residual_std=None,
-                 steady_state=True, x0=None, blas_threads=1):
+                 steady_state=None, x0=None, blas_threads=1):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
         p, r = C.shape
         self.n_states, self.n_inputs, self.n_outputs = r, B.shape[1], p
         if disturbance not in DISTURBANCE_MODELS:
-            raise ValueError("disturbance must be None, 'input' or 'output', "
+            raise ValueError("disturbance must be None, 'input', 'input_gain' or "
+                             "'output', "
                              f"got {disturbance!r}")
         self.disturbance_model = disturbance
         B_d, C_d = disturbance_matrices(A, B, disturbance)
@@ -399,6 +408,12 @@ class KalmanFilter:
         n_d = B_d.shape[1]
         self.n_disturbances = n_d
         self.blas_threads = blas_threads_argument(blas_threads)
+        self._gain_model = disturbance == "input_gain"
+        if steady_state is None:
+            steady_state = not self._gain_model
+        elif steady_state and self._gain_model:
+            raise ValueError("steady_state=True is not possible with disturbance="
+                             "'input_gain' (its B_d = B diag(u) changes with u)")
         self.steady_state = bool(steady_state)
         self._sigma = _std_vector(measurement_std, p, "measurement_std")
         process = _std_vector(process_std, r, "process_std")
@@ -558,6 +573,8 @@ class KalmanFilter:
         if u.shape != (self.n_inputs,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {self.n_inputs} finite inputs, got "
                              f"{u!r}")
+        if self._gain_model:
+            self.A_aug[:self.n_states, self.n_states:] = self.B * u
         self.state = self.A_aug @ self.state + self.B_aug @ u + self.offset_aug
         if not self.steady_state:
             self.covariance = (self.A_aug @ self.covariance @ self.A_aug.T

@@ -164,10 +164,11 @@ class RobustnessConfig:
         plant ``source``; default 0.05 per step, centred on the plate).
     seed : int
         Seed of the excitation and of the camera noise (default 0).
-    disturbance : {'input', 'output'}
+    disturbance : {'input', 'input_gain', 'output'}
         Disturbance model of the offset-free MPC's Kalman filter (default
-        'input': heater offsets; 'output' also follows loads the heaters
-        cannot reproduce, see :ref:`actuator-diagnostics`).
+        'input': heater offsets; 'input_gain': relative heater gains;
+        'output' also follows loads the heaters cannot reproduce, see
+        :ref:`actuator-diagnostics`).
     residual_accuracy : float or None
         Posterior std of the filter's per-pixel residual estimate (default
         2.5e-3; its ``residual_std`` is
@@ -201,9 +202,9 @@ class RobustnessConfig:
     residual_accuracy: float = 2.5e-3
 
     def __post_init__(self):
-        if self.disturbance not in ("input", "output"):
-            raise ValueError("disturbance must be 'input' or 'output', got "
-                             f"{self.disturbance!r}")
+        if self.disturbance not in ("input", "input_gain", "output"):
+            raise ValueError("disturbance must be 'input', 'input_gain' or "
+                             f"'output', got {self.disturbance!r}")
         unknown = sorted(set(self.scenarios) - set(SCENARIOS))
         if unknown or not self.scenarios:
             raise ValueError(f"scenarios must be a non-empty subset of "

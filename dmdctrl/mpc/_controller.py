@@ -204,6 +204,9 @@ class MPC:
         # Bounds of the QP rows (tightened by output_margin); problem keeps
         # the given ones.
         self._y_bounds = tightened_bounds(self.y_min, self.y_max, output_margin, p)
+        # Bounds of the QP inputs: the box, or with an input-gain estimator
+        # the box of the delivered input (1 + theta) u (moved every step).
+        self._u_bounds = (self.u_min, self.u_max)
         self.estimator = offset_free_estimator(self, estimator, disturbance)
         self._offset_free = (None if self.estimator is None
                              else OffsetFreeTracking(self, self.estimator))
@@ -263,8 +266,9 @@ class MPC:
         """Engine for deviation variables around ``(offset_x, offset_u)``."""
         x_l = np.full(layout.n, -np.inf)
         x_u = np.full(layout.n, np.inf)
-        x_l[layout.u] = self.u_min - offset_u
-        x_u[layout.u] = self.u_max - offset_u
+        u_low, u_high = self._u_bounds
+        x_l[layout.u] = u_low - offset_u
+        x_u[layout.u] = u_high - offset_u
         offset_y = self.C @ offset_x
         y_low, y_high = self._y_bounds
         return _OutputBoundQP(P, np.zeros(layout.n), A_eq, x_l, x_u, self.C,
@@ -387,7 +391,7 @@ class MPC:
             y_low, y_high = self._y_bounds
             self._predictor = _ActiveSetPredictor(
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
-                self.u_min - u_s, self.u_max - u_s, y_low - y_s,
+                self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
 
     def _target_terms(self):
@@ -396,7 +400,8 @@ class MPC:
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
         self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
-        self._reach = self._first_stage_reach(self.u_min - u_s, self.u_max - u_s)
+        self._reach = self._first_stage_reach(self._u_bounds[0] - u_s,
+                                              self._u_bounds[1] - u_s)
 
     # ----------------------------------------------------------- control
     def _initial(self, y, x0=None):
@@ -496,6 +501,7 @@ class MPC:
                                  else self.estimator.output_residual.copy()))
         u = self.last.inputs[:, 0].copy()
         if self._offset_free is not None:
+            u = self._offset_free.command(u)
             self._offset_free.applied(u)
         return u
 

@@ -22,6 +22,13 @@ disturbance model ``x+ = A x + B u + B_d d``, measured reduced state
    factorisations depend only on the model and the active set;
 4. solves the tracking QP from the estimate ``xt_0 = x + C_d d``.
 
+With an ``'input_gain'`` estimator (heater ``i`` delivers ``(1 + theta_i)
+u_i``) the QPs plan the delivered input ``v = (1 + theta) u`` with the
+nominal model, which is exact for ``x+ = A x + B v``: the input box becomes
+``(1 + theta) u_min <= v <= (1 + theta) u_max`` -- the QPs' input bounds
+move, vectors only again -- and :meth:`MPC.control <dmdctrl.MPC.control>`
+returns ``u = v / (1 + theta)`` (``mpc.last`` and the target hold ``v``).
+
 With an estimator that tracks the per-pixel output residual ``rho``
 (``KalmanFilter(residual_std=...)``), steps 2-3 also move the output
 bounds of the target and tracking QPs to ``y_min - rho <= C xt <= y_max -
@@ -75,7 +82,11 @@ class OffsetFreeTracking:
     def __init__(self, mpc, estimator):
         self.estimator = estimator
         A = mpc.A
-        self._drift_matrix = (estimator.disturbance_input
+        self._gain_model = estimator.disturbance_model == "input_gain"
+        # An input-gain model has no drift: its QPs plan v = (1 + theta) u.
+        self._drift_matrix = (np.zeros_like(estimator.disturbance_input)
+                              if self._gain_model else
+                              estimator.disturbance_input
                               + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output)
         self.last_input = None
         self._active_set = _TargetActiveSet(mpc)
@@ -94,7 +105,10 @@ class OffsetFreeTracking:
         mpc._drift = mpc._model_offset + self.drift()
         start = time.perf_counter()
         x_ref = mpc._output_pinv @ mpc.y_ref
-        if self.estimator.output_residual is not None:
+        if self._gain_model:
+            mpc._u_bounds = (self.delivered_gain() * mpc.u_min,
+                             self.delivered_gain() * mpc.u_max)
+        if self._gain_model or self.estimator.output_residual is not None:
             self._adapt_bounds(mpc, x_ref)
         step = self._active_set.solve(x_ref, mpc._drift)
         if step is None:
@@ -110,15 +124,26 @@ class OffsetFreeTracking:
         recenter(mpc)
         return self.estimator.measured_state
 
+    def delivered_gain(self):
+        """``1 + theta`` of an input-gain model (kept >= ``_MIN_GAIN``: a
+        heater estimated dead still gets a finite command)."""
+        return np.maximum(1.0 + self.estimator.disturbance, _MIN_GAIN)
+
+    def command(self, v):
+        """The input to send for the planned (delivered) input `v`."""
+        return v / self.delivered_gain() if self._gain_model else v
+
     def _adapt_bounds(self, mpc, x_ref):
-        """Move every output bound by the estimated residual (vectors only)."""
+        """Move the target QP's bounds to the MPC's current ones: the output
+        bounds by the estimated residual, the input box by the gains."""
         rho = self.estimator.output_residual
-        low, high = self._fixed_bounds
-        mpc._y_bounds = (low - rho, high - rho)
+        if rho is not None:
+            low, high = self._fixed_bounds
+            mpc._y_bounds = (low - rho, high - rho)
         # The target QP's variables are deviations from x_ref.
         y_ref = mpc.C @ x_ref
         for engine in mpc._target_qp.engines():
-            engine.move_bounds(mpc.u_min, mpc.u_max, mpc._y_bounds[0] - y_ref,
+            engine.move_bounds(*mpc._u_bounds, mpc._y_bounds[0] - y_ref,
                                mpc._y_bounds[1] - y_ref)
 
     def applied(self, u):
@@ -135,13 +160,17 @@ def recenter(mpc):
     x_s, u_s = mpc.target.x, mpc.target.u
     mpc._target_terms()
     low, high = mpc._y_bounds
+    u_low, u_high = mpc._u_bounds
     y_s = mpc.C @ x_s
     for engine in mpc._tracking.engines():
-        engine.move_bounds(mpc.u_min - u_s, mpc.u_max - u_s, low - y_s, high - y_s)
+        engine.move_bounds(u_low - u_s, u_high - u_s, low - y_s, high - y_s)
     if mpc._predictor is not None:
-        mpc._predictor.move_bounds(mpc.u_min - u_s, mpc.u_max - u_s, low - y_s,
+        mpc._predictor.move_bounds(u_low - u_s, u_high - u_s, low - y_s,
                                    high - y_s, mpc._residual)
 
+
+#: Smallest delivered gain 1 + theta an input-gain MPC divides by.
+_MIN_GAIN = 0.05
 
 #: Back-off of the per-step target from the output bounds, in tolerances.
 #: A target exactly on a bound makes that row weakly active at every stage
@@ -173,8 +202,7 @@ class _TargetActiveSet:
         self.C, self.CG = mpc.C, mpc.C @ self.G
         self.weight = mpc.problem.target_weight
         self.H = 2 * self.G.T @ (self.weight[:, None] * self.G)
-        self.u_min, self.u_max = mpc.u_min, mpc.u_max
-        self._mpc = mpc      # its output bounds move with constraint adaptation
+        self._mpc = mpc      # its bounds move (adaptation, input gains)
         self.tolerance = mpc.tolerance
         self.active = None
         self._factors = {}
@@ -193,9 +221,10 @@ class _TargetActiveSet:
             return
         tol = 1e3 * self.tolerance
         low, high = self._bounds()
-        side = np.zeros(self.u_min.size, dtype=np.int8)
-        side[target.u <= self.u_min + tol] = -1
-        side[target.u >= self.u_max - tol] = 1
+        u_min, u_max = self._mpc._u_bounds
+        side = np.zeros(u_min.size, dtype=np.int8)
+        side[target.u <= u_min + tol] = -1
+        side[target.u >= u_max - tol] = 1
         self.active = (side, np.flatnonzero(target.y >= high - tol),
                        np.flatnonzero(target.y <= low + tol))
 
@@ -230,7 +259,8 @@ class _TargetActiveSet:
         base = h - x_ref                                  # deviation at u = 0
         f = 2 * self.G.T @ (self.weight * base)
         Ch = self.C @ h
-        u = np.where(side > 0, self.u_max, np.where(side < 0, self.u_min, 0.0))
+        u_min, u_max = self._mpc._u_bounds
+        u = np.where(side > 0, u_max, np.where(side < 0, u_min, 0.0))
         low, high = self._bounds()
         rhs = np.concatenate([high[upper] - Ch[upper], Ch[lower] - low[lower]])
         rhs = rhs - E[:, fixed] @ u[fixed]
@@ -246,8 +276,8 @@ class _TargetActiveSet:
         tol = self.tolerance
         scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
         excess = np.maximum(y - high, low - y)
-        if (excess.max(initial=0.0) > tol or np.any(u < self.u_min - tol)
-                or np.any(u > self.u_max + tol) or np.any(lam < -tol * scale)
+        if (excess.max(initial=0.0) > tol or np.any(u < u_min - tol)
+                or np.any(u > u_max + tol) or np.any(lam < -tol * scale)
                 or np.any(mu < -tol * scale)):
             return None
         z = self.G @ u + base
