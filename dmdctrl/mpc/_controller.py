@@ -10,6 +10,7 @@ from .._threads import limited_blas
 from .._validation import magnitude_within, real_array
 from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
+from ._dual_active_set import _DualActiveSetQP
 from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
@@ -92,6 +93,9 @@ class MPC:
     solver_settings, max_rounds, active_set_prediction, blas_threads : optional
         Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
         one BLAS thread inside the step, None keeps the caller's setting).
+    method : {'working_set', 'dual_active_set'}, optional
+        Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
+        active-set method is for large images and hot starts).
     drop_last_target_coordinate : bool, optional
         Replay the reference script's target QP, which leaves the last
         reduced coordinate out of the target cost (default False; see
@@ -163,7 +167,7 @@ class MPC:
                  carry_margin=1e-2, drop_last_target_coordinate=False,
                  measure=None, kkt_solver="multistage", solver_settings=None,
                  max_rounds=50, active_set_prediction=True, blas_threads=1,
-                 problem=None, solver=None, estimator=None, disturbance=None,
+                 method="working_set", problem=None, solver=None, estimator=None, disturbance=None,
                  output_margin=None):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
@@ -192,9 +196,15 @@ class MPC:
             carry_margin=carry_margin, kkt_solver=kkt_solver,
             solver_settings=solver_settings, max_rounds=max_rounds,
             active_set_prediction=active_set_prediction,
-            blas_threads=blas_threads))
+            blas_threads=blas_threads, method=method))
+        dual = self.solver_options.method == "dual_active_set"
+        if dual and self.problem.horizon * q > _CONDENSED_LIMIT:
+            raise ValueError(
+                f"method='dual_active_set' needs horizon * n_inputs <= "
+                f"{_CONDENSED_LIMIT} (its condensed Hessian is dense), got "
+                f"{self.problem.horizon} * {q}; use method='working_set'")
         _check_horizon(r, q, p, self.problem.horizon,
-                       self.solver_options.active_set_prediction
+                       (self.solver_options.active_set_prediction or dual)
                        and self.problem.horizon * q <= _CONDENSED_LIMIT)
         # The fields of both groups read as attributes (mpc.Q, mpc.tolerance).
         for group in (self.problem, self.solver_options):
@@ -215,7 +225,7 @@ class MPC:
         self._output_pinv = np.linalg.pinv(C)
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
-        self._tracking = self._predictor = None
+        self._tracking = self._predictor = self._dual = None
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -380,8 +390,9 @@ class MPC:
         u_s = self.target.u
         self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
         self._target_terms()
-        self._predictor = None
-        if (self.active_set_prediction
+        self._predictor = self._dual = None
+        dual = self.method == "dual_active_set"
+        if ((self.active_set_prediction or dual)
                 and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
             y_s = self.target.y
             y_low, y_high = self._y_bounds
@@ -389,6 +400,12 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self.u_min - u_s, self.u_max - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
+        if dual:
+            # The dual method reads the predictor's condensed matrices (and
+            # its bounds, which the offset-free re-centring moves).
+            self._dual = _DualActiveSetQP(
+                self._predictor, self.tolerance,
+                max_iterations=20 * self.horizon * self.n_inputs + 1000)
 
     def _target_terms(self):
         """Residual and first-stage reach of the deviation QP around the target."""
@@ -420,6 +437,26 @@ class MPC:
             return None
         self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin)
         return _certified_result(certified)
+
+    def _dual_step(self, dx0):
+        """The step by the dual active-set method, or None (PIQP needed:
+        the iteration cap or a numerical failure)."""
+        solution = self._dual.solve(dx0, self.penalty if self.soft else np.inf)
+        if solution is None:
+            if self._dual.reason == "infeasible":
+                raise MPCInfeasibleError(
+                    "the hard-constrained QP is infeasible (dual active-set "
+                    "method: a violated output row depends on the active "
+                    "set); use soft=True to relax the output bounds")
+            return None
+        # PIQP's working set follows, for a fallback step.
+        self._tracking.carry_outputs(solution.outputs, 1, self.carry_margin)
+        return StepResult(
+            status="DUAL_ACTIVE_SET", iterations=solution.iterations,
+            objective=solution.objective, solves=0, setups=0,
+            rows=solution.rows, max_violation=solution.max_violation,
+            slack=solution.slack, relaxed=solution.relaxed, polished=False,
+            states=solution.states, inputs=solution.inputs)
 
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
@@ -502,8 +539,9 @@ class MPC:
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
                                    0).max(initial=0.0))
         dx0 = x0 - self.target.x
-        step = (self._predicted_step(dx0)
-                or self._piqp_step(dx0, b, initial_cost))
+        step = (self._dual_step(dx0) if self._dual is not None else
+                self._predicted_step(dx0))
+        step = step or self._piqp_step(dx0, b, initial_cost)
         return self._record(step, x0, self.target.x, self.target.u, initial,
                             start)
 
@@ -516,6 +554,8 @@ class MPC:
             self._tracking.reset()
         if self._predictor is not None:
             self._predictor.forget()
+        if self._dual is not None:
+            self._dual.forget()
 
     # ------------------------------------------------------------ export
     def to_qp(self, y, soft=None):

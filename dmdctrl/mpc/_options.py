@@ -158,6 +158,14 @@ class MPCSolverOptions:
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
         (default 1; None keeps the caller's setting).  Why: the ``dmdctrl.mpc``
         package docstring, "BLAS threads".
+    method : {'working_set', 'dual_active_set'}, optional
+        How the tracking QP is solved: PIQP on a working set of the pixel
+        rows with the certified active-set prediction (default), or the
+        dual active-set (Goldfarb-Idnani) method on the condensed QP, whose
+        active set stays linearly independent however many pixels touch
+        their bounds (:ref:`mpc-dual-active-set`; for large images and hot
+        starts; needs ``horizon * q <= 2000``; PIQP on the working set
+        remains its fallback).  Both give the same optimum.
 
     Examples
     --------
@@ -178,6 +186,7 @@ class MPCSolverOptions:
     max_rounds: int = 50
     active_set_prediction: bool = True
     blas_threads: int = 1
+    method: str = "working_set"
 
     def __post_init__(self):
         tolerance = real_scalar(self.tolerance, "tolerance")
@@ -186,6 +195,9 @@ class MPCSolverOptions:
         if self.constraints not in ("lazy", "all"):
             raise ValueError("constraints must be 'lazy' or 'all', got "
                              f"{self.constraints!r}")
+        if self.method not in ("working_set", "dual_active_set"):
+            raise ValueError("method must be 'working_set' or "
+                             f"'dual_active_set', got {self.method!r}")
         if self.kkt_solver not in KKT_SOLVERS:
             raise ValueError("kkt_solver must be one of "
                              f"{sorted(KKT_SOLVERS)}, got {self.kkt_solver!r}")

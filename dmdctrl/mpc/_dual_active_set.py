@@ -1,0 +1,638 @@
+"""A dual active-set (Goldfarb-Idnani) solver of the condensed tracking QP.
+
+The tracking QP in the stacked input deviations ``v = [du_0 .. du_{N-1}]``
+(``X = Phi dx_0 + Gamma v + D``, the condensed matrices of
+:class:`~dmdctrl.mpc._active_set._ActiveSetPredictor`) is
+
+    min 1/2 v' H v + g' v + rho * sum_rows max(0, a_i' v - b_i)
+    s.t. du_min <= v <= du_max
+
+with one row per pixel, stage and side; ``rho = inf`` is the hard QP.  Why a
+dual method: the theory page, :ref:`mpc-dual-active-set`.  In short, the
+active set of a dual active-set method is linearly independent by
+construction (a row that depends on it enters only by pushing another out),
+so it never holds more than ``N q`` constraints however many of the 2 N p
+rows touch their bounds, and the factorisation it updates is that of the
+``N q`` variables.  The pixel rows are never stored as a rows x variables
+matrix: each full check evaluates every row with one product ``C X_k``, and
+only a small pool of the most violated rows gets its normal
+``C_i Gamma_k`` formed.
+
+Soft rows are the exact L1 penalty in the dual: a row's multiplier lies in
+``[0, rho]``; one that reaches ``rho`` leaves the active set and its
+``rho a_i`` moves into the linear term (the row is *saturated*, priced
+linearly); a saturated row that turns out to hold re-enters with the
+reversed normal, its multiplier ``rho - lambda`` growing from 0.
+"""
+
+import dataclasses
+
+import numpy as np
+import scipy.linalg
+
+from ._working_set import first_stage_reach
+
+#: Most violated rows per stage and side whose normals join the pool.
+_POOL_PER_STAGE = 4
+
+#: A new normal whose component outside the active span is below this
+#: fraction of its length counts as linearly dependent on the active set.
+_DEPENDENT = 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class DualSolution:
+    """The optimum found by :class:`_DualActiveSetQP` (deviation variables)."""
+
+    inputs: np.ndarray        # (N, q)
+    states: np.ndarray        # (N, r)
+    outputs: np.ndarray       # (p, N)
+    objective: float
+    max_violation: float
+    slack: float
+    relaxed: bool
+    rows: int                 # pixel rows in the active set
+    iterations: int           # constraint additions and removals
+    checks: int               # evaluations of every pixel row
+    active_rows: np.ndarray   # (N, 2 p) mask of the active pixel rows
+
+
+class _Factor:
+    """Goldfarb-Idnani's factorisation ``J = L^-T Q``, ``L^-1 N_A = Q [R; 0]``
+    of the active normals ``N_A`` (``H = L L'``), updated as rows come and go."""
+
+    def __init__(self, inverse_transpose):
+        self.J = inverse_transpose.copy()
+        n = self.J.shape[0]
+        self.R = np.zeros((n, n))
+        self.m = 0
+
+    def project(self, normal, unit=None, sign=1.0):
+        """``J' a`` (for ``a = sign e_unit`` a row of J, no product)."""
+        if unit is not None:
+            return sign * self.J[unit]
+        return self.J.T @ normal
+
+    def add(self, d):
+        """Append the normal with ``J' a = d`` (must be independent)."""
+        m = self.m
+        tail = d[m:]
+        alpha = -np.copysign(np.linalg.norm(tail), tail[0])
+        w = tail.copy()
+        w[0] -= alpha
+        beta = w @ w
+        if beta > 0:
+            # Householder reflection of the trailing columns: J' a becomes
+            # (d_1, alpha, 0, ...), the new column of R.
+            block = self.J[:, m:]
+            block -= np.outer(block @ w, (2.0 / beta) * w)
+        self.R[:m, m] = d[:m]
+        self.R[m, m] = alpha
+        self.m = m + 1
+
+    def remove(self, j):
+        """Drop active column `j` and re-triangularise (Givens rotations
+        of ``R``, applied to the columns of ``J`` as to an orthogonal Q)."""
+        m = self.m
+        self.J, R = scipy.linalg.qr_delete(self.J, self.R[:, :m], j, 1, "col",
+                                           overwrite_qr=True, check_finite=False)
+        self.R[:, :m - 1] = R
+        self.R[:, m - 1] = 0.0
+        self.m = m - 1
+
+    def split(self, d):
+        """Primal direction ``z`` and multiplier change ``r`` of a normal
+        with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``)."""
+        m = self.m
+        z = -(self.J[:, m:] @ d[m:])
+        r = (-scipy.linalg.solve_triangular(self.R[:m, :m], d[:m],
+                                            check_finite=False)
+             if m else np.zeros(0))
+        return z, r
+
+    def equality_solution(self, g, b):
+        """Minimiser of ``1/2 v'Hv + g'v`` with ``N_A' v = b`` and its
+        multipliers."""
+        m = self.m
+        R = self.R[:m, :m]
+        y1 = (scipy.linalg.solve_triangular(R, b, trans="T", check_finite=False)
+              if m else np.zeros(0))
+        J1, J2 = self.J[:, :m], self.J[:, m:]
+        v = J1 @ y1 - J2 @ (J2.T @ g)
+        mu = (-scipy.linalg.solve_triangular(R, y1 + J1.T @ g, check_finite=False)
+              if m else np.zeros(0))
+        return v, mu
+
+
+class _DualActiveSetQP:
+    """The condensed tracking QP, solved by the dual active-set method.
+
+    `condensed` (an ``_ActiveSetPredictor``) provides ``Phi``, ``Gamma``,
+    ``D``, ``H``, ``G``, ``Qbar``, ``Rbar``, ``Q``, ``C`` and the deviation
+    bounds (read at every solve, so a re-centred predictor is followed).
+
+    The inputs fixed at a bound by the warm start are eliminated: the
+    factorisation lives in the free inputs (``H_ff = U'U``, ``J_0 = U^-1``,
+    cached per free set), the other active constraints (pixel rows, input
+    bounds met during the solve) are its general constraints, and a fixed
+    input whose multiplier reaches 0 is released (a refactorisation).  The
+    active set of the last solve, shifted one stage, starts the next one.
+    """
+
+    def __init__(self, condensed, tolerance, max_iterations):
+        self.cond = condensed
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        self.N, self.r, self.q = condensed.N, condensed.r, condensed.q
+        self.p = condensed.C.shape[0]
+        self.nv = self.N * self.q
+        self._bases = {}
+        self.forget()
+        self.reason = None
+
+    def forget(self):
+        """Drop the warm start (the cached factorisations stay)."""
+        self._warm_side = np.zeros(self.nv, dtype=np.int8)
+        self._warm_rows = []
+        self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
+
+    # ----------------------------------------------------- factorisation
+    def _basis(self, side):
+        """``(free, fixed, J_0)`` of the free set of `side` (cached)."""
+        key = side.astype(bool).tobytes()
+        if key not in self._bases:
+            if len(self._bases) > 32:
+                self._bases.clear()
+            free = np.flatnonzero(side == 0)
+            fixed = np.flatnonzero(side != 0)
+            H = self.cond.H
+            U = scipy.linalg.cholesky(H[np.ix_(free, free)], lower=False,
+                                      check_finite=False)
+            J0 = scipy.linalg.solve_triangular(U, np.eye(free.size),
+                                               check_finite=False)
+            self._bases[key] = (free, fixed, J0, H[fixed])
+        return self._bases[key]
+
+    # -------------------------------------------------------------- rows
+    def _excess(self, X):
+        """Row values ``s C_i x_k - b_i`` of every row, (N, 2 p), and the
+        outputs (p, N)."""
+        c = self.cond
+        outputs = c.C @ X.reshape(self.N, self.r).T
+        return (np.concatenate([outputs - c.y_max[:, None],
+                                c.y_min[:, None] - outputs]).T, outputs)
+
+    def _row_normals(self, stage, index, sign, base):
+        """Normals and right-hand sides ``a' v <= b`` of pixel rows."""
+        c, r, p = self.cond, self.r, self.p
+        normals = np.empty((stage.size, self.nv))
+        offsets = np.empty(stage.size)
+        pixel = index % p
+        for k in np.unique(stage):
+            at = np.flatnonzero(stage == k)
+            rows = c.C[pixel[at]]
+            normals[at] = rows @ c.Gamma[k * r:(k + 1) * r]
+            offsets[at] = rows @ base[k * r:(k + 1) * r]
+        side = np.where(index < p, 1.0, -1.0)
+        bound = np.where(index < p, c.y_max[pixel], -c.y_min[pixel])
+        factor = side * sign
+        return normals * factor[:, None], sign * (bound - side * offsets)
+
+    def _reach(self):
+        """Least and largest ``C_i Gamma_k v`` over the input box, (N, p)
+        each (cached per box; formed stage by stage in pixel blocks, so the
+        memory stays O(p r + block N q))."""
+        c = self.cond
+        key = (c.du_min.tobytes(), c.du_max.tobytes())
+        if getattr(self, "_reach_key", None) != key:
+            r, q = self.r, self.q
+            low, high = np.empty((self.N, self.p)), np.empty((self.N, self.p))
+            block = max(1, 2**22 // max(1, self.nv))
+            for k in range(self.N):
+                width = (k + 1) * q
+                gain = c.Gamma[k * r:(k + 1) * r, :width]
+                for start in range(0, self.p, block):
+                    rows = slice(start, start + block)
+                    low[k, rows], high[k, rows] = first_stage_reach(
+                        c.C[rows] @ gain, c.du_min[:width], c.du_max[:width])
+            self._reach_key, self._reach_value = key, (low, high)
+        return self._reach_value
+
+    def _linear_term(self, g, saturated, rho):
+        """``g + rho * sum_saturated a_i``: the saturated rows' price."""
+        if not saturated.any():
+            return g.copy()
+        p = self.p
+        weights = (saturated[:, :p].astype(float)
+                   - saturated[:, p:].astype(float)) @ self.cond.C   # (N, r)
+        return g + rho * (self.cond.Gamma.T @ weights.ravel())
+
+    # ------------------------------------------------------------- solve
+    def solve(self, dx0, rho=np.inf):
+        """The optimum from `dx0` (hard QP for ``rho = inf``), or None
+        (:attr:`reason` says why: 'infeasible', 'iterations')."""
+        self.reason = None
+        try:
+            return self._solve(dx0, rho)
+        except (np.linalg.LinAlgError, _Restart) as error:
+            self.reason = f"numerical: {error}"
+            self.forget()
+            return None
+
+    def _solve(self, dx0, rho):
+        c, tol = self.cond, self.tolerance
+        base = c.Phi @ dx0 + c.D
+        g = c.G @ base
+        s = _SolveState(self, base, g, rho)
+        s.warm_start(self._warm_side, self._warm_rows, self._saturated)
+        if s.soft and s.many_violated():
+            s.lock_certain()
+        checks = 0
+        iterations = 0
+        while True:
+            entry = s.violated_input()
+            if entry is None:
+                entry = s.from_pool()
+            if entry is None:
+                s.exact()
+                checks += 1
+                if not s.fill_pool():
+                    break
+                continue
+            kind, normal, rhs, violation = entry
+            cap_new = rho if kind[0] == 1 else np.inf
+            mu_new = 0.0
+            # GI: raise the new constraint's multiplier until it holds
+            # (full step), it saturates, or an active multiplier reaches 0
+            # or its cap (that constraint leaves the active set).
+            while True:
+                iterations += 1
+                if iterations > self.max_iterations:
+                    self.reason = "iterations"
+                    return None
+                d = s.factor.project(normal[s.free])
+                z_free, step = s.factor.split(d)
+                tail = np.linalg.norm(d[s.factor.m:])
+                dependent = tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300)
+                if dependent:
+                    # No primal move: only the multipliers shift.
+                    z_free[:] = 0.0
+                full = np.inf if dependent else violation / tail ** 2
+                fixed_step = -s.fixed_sign * (
+                    s.H_fixed[:, s.free] @ z_free + normal[s.fixed]
+                    + s.normals[:s.m][:, s.fixed].T @ step)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    limits = np.where(step < 0, s.mu / -step,
+                                      np.where(step > 0, (s.caps - s.mu) / step,
+                                               np.inf))
+                    fixed_limits = np.where(fixed_step < 0,
+                                            s.mu_fixed / -fixed_step, np.inf)
+                general = int(np.argmin(limits)) if limits.size else -1
+                released = (int(np.argmin(fixed_limits)) if fixed_limits.size
+                            else -1)
+                dual = limits[general] if general >= 0 else np.inf
+                release = fixed_limits[released] if released >= 0 else np.inf
+                saturation = cap_new - mu_new
+                t = min(full, dual, release, saturation)
+                if not np.isfinite(t):
+                    self.reason = "infeasible"
+                    return None
+                t = max(t, 0.0)
+                s.v[s.free] += t * z_free
+                if not dependent:
+                    violation -= t * tail ** 2
+                s.mu = s.mu + t * step
+                s.mu_fixed = s.mu_fixed + t * fixed_step
+                mu_new += t
+                if t == full:
+                    s.add(kind, normal, rhs, mu_new, d)
+                    break
+                if saturation < min(dual, release):
+                    s.saturate(kind, normal)
+                    break
+                if release <= dual:
+                    s.release(released)
+                else:
+                    s.remove(general, at_cap=step[general] > 0)
+        solution = s.result(dx0, iterations, checks)
+        self._warm_side, self._warm_rows = s.warm_sets()
+        self._saturated = s.saturated.copy()
+        return solution
+
+
+class _Restart(Exception):
+    """The factorisation lost an independent constraint (round-off)."""
+
+
+class _SolveState:
+    """The sets and iterates of one :meth:`_DualActiveSetQP.solve`."""
+
+    def __init__(self, qp, base, g, rho):
+        self.qp, self.base, self.g, self.rho = qp, base, g, rho
+        c = qp.cond
+        self.N, self.p, self.nv = qp.N, qp.p, qp.nv
+        self.upper, self.lower = c.du_max, c.du_min
+        bounds = np.concatenate([c.y_max, -c.y_min])
+        self.finite = np.broadcast_to(np.isfinite(bounds), (self.N, 2 * self.p))
+        self.soft = bool(np.isfinite(rho))
+        self.pool = None
+        self.locked = np.zeros((self.N, 2 * self.p), dtype=bool)
+
+    def many_violated(self):
+        """More violated rows at the warm point than a few per stage."""
+        excess, _ = self.qp._excess(self.base + self.qp.cond.Gamma @ self.v)
+        wrong = np.where(self.saturated, excess < -self.qp.tolerance,
+                         excess > self.qp.tolerance) & self.finite
+        return np.count_nonzero(wrong) > 4 * _POOL_PER_STAGE * self.N
+
+    # -- sets
+    def warm_start(self, side, rows, saturated):
+        """The last solve's sets, shifted one stage, made dual feasible."""
+        q, N = self.qp.q, self.N
+        side = side.reshape(N, q)
+        self.side = np.concatenate([side[1:], side[-1:]]).ravel().copy()
+        self.side[~(np.isfinite(self.upper) & np.isfinite(self.lower))
+                  & (self.side != 0)] = 0
+        # Inputs with an infinite bound on their fixed side cannot be fixed.
+        self.side[(self.side > 0) & ~np.isfinite(self.upper)] = 0
+        self.side[(self.side < 0) & ~np.isfinite(self.lower)] = 0
+        self.saturated = (np.concatenate([saturated[1:],
+                                          np.zeros_like(saturated[:1])])
+                          & self.finite) if self.soft else np.zeros(
+                              (N, 2 * self.p), dtype=bool)
+        kept = [(k - 1, i, sign) for k, i, sign in rows
+                if k > 0 and self.finite[0, i]
+                and (sign < 0) == bool(self.saturated[k - 1, i])]
+        self._dual_feasible(kept)
+
+    def _dual_feasible(self, kept):
+        """Factor the sets with the pixel rows `kept`; drop constraints
+        whose multipliers leave ``[0, cap]`` until none does."""
+        for attempt in range(8):
+            self._set_general(kept)
+            self.exact()
+            bad = (self.mu < 0) | (self.mu > self.caps)
+            bad_fixed = self.mu_fixed < 0
+            tol = self.qp.tolerance
+            beyond = (self.side == 0) & ((self.v > self.upper + tol)
+                                         | (self.v < self.lower - tol))
+            if attempt < 2 and beyond.any() and not bad_fixed.any():
+                # Free inputs beyond a bound (a cold start, the new last
+                # stage): fixed there as a guess, released if wrong.
+                self.side[beyond] = np.where(self.v[beyond] > self.upper[beyond],
+                                             1, -1)
+                kept = [kind[1:] for kind, drop in zip(self.kinds, bad)
+                        if not drop and kind[0] == 1]
+                continue
+            if not bad.any() and not bad_fixed.any():
+                return
+            for j in np.flatnonzero(bad & (self.mu > self.caps)):
+                self._toggle(self.kinds[j])
+            kept = [entry[1:] for entry, drop in zip(self.kinds, bad)
+                    if not drop and entry[0] == 1]
+            self.side[self.fixed[bad_fixed]] = 0
+        # No dual feasible warm set in a few rounds: start cold.
+        self.side[:] = 0
+        self._set_general([])
+        self.exact()
+
+    def lock_certain(self):
+        """Saturate, for good, the rows violated whatever the inputs do.
+
+        A row whose least value over the input box still exceeds its bound
+        is violated at every feasible point, so its multiplier is the
+        penalty at the optimum: on the feasible set its penalty is the
+        linear term it becomes here, and the dual method never looks at it
+        again.  From a hot start these are most of the violated rows
+        (thousands), which would otherwise saturate one by one.
+        """
+        qp, tol = self.qp, self.qp.tolerance
+        excess, _ = qp._excess(self.base)
+        low, high = qp._reach()
+        p = self.p
+        least = excess + np.concatenate([low, -high], axis=1)
+        certain = self.finite & (least > tol)
+        if not certain.any():
+            return
+        self.locked = certain
+        self.saturated |= certain
+        rows = [kind[1:] for kind in self.kinds
+                if kind[0] == 1 and not certain[kind[1], kind[2]]]
+        self._dual_feasible(rows)
+
+    def _set_general(self, rows):
+        """Factor the free inputs of :attr:`side` and the pixel `rows`
+        (stage, mask index, sign) as general constraints."""
+        self.free, self.fixed, J0, self.H_fixed = self.qp._basis(self.side)
+        self.fixed_sign = self.side[self.fixed].astype(float)
+        self.factor = _Factor(J0)
+        self.normals = np.empty((self.free.size + 1, self.nv))
+        self.rhs, self.kinds = np.empty(self.free.size + 1), []
+        self.mu, self.caps = np.zeros(0), np.zeros(0)
+        self.in_set = np.zeros((self.N, 2 * self.p), dtype=bool)
+        self.input_set = np.zeros((2, self.nv), dtype=bool)
+        if rows:
+            stage, index, sign = (np.array(column) for column in zip(*rows))
+            normals, rhs = self.qp._row_normals(stage, index, sign.astype(float),
+                                                self.base)
+            for entry, normal, b in zip(rows, normals, rhs):
+                d = self.factor.project(normal[self.free])
+                tail = np.linalg.norm(d[self.factor.m:])
+                if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
+                    self._append((1,) + tuple(entry), normal, b, 0.0, d)
+        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        self.v = np.zeros(self.nv)
+        self.mu_fixed = np.zeros(self.fixed.size)
+
+    @property
+    def m(self):
+        return len(self.kinds)
+
+    def _append(self, kind, normal, rhs, mu, d):
+        m = self.m
+        self.factor.add(d)
+        self.normals[m] = normal
+        self.rhs[m] = rhs
+        self.kinds.append(kind)
+        self.mu = np.append(self.mu, mu)
+        self.caps = np.append(self.caps, self.rho if kind[0] == 1 else np.inf)
+        self._mark(kind, True)
+
+    def _mark(self, kind, value):
+        if kind[0] == 1:
+            self.in_set[kind[1], kind[2]] = value
+        else:
+            self.input_set[int(kind[2] < 0), kind[1]] = value
+
+    def _toggle(self, kind):
+        if kind[0] == 1:
+            self.saturated[kind[1], kind[2]] ^= True
+
+    def add(self, kind, normal, rhs, mu, d):
+        """The new constraint joins (full step)."""
+        self._append(kind, normal, rhs, mu, d)
+
+    def saturate(self, kind, normal):
+        """The new row reached its cap: priced linearly from now on."""
+        self._toggle(kind)
+        self.g_eff += self.rho * normal
+
+    def remove(self, j, at_cap):
+        """Active constraint `j` leaves (at its cap: saturated)."""
+        kind = self.kinds[j]
+        if at_cap:
+            self._toggle(kind)
+            self.g_eff += self.caps[j] * self.normals[j]
+        self.factor.remove(j)
+        m = self.m
+        self.normals[j:m - 1] = self.normals[j + 1:m]
+        self.rhs[j:m - 1] = self.rhs[j + 1:m]
+        del self.kinds[j]
+        self.mu = np.delete(self.mu, j)
+        self.caps = np.delete(self.caps, j)
+        self._mark(kind, False)
+
+    def release(self, j):
+        """Fixed input `j` (its multiplier reached 0) becomes free."""
+        index = self.fixed[j]
+        self.side[index] = 0
+        kinds, normals, rhs = list(self.kinds), self.normals[:self.m].copy(), \
+            self.rhs[:self.m].copy()
+        mu, caps, v = self.mu.copy(), self.caps.copy(), self.v
+        mu_fixed = np.delete(self.mu_fixed, j)
+        in_set, input_set = self.in_set, self.input_set
+        self.free, self.fixed, J0, self.H_fixed = self.qp._basis(self.side)
+        self.fixed_sign = self.side[self.fixed].astype(float)
+        self.factor = _Factor(J0)
+        self.normals = np.empty((self.free.size + 1, self.nv))
+        self.rhs = np.empty(self.free.size + 1)
+        self.kinds = []
+        for kind, normal, b in zip(kinds, normals, rhs):
+            d = self.factor.project(normal[self.free])
+            tail = np.linalg.norm(d[self.factor.m:])
+            if tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300):
+                raise _Restart("dependent active set after a release")
+            self.factor.add(d)
+            self.normals[len(self.kinds)] = normal
+            self.rhs[len(self.kinds)] = b
+            self.kinds.append(kind)
+        self.mu, self.caps, self.v, self.mu_fixed = mu, caps, v, mu_fixed
+        self.in_set, self.input_set = in_set, input_set
+
+    # -- iterates
+    def exact(self):
+        """``v`` and the multipliers from the sets (no drift)."""
+        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        m = self.m
+        fixed_values = np.where(self.fixed_sign > 0, self.upper[self.fixed],
+                                self.lower[self.fixed])
+        v = np.zeros(self.nv)
+        v[self.fixed] = fixed_values
+        gradient = self.g_eff[self.free] + (self.H_fixed[:, self.free].T
+                                            @ fixed_values)
+        b = self.rhs[:m] - self.normals[:m][:, self.fixed] @ fixed_values
+        v[self.free], self.mu = self.factor.equality_solution(gradient, b)
+        self.v = v
+        full_gradient = (self.H_fixed @ v + self.g_eff[self.fixed]
+                         + self.normals[:m][:, self.fixed].T @ self.mu)
+        self.mu_fixed = -self.fixed_sign * full_gradient
+
+    # -- violated constraints
+    def violated_input(self):
+        """The most violated input bound (not active), or None."""
+        tol = self.qp.tolerance
+        over = self.v - self.upper
+        under = self.lower - self.v
+        over[self.side != 0] = under[self.side != 0] = -np.inf
+        over[self.input_set[0]] = under[self.input_set[1]] = -np.inf
+        j_over, j_under = int(np.argmax(over)), int(np.argmax(under))
+        if max(over[j_over], under[j_under]) <= tol:
+            return None
+        j, sign, violation = ((j_over, 1.0, over[j_over])
+                              if over[j_over] >= under[j_under]
+                              else (j_under, -1.0, under[j_under]))
+        normal = np.zeros(self.nv)
+        normal[j] = sign
+        rhs = self.upper[j] if sign > 0 else -self.lower[j]
+        return (0, j, sign), normal, rhs, violation
+
+    def from_pool(self):
+        """The most violated row of the pool, or None."""
+        if self.pool is None:
+            return None
+        kinds, normals, rhs, used = self.pool
+        values = normals @ self.v - rhs
+        values[used] = -np.inf
+        open_ = np.flatnonzero(values > self.qp.tolerance)
+        if not open_.size:
+            return None
+        # Steepest edge: the violation over the length of the normal's
+        # part outside the active span (in the metric of H), i.e. the
+        # distance to the row; nearly parallel rows of neighbouring pixels
+        # then do not push each other out in turn.
+        tails = self.factor.J[:, self.factor.m:].T @ normals[open_][:, self.free].T
+        length = np.sqrt((tails ** 2).sum(axis=0))
+        score = values[open_] / np.maximum(length, 1e-300)
+        best = int(open_[np.argmax(score)])
+        used[best] = True
+        return kinds[best], normals[best], rhs[best], values[best]
+
+    def fill_pool(self):
+        """Check every row; the most violated of each stage and side form
+        the pool.  False when no row is violated."""
+        qp, tol, p = self.qp, self.qp.tolerance, self.p
+        excess, _ = qp._excess(self.base + qp.cond.Gamma @ self.v)
+        violation = np.where(self.saturated, -excess, excess)
+        violation[self.in_set | ~self.finite | self.locked] = -np.inf
+        count = min(_POOL_PER_STAGE, p)
+        stage, index = [], []
+        for start in (0, p):
+            block = violation[:, start:start + p]
+            top = np.argpartition(-block, count - 1, axis=1)[:, :count]
+            rows = np.repeat(np.arange(self.N), count)
+            keep = block[rows, top.ravel()] > tol
+            stage.append(rows[keep])
+            index.append(top.ravel()[keep] + start)
+        stage, index = np.concatenate(stage), np.concatenate(index)
+        if not stage.size:
+            self.pool = None
+            return False
+        sign = np.where(self.saturated[stage, index], -1.0, 1.0)
+        normals, rhs = qp._row_normals(stage, index, sign, self.base)
+        kinds = [(1, int(k), int(i), float(s_))
+                 for k, i, s_ in zip(stage, index, sign)]
+        self.pool = (kinds, normals, rhs, np.zeros(stage.size, dtype=bool))
+        return True
+
+    # -- the answer
+    def warm_sets(self):
+        """Fixed sides (general input bounds included) and pixel rows."""
+        side = self.side.copy()
+        rows = []
+        for kind in self.kinds:
+            if kind[0] == 0:
+                side[kind[1]] = 1 if kind[2] > 0 else -1
+            else:
+                rows.append(kind[1:])
+        return side, rows
+
+    def result(self, dx0, iterations, checks):
+        qp, c = self.qp, self.qp.cond
+        v = self.v
+        X = self.base + c.Gamma @ v
+        excess, outputs = qp._excess(X)
+        positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
+        cost = float(dx0 @ c.Q @ dx0 + X @ c.Qbar @ X + v @ c.Rbar @ v)
+        relaxed = bool(self.saturated.any())
+        # The L1 price of the saturated rows (an active row sits on its
+        # bound: its round-off excess times rho is no cost).
+        slack = np.where(self.saturated, positive, 0.0)
+        if relaxed:
+            cost += self.rho * float(slack.sum())
+        return DualSolution(
+            inputs=v.reshape(qp.N, qp.q), states=X.reshape(qp.N, qp.r),
+            outputs=outputs, objective=cost,
+            max_violation=float(positive.max(initial=0.0)),
+            slack=float(slack.max(initial=0.0)), relaxed=relaxed,
+            rows=int(self.in_set.sum()), iterations=iterations,
+            checks=checks, active_rows=self.in_set.copy())
