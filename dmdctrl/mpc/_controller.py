@@ -16,7 +16,7 @@ from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
-from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
+from ._results import MPCInfeasibleError, MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
                            first_stage_reach)
 

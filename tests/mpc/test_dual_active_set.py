@@ -1,0 +1,165 @@
+"""MPC method='dual_active_set' against Clarabel, all-rows PIQP and dense
+linear algebra (issue 11)."""
+
+import control
+import numpy as np
+import pytest
+
+import dmdctrl as dc
+from dmdctrl.mpc._dual_active_set import _Factor
+from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
+                         drifting_closed_loop, random_system)
+
+DUAL = {"method": "dual_active_set"}
+ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
+
+
+def test_factor_updates_keep_the_goldfarb_idnani_invariants():
+    """After adds and removes, J' H J = I and J' N = [R; 0] (a dense check)."""
+    rng = np.random.default_rng(0)
+    n = 12
+    M = rng.standard_normal((n, n))
+    H = M @ M.T + n * np.eye(n)
+    L = np.linalg.cholesky(H)
+    factor = _Factor(np.linalg.inv(L).T)
+    normals = []
+    for step in range(9):
+        a = rng.standard_normal(n)
+        factor.add(factor.project(a))
+        normals.append(a)
+        if step in (3, 6):
+            factor.remove(1)
+            del normals[1]
+    J, R, m = factor.J, factor.R[:factor.m, :factor.m], factor.m
+    assert m == len(normals) == 7
+    np.testing.assert_allclose(J.T @ H @ J, np.eye(n), atol=1e-10)
+    product = J.T @ np.array(normals).T
+    np.testing.assert_allclose(product[:m], R, atol=1e-10)
+    np.testing.assert_allclose(product[m:], 0.0, atol=1e-10)
+    assert np.allclose(R, np.triu(R))
+    # The equality-constrained minimiser against a dense KKT solve.
+    g, b = rng.standard_normal(n), rng.standard_normal(m)
+    v, mu = factor.equality_solution(g, b)
+    N = np.array(normals).T
+    kkt = np.block([[H, N], [N.T, np.zeros((m, m))]])
+    expected = np.linalg.solve(kkt, np.concatenate([-g, b]))
+    np.testing.assert_allclose(v, expected[:n], atol=1e-10)
+    np.testing.assert_allclose(mu, expected[n:], atol=1e-10)
+
+
+@pytest.mark.parametrize("soft", [False, True])
+def test_dual_equals_clarabel_and_all_rows_over_a_closed_loop(system, reference,
+                                                              soft):
+    dual, full = controllers(system, reference, DUAL, ALL_ROWS, soft=soft,
+                             **BOUNDED)
+    rows = []
+    for k, y in enumerate(drifting_closed_loop(dual)):
+        full.control(y)
+        assert dual.last.status == "DUAL_ACTIVE_SET"
+        assert dual.last.objective == pytest.approx(full.last.objective,
+                                                    rel=1e-6, abs=1e-10)
+        if k % 6 == 0:
+            expected, value = cvxpy_tracking(dual, y, dual.target.x,
+                                             dual.target.u)
+            np.testing.assert_allclose(dual.last.inputs[:, 0], expected,
+                                       atol=1e-6)
+            assert dual.last.objective == pytest.approx(value, rel=1e-8)
+        assert dual.last.max_violation <= 1e-9 and not dual.last.relaxed
+        rows.append(dual.last.rows)
+    assert max(rows) > 0          # the output bounds really bind
+
+
+def test_duplicated_rows_never_enter_the_active_set_twice(reference):
+    """Each output three times: the active set stays independent."""
+    base = random_system(3)
+    C = np.vstack([base.C] * 3)
+    system = control.ss(base.A, base.B, C, 0, 1.0)
+    dual, = controllers(system, np.tile(reference, 3), DUAL, **BOUNDED)
+    y = C @ (1.1 * dual.target.x)
+    for _ in range(3):
+        u0 = dual.control(y)
+        expected, value = cvxpy_tracking(dual, y, dual.target.x, dual.target.u)
+        np.testing.assert_allclose(u0, expected, atol=1e-7)
+        assert dual.last.objective == pytest.approx(value, rel=1e-8)
+        # At most one of three identical rows is active.
+        active = dual._dual._warm_rows
+        pixels = {(k, i % system.noutputs % 30, i >= system.noutputs)
+                  for k, i, _ in active}
+        assert len(pixels) == len(active) > 0
+
+
+def test_field_held_on_its_bound():
+    """Target on the lower bound of all 200 outputs (r = 4): 1600 rows
+    touch their bound, the active set has at most N q = 16 constraints."""
+    rng = np.random.default_rng(5)
+    C = np.abs(rng.standard_normal((200, 4)))
+    system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
+                        np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
+    dual, = controllers(system, np.zeros(200), DUAL, horizon=8, u_min=0.0,
+                        u_max=1.0, y_min=0.0, y_max=1.0)
+    for k in range(5):
+        y = C @ (0.01 * k * np.abs(rng.standard_normal(4)))
+        u0 = dual.control(y)
+        expected, value = cvxpy_tracking(dual, y, dual.target.x, dual.target.u)
+        np.testing.assert_allclose(u0, expected, atol=1e-6)
+        assert dual.last.objective == pytest.approx(value, rel=1e-8, abs=1e-10)
+        assert dual.last.max_violation <= 1e-9
+        side, rows = dual._dual._warm_side, dual._dual._warm_rows
+        assert np.count_nonzero(side) + len(rows) <= 16
+
+
+def test_hot_start_equals_the_per_row_slack_qp():
+    """Every output far above its bound: the soft answer (rows certainly
+    violated priced linearly, others by box-bounded multipliers) equals
+    PIQP's with one slack per row."""
+    system = random_system(11, p=120)
+    options = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    dual, per_row = controllers(system, reference, DUAL, ALL_ROWS, **options)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(120), rcond=None)[0]
+    relaxed = 0
+    for _ in range(6):
+        y = system.C @ x
+        u = dual.control(y)
+        np.testing.assert_allclose(u, per_row.control(y), atol=1e-6)
+        assert dual.last.objective == pytest.approx(per_row.last.objective,
+                                                    rel=1e-8)
+        assert dual.last.slack == pytest.approx(per_row.last.slack, abs=1e-6)
+        assert dual.last.relaxed == per_row.last.relaxed
+        relaxed += dual.last.relaxed
+        x = system.A @ x + system.B @ u
+    assert relaxed >= 2
+    # The exported slack QP (Clarabel) has the same optimum.
+    y = system.C @ (40.0 * np.linalg.lstsq(system.C, np.ones(120), rcond=None)[0])
+    fresh, = controllers(system, reference, DUAL, **options)
+    fresh.control(y)
+    _, value = cvxpy_sparse_qp(fresh.to_qp(y, soft=True))
+    assert fresh.last.objective == pytest.approx(value, rel=1e-6)
+
+
+def test_hard_infeasible_raises(system, reference):
+    hard, = controllers(system, reference, {**DUAL, "soft": False}, horizon=5,
+                        u_min=-0.1, u_max=0.1, y_min=-0.5, y_max=0.8)
+    y = hard.C @ (hard.C.T @ np.full(hard.n_outputs, 5.0))
+    with pytest.raises(dc.MPCInfeasibleError, match="infeasible"):
+        hard.control(y)
+
+
+def test_warm_start_round_trip(system, reference):
+    """The warm-started answer equals a cold one (reset) at every step."""
+    warm, cold = controllers(system, reference, DUAL, DUAL, **BOUNDED)
+    for y in drifting_closed_loop(warm, steps=12):
+        cold.reset()
+        cold.control(y)
+        np.testing.assert_allclose(warm.last.inputs, cold.last.inputs,
+                                   atol=1e-9)
+        assert warm.last.objective == pytest.approx(cold.last.objective,
+                                                    rel=1e-10, abs=1e-12)
+
+
+def test_method_is_checked(system):
+    with pytest.raises(ValueError, match="method must be"):
+        dc.MPC(system, method="simplex")
+    with pytest.raises(ValueError, match="horizon \\* n_inputs"):
+        dc.MPC(system, method="dual_active_set", horizon=1001)
