@@ -14,19 +14,27 @@ closed loop on the reference plate under the README's controller
 * ``unstable``: the model's ``A`` scaled to spectral radius 1.02 (as a
   ``control.StateSpace``; the plant stays the reference plate),
 * ``horizon 20`` / ``horizon 40``: the README loop with longer horizons,
-* (``--full`` only) larger images: the reference physics on a bigger plate
-  (same node spacing, the reference's 6 x 6 heaters spread over the
-  window), 100 x 100 pixels, from the zero field and from a hot start.
+* larger images: the reference physics on a bigger plate (same node
+  spacing, the reference's 6 x 6 heaters spread over the window), from the
+  zero field and from a hot start: 100 x 100 pixels by default, also
+  160 x 160 and 256 x 256 with ``--full`` (or ``--sides 100,160,256``).
+
+The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
+``--method dual_active_set`` (default: the dual active-set method) or
+``working_set`` (PIQP on a working set, the default of ``MPC``).
 
 Per scenario: median and worst step time (``mpc.control``, its own timer),
 peak traced memory of a step (tracemalloc, in a replay of the recorded
 measurements on a fresh controller, so that tracing does not distort the
 timings), the largest number of rows and of PIQP solves per step, the
-statuses, and the agreement with the peer -- PIQP with every output row
+statuses, the largest number of iterations (PIQP's, or the dual method's
+pivots), and the agreement with the peer -- PIQP with every output row
 (``constraints='all'``, no prediction), the reference formulation -- on a
 few steps (``--quick``: 2, default: 3, ``--full``: every step): the largest
 relative objective difference (target 1e-8; objectives below 1 compared
-absolutely).
+absolutely), and the peer's median step time as a ratio to ours.  At the
+larger images the peer is checked on the first and last step only
+(``--peer-cap``: skipped when one peer step would take longer).
 
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
@@ -110,35 +118,41 @@ def agreement(make_peer, measurements, infos, which):
 
 
 def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
-             noise=0.0):
+             noise=0.0, large=False):
     def make(**options):
         mpc = dc.MPC(model, horizon=horizon, **options)
         mpc.set_target(reference)
         return mpc
 
+    ours = dict(method=args.method)
     start = time.perf_counter()
     try:
         measurements, times, infos = closed_loop_measurements(
-            plant, make(), args.steps, x0, noise)
-        peak = peak_memory(make, measurements)
+            plant, make(**ours), args.steps, x0, noise)
+        peak = peak_memory(lambda: make(**ours), measurements)
     except MemoryError:
         print(f"{name:18s} MemoryError under the {args.memory_cap:g} GB cap "
               f"after {time.perf_counter() - start:.1f} s")
         return
     count = len(times)
-    which = (range(count) if args.full else
-             sorted({0, 1, count - 1} if not args.quick else {0, count - 1}))
-    try:
-        difference, peer_time = agreement(
-            lambda: make(constraints="all", active_set_prediction=False),
-            measurements, infos, which)
-    except MemoryError:
-        difference, peer_time = np.nan, np.nan
+    which = (range(count) if args.full and not large else
+             sorted({0, 1, count - 1} if not (args.quick or large)
+                    else {0, count - 1}))
+    rows = 2 * int(np.prod(plant.image_shape)) * horizon
+    difference = peer_time = np.nan
+    if not large or rows * 3e-5 <= args.peer_cap:     # ~30 us per row
+        try:
+            difference, peer_time = agreement(
+                lambda: make(constraints="all", active_set_prediction=False),
+                measurements, infos, which)
+        except MemoryError:
+            pass
     statuses = sorted({info.status + ("/relaxed" if info.relaxed else "")
                        for info in infos})
     print(f"{name:18s} {1e3 * np.median(times):9.2f} {1e3 * times.max():9.1f} "
           f"{peak:8.1f} {max(i.rows for i in infos):7d} "
-          f"{max(i.solves for i in infos):6d} {difference:9.1e} "
+          f"{max(i.solves for i in infos):6d} "
+          f"{max(i.iterations for i in infos):6d} {difference:9.1e} "
           f"{1e3 * peer_time:9.0f} {peer_time / np.median(times):8.0f}x  "
           f"{', '.join(statuses)}")
 
@@ -159,6 +173,14 @@ def main():
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--memory-cap", type=float, default=8.0,
                         help="address-space cap in GB (0: none)")
+    parser.add_argument("--method", default="dual_active_set",
+                        choices=["dual_active_set", "working_set"])
+    parser.add_argument("--sides", default=None,
+                        help="larger images, comma-separated sides "
+                        "(default 100; --full 100,160,256; --quick none)")
+    parser.add_argument("--peer-cap", type=float, default=60.0,
+                        help="skip the all-rows peer at a larger image when "
+                        "its step would take longer (s, estimated)")
     args = parser.parse_args()
     if args.steps is None:
         args.steps = 8 if args.quick else 30 if args.full else 15
@@ -167,12 +189,14 @@ def main():
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     import os
     print(f"load average {os.getloadavg()[0]:.2f}, {args.steps} steps per "
-          "scenario; peer: PIQP with every output row (constraints='all')")
+          f"scenario, method={args.method!r}; peer: PIQP with every output "
+          "row (constraints='all')")
     plant = dc.HeatPlant2D()
     model = reference_model(plant)
     gaussian = dc.gaussian_field()
     print(f"{'scenario':18s} {'median ms':>9s} {'worst ms':>9s} {'peak MB':>8s} "
-          f"{'rows':>7s} {'solves':>6s} {'obj diff':>9s} {'peer ms':>9s} "
+          f"{'rows':>7s} {'solves':>6s} {'iters':>6s} {'obj diff':>9s} "
+          f"{'peer ms':>9s} "
           f"{'peer/us':>9s}  statuses")
     hot = np.full(plant.grid_shape, 1.2)
     hot[[0, -1]] = hot[:, [0, -1]] = 0.0          # the Dirichlet edge stays 0
@@ -188,15 +212,20 @@ def main():
         scenario(name, plant, model, args, **options)
     scenario("unstable", plant, unstable_model(model), args,
              reference=gaussian.ravel())
-    if args.full:
-        big = larger_plant(100)
+    sides = (args.sides if args.sides is not None else
+             "" if args.quick else "100,160,256" if args.full else "100")
+    for side in [int(text) for text in sides.split(",") if text]:
+        big = larger_plant(side)
         big_model = reference_model(big)
         big_hot = np.zeros(big.grid_shape)
         big_hot[1:-1, 1:-1] = 1.2
-        big_target = dc.gaussian_field((100, 100), decay=2.5e-4)
-        scenario("10,000 px", big, big_model, args, reference=big_target)
-        scenario("10,000 px hot", big, big_model, args, reference=big_target,
-                 x0=big_hot)
+        # The reference's Gaussian, its width scaled with the image.
+        big_target = dc.gaussian_field((side, side),
+                                       decay=1e-3 * (50 / side) ** 2)
+        label = f"{side * side:,} px"
+        scenario(label, big, big_model, args, reference=big_target, large=True)
+        scenario(label + " hot", big, big_model, args, reference=big_target,
+                 x0=big_hot, large=True)
 
 
 if __name__ == "__main__":

@@ -34,7 +34,10 @@ L1 penalty tried only when the hard QP fails, with the violated rows priced
 in the cost rather than given a slack each (:ref:`mpc-soft-bounds`), and
 the previous step's active set is tried first and kept only when the KKT
 conditions certify it, dependent active rows reduced to an independent
-subset (:ref:`mpc-active-set`).
+subset (:ref:`mpc-active-set`).  ``method='dual_active_set'`` solves the
+condensed QP by a dual active-set method instead, whose active set stays
+linearly independent however many pixels touch their bounds
+(:ref:`mpc-dual-active-set`).
 
 BLAS threads
 ------------

@@ -1,6 +1,7 @@
 """The MPC controller: checks, QP assembly, the step and the record."""
 
 import dataclasses
+import hashlib
 import time
 
 import numpy as np
@@ -403,9 +404,15 @@ class MPC:
         if dual:
             # The dual method reads the predictor's condensed matrices (and
             # its bounds, which the offset-free re-centring moves).
+            # Its factorised bases depend on the condensed Hessian only
+            # (model and weights): kept across targets while it is equal.
+            key = hashlib.blake2b(self._predictor.H.tobytes()).digest()
+            if getattr(self, "_dual_bases", (None,))[0] != key:
+                self._dual_bases = (key, {})
             self._dual = _DualActiveSetQP(
                 self._predictor, self.tolerance,
-                max_iterations=20 * self.horizon * self.n_inputs + 1000)
+                max_iterations=20 * self.horizon * self.n_inputs + 1000,
+                bases=self._dual_bases[1])
 
     def _target_terms(self):
         """Residual and first-stage reach of the deviation QP around the target."""

@@ -33,7 +33,10 @@ import scipy.linalg
 from ._working_set import first_stage_reach
 
 #: Most violated rows per stage and side whose normals join the pool.
-_POOL_PER_STAGE = 4
+_POOL_PER_STAGE = 16
+
+#: Memory for the cached factorised bases of free input sets.
+_BASIS_BYTES = 48 * 2**20
 
 #: A new normal whose component outside the active span is below this
 #: fraction of its length counts as linearly dependent on the active set.
@@ -57,12 +60,18 @@ class DualSolution:
     active_rows: np.ndarray   # (N, 2 p) mask of the active pixel rows
 
 
+def _rank_one(alpha, x, y, a):
+    """``a += alpha x y'`` in place (BLAS ger on the F-ordered block)."""
+    scipy.linalg.blas.dger(alpha, x, y, a=a, overwrite_a=True)
+
+
 class _Factor:
     """Goldfarb-Idnani's factorisation ``J = L^-T Q``, ``L^-1 N_A = Q [R; 0]``
     of the active normals ``N_A`` (``H = L L'``), updated as rows come and go."""
 
     def __init__(self, inverse_transpose):
-        self.J = inverse_transpose.copy()
+        # Column-major: the updates work on trailing column blocks.
+        self.J = np.array(inverse_transpose, order="F")
         n = self.J.shape[0]
         self.R = np.zeros((n, n))
         self.m = 0
@@ -84,8 +93,8 @@ class _Factor:
         if beta > 0:
             # Householder reflection of the trailing columns: J' a becomes
             # (d_1, alpha, 0, ...), the new column of R.
-            block = self.J[:, m:]
-            block -= np.outer(block @ w, (2.0 / beta) * w)
+            block = self.J[:, m:]                   # F-contiguous view
+            _rank_one(-2.0 / beta, block @ w, w, block)
         self.R[:m, m] = d[:m]
         self.R[m, m] = alpha
         self.m = m + 1
@@ -139,14 +148,14 @@ class _DualActiveSetQP:
     active set of the last solve, shifted one stage, starts the next one.
     """
 
-    def __init__(self, condensed, tolerance, max_iterations):
+    def __init__(self, condensed, tolerance, max_iterations, bases=None):
         self.cond = condensed
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.N, self.r, self.q = condensed.N, condensed.r, condensed.q
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
-        self._bases = {}
+        self.bases = {} if bases is None else bases
         self.forget()
         self.reason = None
 
@@ -157,21 +166,42 @@ class _DualActiveSetQP:
         self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
 
     # ----------------------------------------------------- factorisation
-    def _basis(self, side):
-        """``(free, fixed, J_0)`` of the free set of `side` (cached)."""
-        key = side.astype(bool).tobytes()
-        if key not in self._bases:
-            if len(self._bases) > 32:
-                self._bases.clear()
-            free = np.flatnonzero(side == 0)
-            fixed = np.flatnonzero(side != 0)
-            H = self.cond.H
-            U = scipy.linalg.cholesky(H[np.ix_(free, free)], lower=False,
-                                      check_finite=False)
-            J0 = scipy.linalg.solve_triangular(U, np.eye(free.size),
-                                               check_finite=False)
-            self._bases[key] = (free, fixed, J0, H[fixed])
-        return self._bases[key]
+    def _basis(self, want):
+        """A factorised basis whose fixed inputs are a subset of those of
+        `want`: ``(mask, free, fixed, J_0, H[fixed])``.
+
+        The others of `want` then enter as general constraints (each an
+        O(n_free^2) update); a new basis for `want` itself (a Cholesky
+        factor and its inverse, O(n_free^3)) is made when that is cheaper.
+        The bases depend on the model and weights only: they are kept
+        across targets (:attr:`bases`, at most `_BASIS_BYTES` of them).
+        """
+        wanted = want != 0
+        best = None
+        for mask, basis in self.bases.items():
+            fixed = np.frombuffer(mask, dtype=bool)
+            if not (fixed & ~wanted).any() and (
+                    best is None or basis[2].size > best[2].size):
+                best = basis
+        n_free = self.nv - np.count_nonzero(wanted)
+        if best is not None:
+            extra = np.count_nonzero(wanted) - best[2].size
+            if 3 * extra * best[1].size ** 2 <= n_free ** 3:
+                return best
+        free, fixed = np.flatnonzero(~wanted), np.flatnonzero(wanted)
+        H = self.cond.H
+        U = scipy.linalg.cholesky(H[np.ix_(free, free)], lower=False,
+                                  check_finite=False)
+        J0 = scipy.linalg.solve_triangular(U, np.eye(free.size),
+                                           check_finite=False)
+        basis = (wanted.copy(), free, fixed, J0, H[fixed])
+        size = J0.nbytes + basis[4].nbytes
+        while self.bases and size + sum(
+                item[3].nbytes + item[4].nbytes
+                for item in self.bases.values()) > _BASIS_BYTES:
+            del self.bases[next(iter(self.bases))]     # the oldest
+        self.bases[wanted.tobytes()] = basis
+        return basis
 
     # -------------------------------------------------------------- rows
     def _excess(self, X):
@@ -254,6 +284,11 @@ class _DualActiveSetQP:
             if entry is None:
                 entry = s.from_pool()
             if entry is None:
+                # Every row checked; when none is violated, once more from
+                # the exact solution of the sets (no drift of the updates).
+                checks += 1
+                if s.fill_pool():
+                    continue
                 s.exact()
                 checks += 1
                 if not s.fill_pool():
@@ -350,51 +385,61 @@ class _SolveState:
         """The last solve's sets, shifted one stage, made dual feasible."""
         q, N = self.qp.q, self.N
         side = side.reshape(N, q)
-        self.side = np.concatenate([side[1:], side[-1:]]).ravel().copy()
-        self.side[~(np.isfinite(self.upper) & np.isfinite(self.lower))
-                  & (self.side != 0)] = 0
-        # Inputs with an infinite bound on their fixed side cannot be fixed.
-        self.side[(self.side > 0) & ~np.isfinite(self.upper)] = 0
-        self.side[(self.side < 0) & ~np.isfinite(self.lower)] = 0
+        want = np.concatenate([side[1:], side[-1:]]).ravel().copy()
+        # An input cannot be fixed at an infinite bound.
+        want[(want > 0) & ~np.isfinite(self.upper)] = 0
+        want[(want < 0) & ~np.isfinite(self.lower)] = 0
         self.saturated = (np.concatenate([saturated[1:],
                                           np.zeros_like(saturated[:1])])
                           & self.finite) if self.soft else np.zeros(
                               (N, 2 * self.p), dtype=bool)
-        kept = [(k - 1, i, sign) for k, i, sign in rows
+        kept = [(1, k - 1, i, sign) for k, i, sign in rows
                 if k > 0 and self.finite[0, i]
                 and (sign < 0) == bool(self.saturated[k - 1, i])]
-        self._dual_feasible(kept)
+        self._dual_feasible(want, kept)
 
-    def _dual_feasible(self, kept):
-        """Factor the sets with the pixel rows `kept`; drop constraints
-        whose multipliers leave ``[0, cap]`` until none does."""
+    def _dual_feasible(self, want, kept):
+        """Factor the inputs fixed in `want` and the pixel rows `kept`;
+        drop constraints whose multipliers leave ``[0, cap]`` until none
+        does."""
+        tol = self.qp.tolerance
         for attempt in range(8):
-            self._set_general(kept)
+            self._rebuild(want, kept)
             self.exact()
             bad = (self.mu < 0) | (self.mu > self.caps)
             bad_fixed = self.mu_fixed < 0
-            tol = self.qp.tolerance
-            beyond = (self.side == 0) & ((self.v > self.upper + tol)
-                                         | (self.v < self.lower - tol))
-            if attempt < 2 and beyond.any() and not bad_fixed.any():
+            want = self.wanted()
+            beyond = (want == 0) & ((self.v > self.upper + tol)
+                                    | (self.v < self.lower - tol))
+            if attempt < 2 and beyond.any() and not (bad.any()
+                                                     or bad_fixed.any()):
                 # Free inputs beyond a bound (a cold start, the new last
                 # stage): fixed there as a guess, released if wrong.
-                self.side[beyond] = np.where(self.v[beyond] > self.upper[beyond],
-                                             1, -1)
-                kept = [kind[1:] for kind, drop in zip(self.kinds, bad)
-                        if not drop and kind[0] == 1]
+                want[beyond] = np.where(self.v[beyond] > self.upper[beyond],
+                                        1, -1)
+                kept = [kind for kind in self.kinds if kind[0] == 1]
                 continue
             if not bad.any() and not bad_fixed.any():
                 return
             for j in np.flatnonzero(bad & (self.mu > self.caps)):
                 self._toggle(self.kinds[j])
-            kept = [entry[1:] for entry, drop in zip(self.kinds, bad)
-                    if not drop and entry[0] == 1]
-            self.side[self.fixed[bad_fixed]] = 0
+            for kind in (kind for kind, drop in zip(self.kinds, bad)
+                         if drop and kind[0] == 0):
+                want[kind[1]] = 0
+            want[self.fixed[bad_fixed]] = 0
+            kept = [kind for kind, drop in zip(self.kinds, bad)
+                    if not drop and kind[0] == 1]
         # No dual feasible warm set in a few rounds: start cold.
-        self.side[:] = 0
-        self._set_general([])
+        self._rebuild(np.zeros(self.nv, dtype=np.int8), [])
         self.exact()
+
+    def wanted(self):
+        """The inputs at a bound: fixed ones and general input bounds."""
+        want = self.side.copy()
+        for kind in self.kinds:
+            if kind[0] == 0:
+                want[kind[1]] = 1 if kind[2] > 0 else -1
+        return want
 
     def lock_certain(self):
         """Saturate, for good, the rows violated whatever the inputs do.
@@ -416,33 +461,66 @@ class _SolveState:
             return
         self.locked = certain
         self.saturated |= certain
-        rows = [kind[1:] for kind in self.kinds
+        rows = [kind for kind in self.kinds
                 if kind[0] == 1 and not certain[kind[1], kind[2]]]
-        self._dual_feasible(rows)
+        self._dual_feasible(self.wanted(), rows)
 
-    def _set_general(self, rows):
-        """Factor the free inputs of :attr:`side` and the pixel `rows`
-        (stage, mask index, sign) as general constraints."""
-        self.free, self.fixed, J0, self.H_fixed = self.qp._basis(self.side)
+    def _rebuild(self, want, kinds, normals=None, rhs=None, mu=None,
+                 strict=False):
+        """Factor a basis for the fixed inputs `want` and the general
+        constraints `kinds` (the fixed inputs the basis lacks first).
+
+        `normals`, `rhs`, `mu` of `kinds` if known (else formed, zero
+        multipliers); a dependent constraint is skipped (`strict`: raises
+        :class:`_Restart`).
+        """
+        mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(want)
+        self.side = np.where(mask, want, 0).astype(np.int8)
         self.fixed_sign = self.side[self.fixed].astype(float)
+        extra = [(0, int(j), float(want[j]))
+                 for j in np.flatnonzero((want != 0) & ~mask)]
+        values = np.zeros(len(extra) + len(kinds))
+        if normals is not None:
+            unit_normals, unit_rhs = self._entries(extra)
+            normals = np.vstack([unit_normals, normals])
+            rhs = np.concatenate([unit_rhs, rhs])
+            values[len(extra):] = mu
+            kinds = extra + list(kinds)
+        else:
+            kinds = extra + list(kinds)
+            normals, rhs = self._entries(kinds)
         self.factor = _Factor(J0)
         self.normals = np.empty((self.free.size + 1, self.nv))
         self.rhs, self.kinds = np.empty(self.free.size + 1), []
         self.mu, self.caps = np.zeros(0), np.zeros(0)
         self.in_set = np.zeros((self.N, 2 * self.p), dtype=bool)
         self.input_set = np.zeros((2, self.nv), dtype=bool)
-        if rows:
-            stage, index, sign = (np.array(column) for column in zip(*rows))
-            normals, rhs = self.qp._row_normals(stage, index, sign.astype(float),
-                                                self.base)
-            for entry, normal, b in zip(rows, normals, rhs):
-                d = self.factor.project(normal[self.free])
-                tail = np.linalg.norm(d[self.factor.m:])
-                if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
-                    self._append((1,) + tuple(entry), normal, b, 0.0, d)
+        for kind, normal, b, value in zip(kinds, normals, rhs, values):
+            d = self.factor.project(normal[self.free])
+            tail = np.linalg.norm(d[self.factor.m:])
+            if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
+                self._append(kind, normal, b, value, d)
+            elif strict:
+                raise _Restart("dependent active set after a release")
         self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
         self.v = np.zeros(self.nv)
         self.mu_fixed = np.zeros(self.fixed.size)
+
+    def _entries(self, kinds):
+        """Normals and right-hand sides of constraints `kinds`."""
+        normals = np.zeros((len(kinds), self.nv))
+        rhs = np.zeros(len(kinds))
+        rows = [j for j, kind in enumerate(kinds) if kind[0] == 1]
+        for j, kind in enumerate(kinds):
+            if kind[0] == 0:
+                normals[j, kind[1]] = kind[2]
+                rhs[j] = self.upper[kind[1]] if kind[2] > 0 else -self.lower[kind[1]]
+        if rows:
+            stage, index, sign = (np.array(column) for column in
+                                  zip(*[kinds[j][1:] for j in rows]))
+            normals[rows], rhs[rows] = self.qp._row_normals(
+                stage, index, sign.astype(float), self.base)
+        return normals, rhs
 
     @property
     def m(self):
@@ -493,31 +571,24 @@ class _SolveState:
         self._mark(kind, False)
 
     def release(self, j):
-        """Fixed input `j` (its multiplier reached 0) becomes free."""
-        index = self.fixed[j]
-        self.side[index] = 0
-        kinds, normals, rhs = list(self.kinds), self.normals[:self.m].copy(), \
-            self.rhs[:self.m].copy()
-        mu, caps, v = self.mu.copy(), self.caps.copy(), self.v
-        mu_fixed = np.delete(self.mu_fixed, j)
-        in_set, input_set = self.in_set, self.input_set
-        self.free, self.fixed, J0, self.H_fixed = self.qp._basis(self.side)
-        self.fixed_sign = self.side[self.fixed].astype(float)
-        self.factor = _Factor(J0)
-        self.normals = np.empty((self.free.size + 1, self.nv))
-        self.rhs = np.empty(self.free.size + 1)
-        self.kinds = []
-        for kind, normal, b in zip(kinds, normals, rhs):
-            d = self.factor.project(normal[self.free])
-            tail = np.linalg.norm(d[self.factor.m:])
-            if tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300):
-                raise _Restart("dependent active set after a release")
-            self.factor.add(d)
-            self.normals[len(self.kinds)] = normal
-            self.rhs[len(self.kinds)] = b
-            self.kinds.append(kind)
-        self.mu, self.caps, self.v, self.mu_fixed = mu, caps, v, mu_fixed
-        self.in_set, self.input_set = in_set, input_set
+        """Fixed input `j` (its multiplier reached 0) becomes free; the
+        iterates stay (the other fixed inputs the new basis lacks become
+        general constraints with their multipliers)."""
+        want = self.side.copy()
+        want[self.fixed[j]] = 0
+        v, mu_fixed = self.v, np.delete(self.mu_fixed, j)
+        fixed = np.delete(self.fixed, j)
+        m = self.m
+        kinds, normals = list(self.kinds), self.normals[:m].copy()
+        rhs, mu = self.rhs[:m].copy(), self.mu.copy()
+        saved_fixed = dict(zip(fixed.tolist(), mu_fixed))
+        self._rebuild(want, kinds, normals, rhs, mu, strict=True)
+        # Multipliers: general ones kept (the lacking fixed inputs first,
+        # with theirs), fixed ones looked up.
+        lacking = [saved_fixed[kind[1]] for kind in self.kinds[:len(self.kinds) - m]]
+        self.mu = np.concatenate([lacking, mu])
+        self.v = v
+        self.mu_fixed = np.array([saved_fixed[i] for i in self.fixed.tolist()])
 
     # -- iterates
     def exact(self):
@@ -607,14 +678,7 @@ class _SolveState:
     # -- the answer
     def warm_sets(self):
         """Fixed sides (general input bounds included) and pixel rows."""
-        side = self.side.copy()
-        rows = []
-        for kind in self.kinds:
-            if kind[0] == 0:
-                side[kind[1]] = 1 if kind[2] > 0 else -1
-            else:
-                rows.append(kind[1:])
-        return side, rows
+        return self.wanted(), [kind[1:] for kind in self.kinds if kind[0] == 1]
 
     def result(self, dx0, iterations, checks):
         qp, c = self.qp, self.qp.cond
@@ -623,11 +687,12 @@ class _SolveState:
         excess, outputs = qp._excess(X)
         positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
         cost = float(dx0 @ c.Q @ dx0 + X @ c.Qbar @ X + v @ c.Rbar @ v)
-        relaxed = bool(self.saturated.any())
         # The L1 price of the saturated rows (an active row sits on its
-        # bound: its round-off excess times rho is no cost).
+        # bound: its round-off excess times rho is no cost).  Relaxed: some
+        # row needs slack (a saturated row may also sit at its kink).
         slack = np.where(self.saturated, positive, 0.0)
-        if relaxed:
+        relaxed = bool(slack.max(initial=0.0) > qp.tolerance)
+        if self.saturated.any():
             cost += self.rho * float(slack.sum())
         return DualSolution(
             inputs=v.reshape(qp.N, qp.q), states=X.reshape(qp.N, qp.r),

@@ -74,9 +74,13 @@ class MPCSolveInfo:
     status : str
         ``'PIQP_SOLVED'`` when PIQP produced the result (any other PIQP
         status raises), ``'ACTIVE_SET_VERIFIED'`` when the predicted active
-        set passed the KKT check (:ref:`mpc-active-set`).
+        set passed the KKT check (:ref:`mpc-active-set`),
+        ``'DUAL_ACTIVE_SET'`` when the dual active-set method solved it
+        (``method='dual_active_set'``, :ref:`mpc-dual-active-set`).
     iterations : int
-        PIQP interior-point iterations, summed over the working-set rounds.
+        PIQP interior-point iterations, summed over the working-set rounds
+        (``'DUAL_ACTIVE_SET'``: constraint additions, removals and
+        saturations of the dual method).
     objective : float
         Optimal cost, constants included (the tracking cost of
         ``dmdctrl.mpc``, or ``||W (x_s - x_ref)||^2``), plus the slack penalty.
