@@ -163,3 +163,28 @@ def test_method_is_checked(system):
         dc.MPC(system, method="simplex")
     with pytest.raises(ValueError, match="horizon \\* n_inputs"):
         dc.MPC(system, method="dual_active_set", horizon=1001)
+
+
+def test_iteration_cap_falls_back_on_piqp(system, reference):
+    """A dual solve that runs out of iterations hands the step to PIQP's
+    working set, with the same answer."""
+    capped, plain = controllers(system, reference, DUAL, {}, **BOUNDED)
+    capped._dual.max_iterations = 0
+    y = capped.C @ (1.1 * capped.target.x)
+    np.testing.assert_allclose(capped.control(y), plain.control(y), atol=1e-9)
+    assert capped.last.status == "PIQP_SOLVED" and capped._dual.reason == "iterations"
+
+
+def test_offset_free_tracking_moves_the_dual_bounds(system, reference):
+    """With an input-disturbance estimator the target (and the deviation
+    bounds the dual method reads) move every step: same inputs as the
+    working set."""
+    dual, plain = controllers(system, reference, DUAL, {},
+                              disturbance="input", **BOUNDED)
+    x = 1.1 * dual.target.x
+    for k in range(8):
+        y = dual.C @ x
+        u = dual.control(y)
+        np.testing.assert_allclose(u, plain.control(y), atol=1e-7)
+        assert dual.last.status == "DUAL_ACTIVE_SET"
+        x = dual.A @ x + dual.B @ (u + 0.05)          # an input offset
