@@ -99,6 +99,35 @@ class _Factor:
         self.R[m, m] = alpha
         self.m = m + 1
 
+    def add_block(self, D):
+        """Append the independent normals with ``J' A = D`` (n x k) at once,
+        on an empty active set: ``D = Q [R; 0]`` (LAPACK geqrf), ``J <- J Q``
+        (ormqr, blocked).  Returns the columns kept: a column whose R
+        diagonal is below `_DEPENDENT` of its length is dropped and the
+        rest re-factored."""
+        assert self.m == 0
+        keep = np.arange(D.shape[1])
+        lengths = np.sqrt((D ** 2).sum(axis=0))
+        while keep.size:
+            qr, tau, _, _ = scipy.linalg.lapack.dgeqrf(D[:, keep])
+            diagonal = np.abs(np.diag(qr[:keep.size, :keep.size]))
+            weak = diagonal <= _DEPENDENT * np.maximum(lengths[keep], 1e-300)
+            if not weak.any():
+                break
+            keep = np.delete(keep, np.flatnonzero(weak)[0])
+        if not keep.size:
+            return keep
+        k = keep.size
+        J, _, info = scipy.linalg.lapack.dormqr(
+            b"R", b"N", qr, tau, self.J, max(1, 64 * self.J.shape[0]),
+            overwrite_c=1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"dormqr info {info}")
+        self.J = np.asfortranarray(J)
+        self.R[:k, :k] = np.triu(qr[:k, :k])
+        self.m = k
+        return keep
+
     def remove(self, j):
         """Drop active column `j` and re-triangularise (Givens rotations
         of ``R``, applied to the columns of ``J`` as to an orthogonal Q)."""
@@ -289,6 +318,8 @@ class _DualActiveSetQP:
                 checks += 1
                 if s.fill_pool():
                     continue
+                if s.is_exact:
+                    break
                 s.exact()
                 checks += 1
                 if not s.fill_pool():
@@ -297,6 +328,7 @@ class _DualActiveSetQP:
             kind, normal, rhs, violation = entry
             cap_new = rho if kind[0] == 1 else np.inf
             mu_new = 0.0
+            s.is_exact = False
             # GI: raise the new constraint's multiplier until it holds
             # (full step), it saturates, or an active multiplier reaches 0
             # or its cap (that constraint leaves the active set).
@@ -372,6 +404,7 @@ class _SolveState:
         self.soft = bool(np.isfinite(rho))
         self.pool = None
         self.locked = np.zeros((self.N, 2 * self.p), dtype=bool)
+        self.is_exact, self.checked = False, None
 
     def many_violated(self):
         """More violated rows at the warm point than a few per stage."""
@@ -489,19 +522,36 @@ class _SolveState:
         else:
             kinds = extra + list(kinds)
             normals, rhs = self._entries(kinds)
-        self.factor = _Factor(J0)
         self.normals = np.empty((self.free.size + 1, self.nv))
         self.rhs, self.kinds = np.empty(self.free.size + 1), []
         self.mu, self.caps = np.zeros(0), np.zeros(0)
         self.in_set = np.zeros((self.N, 2 * self.p), dtype=bool)
         self.input_set = np.zeros((2, self.nv), dtype=bool)
-        for kind, normal, b, value in zip(kinds, normals, rhs, values):
-            d = self.factor.project(normal[self.free])
-            tail = np.linalg.norm(d[self.factor.m:])
-            if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
-                self._append(kind, normal, b, value, d)
-            elif strict:
-                raise _Restart("dependent active set after a release")
+        if not strict and len(kinds) > 4 and self.free.size:
+            # Many constraints: one blocked QR instead of rank-one updates.
+            self.factor = _Factor(J0)
+            D = self.factor.J.T @ normals[:, self.free].T
+            added = self.factor.add_block(D).tolist()
+            for j in added:
+                self.normals[len(self.kinds)] = normals[j]
+                self.rhs[len(self.kinds)] = rhs[j]
+                self.kinds.append(kinds[j])
+                self._mark(kinds[j], True)
+            self.mu = values[added]
+            self.caps = np.array([self.rho if kinds[j][0] == 1 else np.inf
+                                  for j in added])
+        else:
+            self.factor = _Factor(J0)
+            added = []
+            for j, (kind, normal, b, value) in enumerate(
+                    zip(kinds, normals, rhs, values)):
+                d = self.factor.project(normal[self.free])
+                tail = np.linalg.norm(d[self.factor.m:])
+                if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
+                    self._append(kind, normal, b, value, d)
+                    added.append(j)
+                elif strict:
+                    raise _Restart("dependent active set after a release")
         self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
         self.v = np.zeros(self.nv)
         self.mu_fixed = np.zeros(self.fixed.size)
@@ -593,6 +643,8 @@ class _SolveState:
     # -- iterates
     def exact(self):
         """``v`` and the multipliers from the sets (no drift)."""
+        self.is_exact = True
+        self.checked = None
         self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
         m = self.m
         fixed_values = np.where(self.fixed_sign > 0, self.upper[self.fixed],
@@ -652,7 +704,9 @@ class _SolveState:
         """Check every row; the most violated of each stage and side form
         the pool.  False when no row is violated."""
         qp, tol, p = self.qp, self.qp.tolerance, self.p
-        excess, _ = qp._excess(self.base + qp.cond.Gamma @ self.v)
+        X = self.base + qp.cond.Gamma @ self.v
+        excess, outputs = qp._excess(X)
+        self.checked = (X, excess, outputs)
         violation = np.where(self.saturated, -excess, excess)
         violation[self.in_set | ~self.finite | self.locked] = -np.inf
         count = min(_POOL_PER_STAGE, p)
@@ -683,8 +737,11 @@ class _SolveState:
     def result(self, dx0, iterations, checks):
         qp, c = self.qp, self.qp.cond
         v = self.v
-        X = self.base + c.Gamma @ v
-        excess, outputs = qp._excess(X)
+        if self.checked is not None:          # the last check's rows
+            X, excess, outputs = self.checked
+        else:
+            X = self.base + c.Gamma @ v
+            excess, outputs = qp._excess(X)
         positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
         cost = float(dx0 @ c.Q @ dx0 + X @ c.Qbar @ X + v @ c.Rbar @ v)
         # The L1 price of the saturated rows (an active row sits on its
