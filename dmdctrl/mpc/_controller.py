@@ -17,7 +17,7 @@ from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
-from ._results import MPCInfeasibleError, MPCSolveInfo, StepResult, SteadyStateTarget
+from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
                            first_stage_reach)
 
@@ -450,11 +450,10 @@ class MPC:
         the iteration cap or a numerical failure)."""
         solution = self._dual.solve(dx0, self.penalty if self.soft else np.inf)
         if solution is None:
-            if self._dual.reason == "infeasible":
-                raise MPCInfeasibleError(
-                    "the hard-constrained QP is infeasible (dual active-set "
-                    "method: a violated output row depends on the active "
-                    "set); use soft=True to relax the output bounds")
+            # Infeasible (hard QP), the iteration cap or round-off: PIQP on
+            # the working set decides (and raises MPCInfeasibleError if the
+            # hard QP has no solution).
+            self._dual.forget()
             return None
         # PIQP's working set follows, for a fallback step.
         self._tracking.carry_outputs(solution.outputs, 1, self.carry_margin)

@@ -299,7 +299,7 @@ class _DualActiveSetQP:
             return None
 
     def _solve(self, dx0, rho):
-        c, tol = self.cond, self.tolerance
+        c = self.cond
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
@@ -325,67 +325,73 @@ class _DualActiveSetQP:
                 if not s.fill_pool():
                     break
                 continue
-            kind, normal, rhs, violation = entry
-            cap_new = rho if kind[0] == 1 else np.inf
-            mu_new = 0.0
             s.is_exact = False
-            # GI: raise the new constraint's multiplier until it holds
-            # (full step), it saturates, or an active multiplier reaches 0
-            # or its cap (that constraint leaves the active set).
-            while True:
-                iterations += 1
-                if iterations > self.max_iterations:
-                    self.reason = "iterations"
-                    return None
-                d = s.factor.project(normal[s.free])
-                z_free, step = s.factor.split(d)
-                tail = np.linalg.norm(d[s.factor.m:])
-                dependent = tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300)
-                if dependent:
-                    # No primal move: only the multipliers shift.
-                    z_free[:] = 0.0
-                full = np.inf if dependent else violation / tail ** 2
-                fixed_step = -s.fixed_sign * (
-                    s.H_fixed[:, s.free] @ z_free + normal[s.fixed]
-                    + s.normals[:s.m][:, s.fixed].T @ step)
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    limits = np.where(step < 0, s.mu / -step,
-                                      np.where(step > 0, (s.caps - s.mu) / step,
-                                               np.inf))
-                    fixed_limits = np.where(fixed_step < 0,
-                                            s.mu_fixed / -fixed_step, np.inf)
-                general = int(np.argmin(limits)) if limits.size else -1
-                released = (int(np.argmin(fixed_limits)) if fixed_limits.size
-                            else -1)
-                dual = limits[general] if general >= 0 else np.inf
-                release = fixed_limits[released] if released >= 0 else np.inf
-                saturation = cap_new - mu_new
-                t = min(full, dual, release, saturation)
-                if not np.isfinite(t):
-                    self.reason = "infeasible"
-                    return None
-                t = max(t, 0.0)
-                s.v[s.free] += t * z_free
-                if not dependent:
-                    violation -= t * tail ** 2
-                s.mu = s.mu + t * step
-                s.mu_fixed = s.mu_fixed + t * fixed_step
-                mu_new += t
-                if t == full:
-                    s.add(kind, normal, rhs, mu_new, d)
-                    break
-                if saturation < min(dual, release):
-                    s.saturate(kind, normal)
-                    break
-                if release <= dual:
-                    s.release(released)
-                else:
-                    s.remove(general, at_cap=step[general] > 0)
+            used = self._pivot(s, entry, rho, self.max_iterations - iterations)
+            if used is None:
+                return None
+            iterations += used
         solution = s.result(dx0, iterations, checks)
         self._warm_side, self._warm_rows = s.warm_sets()
         self._saturated = s.saturated.copy()
         return solution
 
+    def _pivot(self, s, entry, rho, budget):
+        """Goldfarb-Idnani's step for one violated constraint: raise its
+        multiplier until it holds (full step: it joins), it saturates (soft
+        rows), or an active multiplier reaches 0 or its cap (that
+        constraint leaves, and the raise goes on).  Returns the iterations
+        used, None on failure (:attr:`reason`)."""
+        kind, normal, rhs, violation = entry
+        cap_new = rho if kind[0] == 1 else np.inf
+        mu_new = 0.0
+        for iteration in range(1, budget + 1):
+            d = s.factor.project(normal[s.free])
+            z_free, step = s.factor.split(d)
+            tail = np.linalg.norm(d[s.factor.m:])
+            dependent = tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300)
+            if dependent:
+                # No primal move: only the multipliers shift.
+                z_free[:] = 0.0
+            full = np.inf if dependent else violation / tail ** 2
+            fixed_step = -s.fixed_sign * (
+                s.H_fixed[:, s.free] @ z_free + normal[s.fixed]
+                + s.normals[:s.m][:, s.fixed].T @ step)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                limits = np.where(step < 0, s.mu / -step,
+                                  np.where(step > 0, (s.caps - s.mu) / step,
+                                           np.inf))
+                fixed_limits = np.where(fixed_step < 0,
+                                        s.mu_fixed / -fixed_step, np.inf)
+            general = int(np.argmin(limits)) if limits.size else -1
+            released = int(np.argmin(fixed_limits)) if fixed_limits.size else -1
+            dual = limits[general] if general >= 0 else np.inf
+            release = fixed_limits[released] if released >= 0 else np.inf
+            saturation = cap_new - mu_new
+            t = min(full, dual, release, saturation)
+            if not np.isfinite(t):
+                # A violated row in the span of the active set, no
+                # multiplier to lower: the hard QP has no solution.
+                self.reason = "infeasible"
+                return None
+            t = max(t, 0.0)
+            s.v[s.free] += t * z_free
+            if not dependent:
+                violation -= t * tail ** 2
+            s.mu = s.mu + t * step
+            s.mu_fixed = s.mu_fixed + t * fixed_step
+            mu_new += t
+            if t == full:
+                s.add(kind, normal, rhs, mu_new, d)
+                return iteration
+            if saturation < min(dual, release):
+                s.saturate(kind, normal)
+                return iteration
+            if release <= dual:
+                s.release(released)
+            else:
+                s.remove(general, at_cap=step[general] > 0)
+        self.reason = "iterations"
+        return None
 
 class _Restart(Exception):
     """The factorisation lost an independent constraint (round-off)."""

@@ -142,8 +142,10 @@ def test_hard_infeasible_raises(system, reference):
     hard, = controllers(system, reference, {**DUAL, "soft": False}, horizon=5,
                         u_min=-0.1, u_max=0.1, y_min=-0.5, y_max=0.8)
     y = hard.C @ (hard.C.T @ np.full(hard.n_outputs, 5.0))
+    hard._dual.solve(hard.project(y) - hard.target.x)
+    assert hard._dual.reason == "infeasible"     # the dual method's proof
     with pytest.raises(dc.MPCInfeasibleError, match="infeasible"):
-        hard.control(y)
+        hard.control(y)                          # PIQP confirms, raises
 
 
 def test_warm_start_round_trip(system, reference):
@@ -172,7 +174,8 @@ def test_iteration_cap_falls_back_on_piqp(system, reference):
     capped._dual.max_iterations = 0
     y = capped.C @ (1.1 * capped.target.x)
     np.testing.assert_allclose(capped.control(y), plain.control(y), atol=1e-9)
-    assert capped.last.status == "PIQP_SOLVED" and capped._dual.reason == "iterations"
+    assert capped.last.status == "PIQP_SOLVED"
+    assert capped._dual.reason == "iterations"
 
 
 def test_offset_free_tracking_moves_the_dual_bounds(system, reference):
