@@ -455,8 +455,6 @@ class MPC:
             # hard QP has no solution).
             self._dual.forget()
             return None
-        # PIQP's working set follows, for a fallback step.
-        self._tracking.carry_outputs(solution.outputs, 1, self.carry_margin)
         return StepResult(
             status="DUAL_ACTIVE_SET", iterations=solution.iterations,
             objective=solution.objective, solves=0, setups=0,

@@ -257,25 +257,25 @@ class _DualActiveSetQP:
         factor = side * sign
         return normals * factor[:, None], sign * (bound - side * offsets)
 
-    def _reach(self):
-        """Least and largest ``C_i Gamma_k v`` over the input box, (N, p)
-        each (cached per box; formed stage by stage in pixel blocks, so the
-        memory stays O(p r + block N q))."""
-        c = self.cond
-        key = (c.du_min.tobytes(), c.du_max.tobytes())
-        if getattr(self, "_reach_key", None) != key:
-            r, q = self.r, self.q
-            low, high = np.empty((self.N, self.p)), np.empty((self.N, self.p))
-            block = max(1, 2**22 // max(1, self.nv))
-            for k in range(self.N):
-                width = (k + 1) * q
-                gain = c.Gamma[k * r:(k + 1) * r, :width]
-                for start in range(0, self.p, block):
-                    rows = slice(start, start + block)
-                    low[k, rows], high[k, rows] = first_stage_reach(
-                        c.C[rows] @ gain, c.du_min[:width], c.du_max[:width])
-            self._reach_key, self._reach_value = key, (low, high)
-        return self._reach_value
+    def _least(self, stage, index):
+        """Least value over the input box of the part ``s C_i Gamma_k v``
+        of rows (stage, mask index): the gains ``C_i Gamma_k`` are formed
+        for these rows only, stage by stage in blocks (memory
+        O(block N q))."""
+        c, r, q, p = self.cond, self.r, self.q, self.p
+        least = np.empty(stage.size)
+        sign = np.where(index < p, 1.0, -1.0)
+        block = max(1, 2**22 // max(1, self.nv))
+        for k in np.unique(stage):
+            at = np.flatnonzero(stage == k)
+            width = (k + 1) * q
+            gain = c.Gamma[k * r:(k + 1) * r, :width]
+            for start in range(0, at.size, block):
+                part = at[start:start + block]
+                rows = sign[part, None] * c.C[index[part] % p]
+                least[part] = first_stage_reach(rows @ gain, c.du_min[:width],
+                                                c.du_max[:width])[0]
+        return least
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -412,9 +412,18 @@ class _SolveState:
         self.locked = np.zeros((self.N, 2 * self.p), dtype=bool)
         self.is_exact, self.checked = False, None
 
+    def rows_at_v(self):
+        """``(X, excess, outputs)`` at the current ``v`` (one product with
+        every row, remembered until ``v`` changes)."""
+        if self.checked is None or not np.array_equal(self.checked[0], self.v):
+            X = self.base + self.qp.cond.Gamma @ self.v
+            excess, outputs = self.qp._excess(X)
+            self.checked = (self.v.copy(), X, excess, outputs)
+        return self.checked[1:]
+
     def many_violated(self):
         """More violated rows at the warm point than a few per stage."""
-        excess, _ = self.qp._excess(self.base + self.qp.cond.Gamma @ self.v)
+        _, excess, _ = self.rows_at_v()
         wrong = np.where(self.saturated, excess < -self.qp.tolerance,
                          excess > self.qp.tolerance) & self.finite
         return np.count_nonzero(wrong) > 4 * _POOL_PER_STAGE * self.N
@@ -491,13 +500,16 @@ class _SolveState:
         (thousands), which would otherwise saturate one by one.
         """
         qp, tol = self.qp, self.qp.tolerance
-        excess, _ = qp._excess(self.base)
-        low, high = qp._reach()
-        p = self.p
-        least = excess + np.concatenate([low, -high], axis=1)
-        certain = self.finite & (least > tol)
-        if not certain.any():
+        # Only a row violated here can be violated everywhere.
+        _, excess, _ = self.rows_at_v()
+        stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
+        at_base, _ = qp._excess(self.base)
+        least = at_base[stage, index] + qp._least(stage, index)
+        sure = least > tol
+        if not sure.any():
             return
+        certain = np.zeros_like(self.saturated)
+        certain[stage[sure], index[sure]] = True
         self.locked = certain
         self.saturated |= certain
         rows = [kind for kind in self.kinds
@@ -650,7 +662,6 @@ class _SolveState:
     def exact(self):
         """``v`` and the multipliers from the sets (no drift)."""
         self.is_exact = True
-        self.checked = None
         self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
         m = self.m
         fixed_values = np.where(self.fixed_sign > 0, self.upper[self.fixed],
@@ -710,9 +721,7 @@ class _SolveState:
         """Check every row; the most violated of each stage and side form
         the pool.  False when no row is violated."""
         qp, tol, p = self.qp, self.qp.tolerance, self.p
-        X = self.base + qp.cond.Gamma @ self.v
-        excess, outputs = qp._excess(X)
-        self.checked = (X, excess, outputs)
+        _, excess, _ = self.rows_at_v()
         violation = np.where(self.saturated, -excess, excess)
         violation[self.in_set | ~self.finite | self.locked] = -np.inf
         count = min(_POOL_PER_STAGE, p)
@@ -743,11 +752,7 @@ class _SolveState:
     def result(self, dx0, iterations, checks):
         qp, c = self.qp, self.qp.cond
         v = self.v
-        if self.checked is not None:          # the last check's rows
-            X, excess, outputs = self.checked
-        else:
-            X = self.base + c.Gamma @ v
-            excess, outputs = qp._excess(X)
+        X, excess, outputs = self.rows_at_v()     # the last check's
         positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
         cost = float(dx0 @ c.Q @ dx0 + X @ c.Qbar @ X + v @ c.Rbar @ v)
         # The L1 price of the saturated rows (an active row sits on its
