@@ -55,9 +55,8 @@ class DualSolution:
     slack: float
     relaxed: bool
     rows: int                 # pixel rows in the active set
-    iterations: int           # constraint additions and removals
+    iterations: int           # pivots: additions, removals, saturations
     checks: int               # evaluations of every pixel row
-    active_rows: np.ndarray   # (N, 2 p) mask of the active pixel rows
 
 
 def _rank_one(alpha, x, y, a):
@@ -768,4 +767,4 @@ class _SolveState:
             max_violation=float(positive.max(initial=0.0)),
             slack=float(slack.max(initial=0.0)), relaxed=relaxed,
             rows=int(self.in_set.sum()), iterations=iterations,
-            checks=checks, active_rows=self.in_set.copy())
+            checks=checks)
