@@ -191,3 +191,20 @@ def test_offset_free_tracking_moves_the_dual_bounds(system, reference):
         np.testing.assert_allclose(u, plain.control(y), atol=1e-7)
         assert dual.last.status == "DUAL_ACTIVE_SET"
         x = dual.A @ x + dual.B @ (u + 0.05)          # an input offset
+
+
+@pytest.mark.slow
+def test_closed_loop_on_a_plate_equals_the_working_set():
+    """The README loop on a small plate: the same inputs as the default."""
+    plant = dc.HeatPlant2D(grid_shape=12, length=6.0, alpha=0.5,
+                           heater_positions=[[3, 3], [4, 7], [8, 5]],
+                           window=((1, 11), (1, 11)))
+    u = dc.random_steps(3, 400, hold=10, seed=0)
+    model = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, r=6)
+    runs = []
+    for method in ("working_set", "dual_active_set"):
+        mpc = dc.MPC(model, horizon=6, u_max=5.0, y_max=0.3, method=method)
+        mpc.set_target(np.full((10, 10), 0.25))
+        runs.append(dc.closed_loop(plant, mpc, steps=12))
+    np.testing.assert_allclose(runs[1].inputs, runs[0].inputs, atol=1e-7)
+    np.testing.assert_allclose(runs[1].error, runs[0].error, rtol=1e-9)
