@@ -178,6 +178,8 @@ def main():
     parser.add_argument("--sides", default=None,
                         help="larger images, comma-separated sides "
                         "(default 100; --full 100,160,256; --quick none)")
+    parser.add_argument("--large-only", action="store_true",
+                        help="only the larger images")
     parser.add_argument("--peer-cap", type=float, default=60.0,
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
@@ -208,10 +210,11 @@ def main():
             ("horizon 20", dict(reference=gaussian, horizon=20))]
     if not args.quick:
         runs.append(("horizon 40", dict(reference=gaussian, horizon=40)))
-    for name, options in runs:
+    for name, options in runs if not args.large_only else ():
         scenario(name, plant, model, args, **options)
-    scenario("unstable", plant, unstable_model(model), args,
-             reference=gaussian.ravel())
+    if not args.large_only:
+        scenario("unstable", plant, unstable_model(model), args,
+                 reference=gaussian.ravel())
     sides = (args.sides if args.sides is not None else
              "" if args.quick else "100,160,256" if args.full else "100")
     for side in [int(text) for text in sides.split(",") if text]:
