@@ -11,23 +11,83 @@ Two guarantees, used by :meth:`DMDcModel.save <dmdctrl.DMDcModel.save>`,
 - :func:`write_directory_atomically` builds a whole directory of outputs in a
   temporary sibling, writes its manifest last and swaps it in: an
   interrupted run leaves the previous directory untouched (and a hidden
-  ``.NAME.partial-*`` sibling), a finished one leaves exactly the files it
-  wrote.
+  ``.NAME.partial-*`` sibling, removed by the next write), a finished one
+  leaves exactly the files it wrote.
 
 Files inside a new directory are created with ``O_CREAT | O_EXCL |
 O_NOFOLLOW``, so no planted link is ever written through, and every name is
 checked to be a plain file name (no ``/``, no ``..``).
+
+A process killed mid-write (SIGKILL, power loss) cannot remove its
+temporary sibling.  Every temporary name carries the writer's host and
+process id (``.NAME.HOST-PID.*.partial``, ``.NAME.partial-HOST-PID-*``,
+``.NAME.old-HOST-PID-*``), and the next write to the same target removes
+the siblings whose writer was on this host and no longer runs
+(:func:`remove_stale_siblings`); those of live processes or other hosts
+are left alone.
 """
 
 import contextlib
 import json
 import os
 import pathlib
+import re
 import shutil
+import socket
 import tempfile
 
 #: Written last into an output directory; lists the files of one complete run.
 MANIFEST_NAME = "manifest.json"
+
+
+def _writer_tag():
+    """``HOST-PID`` of this process, the host reduced to ``[A-Za-z0-9_]``."""
+    host = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
+    return f"{host}-{os.getpid()}"
+
+
+def _process_is_gone(pid):
+    """True when no process `pid` runs on this host (POSIX)."""
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except (PermissionError, OSError):
+        return False        # alive under another user, or cannot tell
+    return False
+
+
+def remove_stale_siblings(directory, name):
+    """Remove the temporaries of `name` in `directory` whose writer is gone.
+
+    Only names of this module's patterns, written on this host by a process
+    that no longer runs; a link is removed itself, never followed.  A
+    no-op on Windows (no cheap liveness test).  Returns the removed names.
+    """
+    if os.name == "nt":
+        return []
+    host = _writer_tag().rsplit("-", 1)[0]
+    pattern = re.compile(
+        rf"\.{re.escape(name)}\.(?:partial-|old-)?{re.escape(host)}-(\d+)[.-]")
+    removed = []
+    try:
+        entries = os.listdir(directory)
+    except OSError:
+        return removed
+    for entry in entries:
+        match = pattern.match(entry)
+        if match is None or not _process_is_gone(int(match.group(1))):
+            continue
+        path = os.path.join(directory, entry)
+        with contextlib.suppress(OSError):
+            if os.path.isdir(path) and not os.path.islink(path):
+                shutil.rmtree(path)
+            else:
+                os.unlink(path)
+            removed.append(entry)
+    return removed
 
 
 def _fsync_directory(directory):
@@ -71,8 +131,10 @@ def write_file_atomically(path, write):
     path = pathlib.Path(os.path.abspath(os.fspath(path)))
     if path.is_dir() and not path.is_symlink():
         raise IsADirectoryError(f"path {str(path)!r} is a directory, not a file")
+    remove_stale_siblings(path.parent, path.name)
     # mkstemp opens with O_CREAT | O_EXCL: a fresh file, never a planted link.
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+    fd, temporary = tempfile.mkstemp(dir=path.parent,
+                                     prefix=f".{path.name}.{_writer_tag()}.",
                                      suffix=".partial")
     try:
         _write_synced(os.fdopen(fd, "wb"), write)
@@ -181,7 +243,9 @@ def write_directory_atomically(out, items, description=None):
     # A replaced directory keeps its permissions; a new one gets the umask's.
     mode = (target.stat().st_mode & 0o7777 if target.is_dir()
             else 0o777 & ~_umask())
-    staging = tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.partial-")
+    remove_stale_siblings(target.parent, target.name)
+    staging = tempfile.mkdtemp(dir=target.parent,
+                               prefix=f".{target.name}.partial-{_writer_tag()}-")
     try:
         names = []
         for name, write in items:
@@ -214,7 +278,8 @@ def _swap_in(staging, target):
     # Re-check just before the swap: the directory may have changed during
     # a long run (the check at the start guards the common case early).
     check_output_directory(target)
-    retired = tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.old-")
+    retired = tempfile.mkdtemp(dir=target.parent,
+                               prefix=f".{target.name}.old-{_writer_tag()}-")
     os.rmdir(retired)
     os.rename(target, retired)
     try:

@@ -167,3 +167,39 @@ def test_cli_ctrl_c_prints_one_line_and_exits_130(capsys, tmp_path, monkeypatch)
     err = capsys.readouterr().err.strip()
     assert err == "dmdctrl: interrupted"
     assert not (tmp_path / "o").exists()
+
+
+def _dead_pid():
+    import subprocess
+    import sys
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def test_next_write_removes_temporaries_of_dead_writers_only(tmp_path):
+    import os
+    import socket
+    import re as _re
+
+    from dmdctrl._files import remove_stale_siblings, write_file_atomically
+
+    host = _re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())
+    dead, alive = _dead_pid(), os.getppid()
+    stale = [f".out.bin.{host}-{dead}.abc.partial", f".out.bin.partial-{host}-{dead}-x1",
+             f".out.bin.old-{host}-{dead}-x2"]
+    kept = [f".out.bin.{host}-{alive}.abc.partial",          # a live writer
+            f".out.bin.otherhost-{dead}.abc.partial",       # another machine
+            f".other.bin.{host}-{dead}.abc.partial",        # another target
+            ".out.bin.abc.partial"]                         # an old-style name
+    for name in stale + kept:
+        if "partial-" in name or ".old-" in name:
+            (tmp_path / name).mkdir()
+            (tmp_path / name / "file").write_bytes(b"x")
+        else:
+            (tmp_path / name).write_bytes(b"x")
+    write_file_atomically(tmp_path / "out.bin", lambda handle: handle.write(b"new"))
+    assert sorted(os.listdir(tmp_path)) == sorted(kept + ["out.bin"])
+    assert (tmp_path / "out.bin").read_bytes() == b"new"
+    assert remove_stale_siblings(tmp_path, "out.bin") == []
+

@@ -61,6 +61,9 @@ def test_killed_save_leaves_the_old_model_loadable(tmp_path):
     names = sorted(os.listdir(tmp_path))
     assert names[-1] == "model.npz" and all(
         name.startswith(".model.npz.") for name in names[:-1])
+    # The killed writer's temporary is removed by the next save.
+    small_model(0.25).save(path)
+    assert os.listdir(tmp_path) == ["model.npz"]
 
 
 def test_save_over_an_existing_model_replaces_it(tmp_path):
