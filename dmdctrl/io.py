@@ -34,6 +34,8 @@ _FRAME_FILES = _TIFF + (".png",)
 _VIDEO = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".mpg", ".mpeg")
 # ITU-R BT.601 luma: colour frames (video, RGB PNG) become one intensity.
 _LUMA = np.array([0.299, 0.587, 0.114])
+# Default block of ImageStack.to_dask: 64 MiB as float64 (the fit's passes).
+_BLOCK_BYTES = 64 * 2 ** 20
 
 
 def _optional(module):
@@ -191,11 +193,12 @@ class ImageStack:
         rest = ()
         if isinstance(key, tuple):
             key, rest = (key[0], key[1:]) if key else (slice(None), ())
+        rows, cols, rest = self._window(rest)
         if isinstance(key, (int, np.integer)):
-            raw = self.source.read(self.frames[key], _as_slice(self.rows),
-                                   _as_slice(self.cols))
+            raw = self.source.read(self.frames[key], _as_slice(rows),
+                                   _as_slice(cols))
         elif isinstance(key, slice):
-            raw = self._read_range(self.frames[key])
+            raw = self._read_range(self.frames[key], rows, cols)
         else:
             raise TypeError(f"an ImageStack is indexed by an int or a slice "
                             f"of frames, got {type(key).__name__}")
@@ -204,14 +207,80 @@ class ImageStack:
             return images
         return images[rest] if images.ndim == 2 else images[(slice(None),) + rest]
 
-    def _read_range(self, frames):
+    def _window(self, rest):
+        """Rows and columns of the file that `rest` selects, and what is left.
+
+        Row and column slices (increasing, non-empty) are read from the file
+        only, so a block of pixels costs its own bytes (:meth:`to_dask`);
+        other indices apply to the frames read.
+        """
+        if len(rest) <= 2 and all(isinstance(index, slice) for index in rest):
+            spans = [self.rows, self.cols]
+            for axis, index in enumerate(rest):
+                spans[axis] = spans[axis][index]
+            if all(len(span) > 0 and span.step > 0 for span in spans):
+                return spans[0], spans[1], ()
+        return self.rows, self.cols, rest
+
+    def _read_range(self, frames, rows, cols):
         if len(frames) == 0:
-            return np.empty((0, len(self.rows), len(self.cols)), self.source.dtype)
+            return np.empty((0, len(rows), len(cols)), self.source.dtype)
         # h5py and zarr take increasing steps only: read forwards, then flip.
         forwards = frames if frames.step > 0 else frames[::-1]
-        raw = self.source.read(_as_slice(forwards), _as_slice(self.rows),
-                               _as_slice(self.cols))
+        raw = self.source.read(_as_slice(forwards), _as_slice(rows),
+                               _as_slice(cols))
         return raw if frames.step > 0 else raw[::-1]
+
+    def to_dask(self, chunks=None):
+        """The stack as a ``dask.array`` whose blocks are read on demand.
+
+        Each block reads only its frames, rows and columns from the file
+        (one task per block; the stack pickles, so this works on a
+        ``dask.distributed`` cluster too).  :func:`~dmdctrl.fit_dmdc` calls
+        this for an :class:`ImageStack` and fits it out of core.
+
+        Parameters
+        ----------
+        chunks : tuple or str, optional
+            Dask chunks of ``(m, H, W)``.  Default: every frame and whole
+            rows, about 64 MiB of float64 per block (bands of rows; the
+            out-of-core fit needs blocks of pixels over all frames).  Align
+            them with the file's own chunks where it has any.
+
+        Returns
+        -------
+        dask.array.Array
+            Shape :attr:`shape`, dtype `dtype`.
+
+        Raises
+        ------
+        ImportError
+            dask is not installed (``pip install dmdctrl[dask]``).
+
+        Examples
+        --------
+        >>> import os, tempfile
+        >>> import numpy as np
+        >>> import dmdctrl as dc
+        >>> with tempfile.TemporaryDirectory() as folder:
+        ...     path = dc.write_images(os.path.join(folder, "run.zarr"),
+        ...                            np.arange(48.0).reshape(3, 4, 4))
+        ...     lazy = dc.read_images(path).to_dask(chunks=(3, 2, 4))
+        ...     lazy.chunks, float(lazy[:, 2:, :].sum().compute())
+        (((3,), (2, 2), (4,)), 660.0)
+        """
+        try:
+            import dask.array as da
+        except ImportError as error:
+            raise ImportError("ImageStack.to_dask needs dask: pip install "
+                              "dmdctrl[dask]") from error
+        m, height, width = self.shape
+        if chunks is None:
+            row_bytes = m * width * np.dtype(np.float64).itemsize
+            chunks = (m, max(1, _BLOCK_BYTES // row_bytes), width)
+        dtype = np.dtype(self.dtype)
+        return da.from_array(self, chunks=chunks, asarray=True, lock=False,
+                             fancy=False, meta=np.empty((0, 0, 0), dtype))
 
     def _convert(self, raw):
         if self.celsius:

@@ -174,8 +174,12 @@ def test_fit_dmdc_takes_the_stack_as_its_array(tmp_path):
     images, u = rng.random((30, 8, 9)), rng.random((2, 29))
     stack = dc.read_images(dc.write_images(tmp_path / "s.zarr", images),
                            dtype=np.float64)
-    assert np.array_equal(dc.fit_dmdc(stack, u, 3, 4).A,
-                          dc.fit_dmdc(images, u, 3, 4).A)
+    # An ImageStack is fitted out of core (issue 12, section 2): the same
+    # model to round-off, not bit for bit.
+    lazy, in_memory = (dc.fit_dmdc(stack, u, 3, 4).markov_parameters(5),
+                       dc.fit_dmdc(images, u, 3, 4).markov_parameters(5))
+    np.testing.assert_allclose(lazy, in_memory, rtol=0,
+                               atol=1e-10 * np.abs(in_memory).max())
     with pytest.raises(ValueError, match="copy"):
         np.asarray(stack, copy=False) if np.lib.NumpyVersion(np.__version__) >= "2.0.0" \
             else stack.__array__(copy=False)

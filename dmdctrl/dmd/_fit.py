@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 
 from .._validation import integer_argument
+from . import _blocked
 from ._model import DMDcModel, UnstableModelWarning
 from ._snapshots import _trajectory_snapshots, _with_constant_input
 from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
@@ -148,15 +149,20 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     if affine:
         data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
+    if isinstance(r, str) and r != "auto":
+        raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
+                         f"None, got {r!r}")
+    lazy = _blocked.is_lazy(data.D)
+    if lazy:
+        data = _blocked.GramSnapshots.from_snapshots(data)
     if isinstance(r, str):
-        if r != "auto":
-            raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
-                             f"None, got {r!r}")
-        r = optimal_hard_threshold_rank(data.Y)
+        r = (data.hard_threshold_rank() if lazy
+             else optimal_hard_threshold_rank(data.Y))
     requests = (_rank_request(s, "s", min(omega_shape)),
                 _rank_request(r, "r", min(y_shape)))
-    model = _model_from_svds(data, truncated_svds(data, requests, options),
-                             dt, full_spectrum, bool(affine))
+    svds = (_blocked.blocked_svds if lazy else truncated_svds)(
+        data, requests, options)
+    model = _model_from_svds(data, svds, dt, full_spectrum, bool(affine))
     if warn_unstable and model.spectral_radius > 1.0:
         warnings.warn(f"identified model is unstable: spectral radius "
                       f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
@@ -182,7 +188,7 @@ def _model_from_svds(data, svds, dt, full_spectrum, affine=False):
         _check_numerical_rank(svd.s, rank, name, label, shape, hint=(
             f"; choose a smaller {name} or an energy threshold"))
     omega_values, omega_energy = _spectrum(
-        svds.omega, data.omega, full_spectrum, data.squared_norms[0])
+        svds.omega, lambda: data.omega(), full_spectrum, data.squared_norms[0])
     y_values, y_energy = _spectrum(
         svds.y, lambda: data.Y, full_spectrum, data.squared_norms[1])
     basis = np.ascontiguousarray(svds.y.U)

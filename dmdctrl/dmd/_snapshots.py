@@ -13,6 +13,7 @@ import warnings
 import numpy as np
 
 from .._validation import check_real
+from . import _blocked
 
 
 def _real_finite_array(value, name):
@@ -36,7 +37,13 @@ def _as_image_shape(value):
 
 
 def _snapshot_matrix(X, name):
-    """``(n, m)`` snapshots or an ``(m, H, W)`` stack -> ((n, m), image_shape)."""
+    """``(n, m)`` snapshots or an ``(m, H, W)`` stack -> ((n, m), image_shape).
+
+    Lazy data (a dask array or an image stack read from a file) stay lazy:
+    a dask ``(n, m)`` matrix chunked along pixels (``_blocked``).
+    """
+    if _blocked.is_lazy(X):
+        return _blocked.lazy_snapshot_matrix(X, name)
     X = _real_finite_array(X, name)
     if X.ndim == 2:
         return X, None
@@ -191,8 +198,10 @@ def _trajectory_snapshots(X, U):
     starts = np.cumsum([0] + lengths[:-1])
     x_columns = np.concatenate([np.arange(a, a + l - 1)
                                 for a, l in zip(starts, lengths)])
-    return Snapshots(np.hstack(snapshots), x_columns, x_columns + 1,
-                     np.hstack(inputs), image_shape)
+    lazy = any(_blocked.is_lazy(D_i) for D_i in snapshots)
+    D = (_blocked.concatenate_snapshots if lazy else np.hstack)(snapshots)
+    return Snapshots(D, x_columns, x_columns + 1, np.hstack(inputs),
+                     image_shape)
 
 
 def _with_constant_input(data):

@@ -132,7 +132,12 @@ def optimal_hard_threshold_rank(M):
     one values-only SVD of `M`.
     """
     values = scipy.linalg.svd(M, compute_uv=False, check_finite=False)
-    beta = min(M.shape) / max(M.shape)
+    return _hard_threshold_rank(values, M.shape)
+
+
+def _hard_threshold_rank(values, shape):
+    """:func:`optimal_hard_threshold_rank` from all singular `values` of a `shape` matrix."""
+    beta = min(shape) / max(shape)
     omega = 0.56 * beta ** 3 - 0.95 * beta ** 2 + 1.82 * beta + 1.43
     return max(1, int(np.count_nonzero(values > omega * np.median(values))))
 
