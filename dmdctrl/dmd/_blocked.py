@@ -32,8 +32,8 @@ import scipy.linalg.lapack
 
 from ._svd import SVDResult, _hard_threshold_rank, truncated_svds
 
-#: How many partial Gram matrices one task of the tree sums.
-_FAN_IN = 8
+#: Partial Gram matrices summed per task (a binary tree: few m x m alive).
+_FAN_IN = 2
 #: Pixel blocks per compute of the left-vector pass (bounds its memory).
 _BATCH = 16
 

@@ -1,0 +1,242 @@
+"""Benchmark: fit_dmdc at scale -- in memory, out of core on Dask, and PyDMD.
+
+The data: the reference plate (50 x 50 window, 36 heaters, the reference
+excitation, held 50 steps) upsampled to ``side x side`` pixels by separable
+linear interpolation and stored as float32 in a zarr store chunked in bands
+of rows over every frame (so each out-of-core block is one chunk).  The
+store is written band by band, never whole.  The upsampling keeps the
+plate's dynamics and its singular-value decay; it is not a finer-grid
+simulation.
+
+Each case runs in its own subprocess, which reports its wall time and peak
+RSS (``resource.getrusage``; the in-memory cases include the data):
+
+* ``memory``: ``fit_dmdc(images, u, r=40, s=50)`` on the float32 stack
+  loaded from the store (the target: <= 10 s at 65,536 px x 4,000 frames,
+  peak RSS <= 2x the data);
+* ``dask``: ``fit_dmdc(read_images(store), u, r=40, s=50)``, out of core on
+  the threaded scheduler (the target: Markov parameters equal to the
+  in-memory fit's to 1e-8, relative);
+* ``blocked``: the loaded float32 stack wrapped by
+  ``dask.array.from_array`` (same chunks): the out-of-core engine on data
+  in memory, whose peak is the data plus ``O(m^2 + n (2 s + r))``;
+* ``pydmd``: the obvious peer, PyDMD's ``DMDc(svd_rank=40,
+  svd_rank_omega=50)`` on the same data in memory (its SVD is LAPACK's).
+
+Models are compared by their Markov parameters ``U_r A^k B`` (k < 10) on
+2,000 fixed pixels (all of them would be 10 x n x 36 values).
+
+Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
+[--cases memory,blocked,dask,pydmd] [--store DIR]``.  The defaults are the issue's
+65,536-pixel row (about 1 GB of data; the peer needs several GB and
+minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
+(an 8 GB store).  ``--quick``: 64 x 64 pixels x 500 frames, under a minute.
+"""
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+#: Float64 bytes per block of the out-of-core passes (ImageStack.to_dask's).
+BLOCK_BYTES = 64 * 2 ** 20
+MARKOV_STEPS, MARKOV_PIXELS = 10, 2000
+
+
+def peak_rss_gb():
+    """Peak RSS of this process, GB: VmHWM on Linux (getrusage's maxrss
+    there also counts the parent's memory at fork), else getrusage."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 2 ** 20
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+
+
+def interpolation_matrix(size, coarse):
+    """``(size, coarse)`` linear interpolation from `coarse` to `size` points."""
+    positions = np.linspace(0.0, coarse - 1.0, size)
+    left = np.clip(np.floor(positions).astype(int), 0, coarse - 2)
+    weight = positions - left
+    R = np.zeros((size, coarse))
+    R[np.arange(size), left] = 1.0 - weight
+    R[np.arange(size), left + 1] = weight
+    return R
+
+
+def band_rows(side, frames):
+    return max(1, BLOCK_BYTES // (frames * side * 8))
+
+
+def inputs_path(store):
+    return os.path.splitext(os.path.abspath(store).rstrip(os.sep))[0] + ".inputs.npy"
+
+
+def write_store(path, side, frames):
+    """The upsampled plate recording, band by band; returns its inputs."""
+    import zarr
+
+    import dmdctrl as dc
+
+    plant = dc.HeatPlant2D()
+    u = dc.random_steps(36, frames - 1, hold=50, seed=0)
+    coarse = plant.observe(plant.simulate(u))            # (frames, 50, 50)
+    R = interpolation_matrix(side, coarse.shape[1])
+    columns = (coarse @ R.T).astype(np.float32)            # (frames, 50, side)
+    rows = band_rows(side, frames)
+    group = zarr.open_group(path, mode="w")
+    images = group.create_array("images", shape=(frames, side, side),
+                                dtype="float32", chunks=(frames, rows, side),
+                                compressors=None)
+    for start in range(0, side, rows):
+        images[:, start:start + rows, :] = R[start:start + rows].astype(
+            np.float32) @ columns
+    np.save(inputs_path(path), u)
+    return u
+
+
+def markov_on_pixels(basis, A, B, pixels):
+    out, block = [], B
+    for _ in range(MARKOV_STEPS):
+        out.append(basis[pixels] @ block)
+        block = A @ block
+    return np.array(out)
+
+
+def child(case, store, out):
+    """One case in this process: time, peak RSS, Markov parameters to `out`."""
+    import dmdctrl as dc
+
+    u = np.load(inputs_path(store))
+    stack = dc.read_images(store)
+    m, side, _ = stack.shape
+    baseline = peak_rss_gb()
+    pixels = np.random.default_rng(0).choice(side * side,
+                                             min(MARKOV_PIXELS, side * side),
+                                             replace=False)
+    chunks = (-1, band_rows(side, m), -1)
+    if case == "dask":
+        start = time.perf_counter()
+        model = dc.fit_dmdc(stack.to_dask(chunks=chunks), u, r=40, s=50)
+        elapsed = time.perf_counter() - start
+        markov = markov_on_pixels(model.basis, model.A, model.B, pixels)
+        methods = model.svd_methods
+    else:
+        images = stack[:]                                   # float32
+        start = time.perf_counter()
+        if case in ("memory", "blocked"):
+            if case == "blocked":       # the Gram engine on the loaded stack
+                import dask.array as da
+
+                images = da.from_array(images, chunks=chunks)
+            model = dc.fit_dmdc(images, u, r=40, s=50)
+            markov = markov_on_pixels(model.basis, model.A, model.B, pixels)
+            methods = model.svd_methods
+        else:
+            from pydmd import DMDc
+
+            snapshots = images.reshape(m, -1).T
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                peer = DMDc(svd_rank=40, svd_rank_omega=50).fit(snapshots, u)
+            basis, methods = peer.basis, ("LAPACK", "LAPACK")
+            markov = markov_on_pixels(basis, peer.operator.as_numpy_array,
+                                      basis.T @ peer.B, pixels)
+        elapsed = time.perf_counter() - start
+    np.save(out, markov)
+    print(json.dumps({"time": elapsed, "peak": peak_rss_gb(),
+                      "baseline": baseline, "methods": list(methods)}))
+
+
+def run_case(case, store):
+    with tempfile.NamedTemporaryFile(suffix=".npy", delete=False) as handle:
+        out = handle.name
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [os.path.dirname(HERE), os.environ.get("PYTHONPATH", "")]))
+    done = subprocess.run([sys.executable, __file__, "--child", case,
+                           "--store", store, "--out", out], env=env,
+                          capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"case {case} failed:\n{done.stderr}")
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    result["markov"] = np.load(out)
+    os.remove(out)
+    return result
+
+
+def relative(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def main(side, frames, cases, store=None):
+    data_gb = side * side * frames * 4 / 2 ** 30
+    print(f"bench_scale: {side} x {side} = {side * side:,} pixels x {frames:,} "
+          f"frames, float32 data {data_gb:.2f} GB; r = 40, s = 50; load "
+          f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    folder = None
+    if store is None or not os.path.exists(store):
+        if store is None:
+            folder = tempfile.mkdtemp(prefix="bench_scale-")
+            store = os.path.join(folder, "plate.zarr")
+        start = time.perf_counter()
+        write_store(store, side, frames)
+        print(f"store written band by band in {time.perf_counter() - start:.1f}"
+              f" s ({band_rows(side, frames)} rows per chunk): {store}")
+    try:
+        results = {case: run_case(case, store) for case in cases}
+    finally:
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+    reference = results.get("memory")
+    print(f"{'case':<28}{'time s':>9}{'peak RSS GB':>13}{'peak/data':>11}"
+          f"{'Markov vs memory':>18}  SVDs")
+    for case, result in results.items():
+        label = {"memory": "fit_dmdc in memory",
+                 "dask": "fit_dmdc zarr on Dask",
+                 "blocked": "fit_dmdc in memory, dask",
+                 "pydmd": "PyDMD DMDc (peer)"}[case]
+        versus = ("" if reference is None or case == "memory"
+                  else f"{relative(result['markov'], reference['markov']):.1e}")
+        print(f"{label:<28}{result['time']:>9.2f}{result['peak']:>13.2f}"
+              f"{result['peak'] / data_gb:>11.2f}{versus:>18}  "
+              f"{'/'.join(result['methods'])}")
+    if "pydmd" in results:
+        for case in ("memory", "blocked", "dask"):
+            if case in results:
+                print(f"time PyDMD / {case:<7}: "
+                      f"{results['pydmd']['time'] / results[case]['time']:.1f}x, "
+                      f"peak RSS PyDMD / {case}: "
+                      f"{results['pydmd']['peak'] / results[case]['peak']:.1f}x")
+    print(f"(peak RSS includes the interpreter and imports, about "
+          f"{min(r['baseline'] for r in results.values()):.2f} GB)")
+    return results
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="64 x 64 pixels x 500 frames (under a minute)")
+    parser.add_argument("--side", type=int, default=256)
+    parser.add_argument("--frames", type=int, default=4000)
+    parser.add_argument("--cases", default="memory,blocked,dask,pydmd")
+    parser.add_argument("--store", help="zarr store to use (written if missing)")
+    parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--out", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child:
+        child(args.child, args.store, args.out)
+    else:
+        side, frames = (64, 500) if args.quick else (args.side, args.frames)
+        main(side, frames, args.cases.split(","), args.store)
