@@ -40,6 +40,7 @@ from .robustness import (ActuatorReport, RobustnessConfig, RobustnessResult,
 from .casestudy import (CaseStudyConfig, CaseStudyResult, ControllerRun,
                         format_table, run_case_study, write_case_study)
 from .io import ImageStack, read_images, read_inputs, write_images
+from .io import write_simulation
 from .plotting import (plot_energy, plot_field, plot_fields, plot_final_fields,
                        plot_inputs, plot_plant_layout, plot_prediction,
                        plot_prediction_error, plot_surface_with_bounds,
@@ -83,6 +84,7 @@ __all__ = [
     "write_case_study", "format_table",
     # image files
     "ImageStack", "read_images", "write_images", "read_inputs",
+    "write_simulation",
     # plotting
     "plot_field", "plot_fields", "plot_plant_layout", "plot_energy",
     "plot_prediction", "plot_prediction_error", "plot_inputs",

@@ -26,7 +26,8 @@ import numpy as np
 
 from ._files import write_file_atomically
 
-__all__ = ["ImageStack", "read_images", "write_images", "read_inputs"]
+__all__ = ["ImageStack", "read_images", "write_images", "read_inputs",
+           "write_simulation"]
 
 _TIFF = (".tif", ".tiff")
 _HDF5 = (".h5", ".hdf5", ".hdf", ".he5")
@@ -627,6 +628,12 @@ def write_images(path, images, *, dataset="images"):
 
 
 def _write_zarr(path, images, dataset):
+    return _zarr_store(path, images.shape, images.dtype, dataset,
+                       lambda array: array.__setitem__(Ellipsis, images))
+
+
+def _zarr_store(path, shape, dtype, dataset, fill):
+    """A new zarr store at `path` with one array, written by ``fill(array)``."""
     zarr = _optional("zarr")
     target = pathlib.Path(os.path.abspath(path))
     if os.path.lexists(target):
@@ -637,17 +644,111 @@ def _write_zarr(path, images, dataset):
     try:
         group = zarr.open_group(staging, mode="w")
         # About 8 MB per chunk, whole frames: a frame range reads few chunks.
-        frames = max(1, min(images.shape[0], 8_000_000 // max(1, images[0].nbytes)))
+        frame_bytes = int(np.prod(shape[1:])) * np.dtype(dtype).itemsize
+        frames = max(1, min(shape[0], 8_000_000 // max(1, frame_bytes)))
         # create_array is zarr 3's name, create_dataset zarr 2's.
         create = getattr(group, "create_array", None) or group.create_dataset
-        array = create(dataset, shape=images.shape, dtype=images.dtype,
-                                   chunks=(frames,) + images.shape[1:])
-        array[...] = images
+        fill(create(dataset, shape=shape, dtype=dtype,
+                    chunks=(frames,) + tuple(shape[1:])))
         os.rename(staging, target)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
     return pathlib.Path(path)
+
+
+def write_simulation(path, plant, u, *, x0=None, chunk_steps=256,
+                     dtype=np.float32, dataset="images"):
+    """Simulate `plant` under `u` and stream its camera frames to a file.
+
+    :meth:`~dmdctrl.HeatPlant2D.simulate` returns every full-grid field
+    (9.7 GB for a 65,536-pixel window over 4,000 steps); this runs it
+    `chunk_steps` steps at a time, continuing from the last state, and
+    writes only the camera window (:meth:`~dmdctrl.HeatPlant2D.observe`)
+    of each chunk, so memory stays at one chunk of fields.  The frames
+    equal ``plant.observe(plant.simulate(u, x0))`` to round-off (each chunk
+    restarts from its state vector; in `dtype`).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A new ``.zarr`` store or an ``.h5``/``.hdf5`` file (written
+        atomically, as :func:`write_images` does).
+    plant : HeatPlant2D
+        The plant.
+    u : array_like, shape (q, T)
+        Heater inputs.
+    x0 : array_like, optional
+        Initial field or state, as for :meth:`~dmdctrl.HeatPlant2D.simulate`.
+    chunk_steps : int, optional
+        Steps simulated per chunk (default 256).
+    dtype : numpy dtype, optional
+        Stored type of the frames (default float32).
+    dataset : str, optional
+        Name of the array in the file (default ``'images'``).
+
+    Returns
+    -------
+    pathlib.Path
+        `path`, holding ``T + 1`` frames ``(T + 1, H, W)``.
+
+    Raises
+    ------
+    ValueError
+        Bad `u`, `x0` or `chunk_steps`, or an extension other than zarr or
+        HDF5.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> import dmdctrl as dc
+    >>> plant = dc.HeatPlant2D(grid_shape=12, heater_positions=[[3, 3], [7, 8]],
+    ...                        window=((1, 11), (1, 11)))
+    >>> u = dc.random_steps(2, 50, hold=10, seed=0)
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = dc.write_simulation(os.path.join(folder, "run.zarr"), plant,
+    ...                                u, chunk_steps=16)
+    ...     frames = dc.read_images(path, dtype=np.float64)[:]
+    >>> frames.shape
+    (51, 10, 10)
+    >>> bool(np.allclose(frames, plant.observe(plant.simulate(u)), atol=1e-6))
+    True
+    """
+    from ._validation import integer_argument
+
+    chunk_steps = integer_argument(chunk_steps, "chunk_steps", minimum=1)
+    u = plant._check_inputs(u)
+    state = plant._initial_state(x0)
+    window = plant.observe(np.zeros(plant.grid_shape))
+    shape = (u.shape[1] + 1,) + window.shape
+    dtype = np.dtype(dtype)
+
+    def fill(array):
+        nonlocal state
+        start = 0
+        array[0] = plant.observe(plant.state_to_grid(state)).astype(dtype)
+        while start < u.shape[1]:
+            stop = min(start + chunk_steps, u.shape[1])
+            fields = plant.simulate(u[:, start:stop], x0=state)
+            array[start + 1:stop + 1] = plant.observe(fields[1:]).astype(dtype)
+            state = plant.grid_to_state(fields[-1])
+            start = stop
+
+    text = os.fspath(path)
+    lower = text.lower().rstrip("/")
+    if lower.endswith(".zarr"):
+        return _zarr_store(text, shape, dtype, dataset, fill)
+    if lower.endswith(_HDF5):
+        h5py = _optional("h5py")
+
+        def write(handle):
+            with h5py.File(handle, "w") as h5:
+                fill(h5.create_dataset(dataset, shape=shape, dtype=dtype,
+                                       chunks=(1,) + shape[1:]))
+        return write_file_atomically(text, write)
+    raise ValueError(f"path {text!r}: write_simulation writes .zarr, .h5 or "
+                     ".hdf5 files")
 
 
 def read_inputs(path):

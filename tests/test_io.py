@@ -198,3 +198,25 @@ def test_missing_reader_names_the_extra(tmp_path, images, monkeypatch):
     monkeypatch.setattr(importlib, "import_module", refuse_h5py)
     with pytest.raises(ImportError, match=r"pip install dmdctrl\[io\]"):
         dc.write_images(tmp_path / "x.h5", images)
+
+
+@pytest.mark.parametrize("suffix", [".zarr", ".h5"])
+def test_write_simulation_streams_the_window(tmp_path, suffix):
+    pytest.importorskip("zarr" if suffix == ".zarr" else "h5py")
+    plant = dc.HeatPlant2D(grid_shape=14, heater_positions=[[4, 4], [9, 9]],
+                           window=((2, 12), (1, 13)))
+    u = dc.random_steps(2, 75, hold=10, seed=2)
+    x0 = plant.state_to_grid(0.1 * np.ones(plant.n_states))
+    path = dc.write_simulation(tmp_path / f"run{suffix}", plant, u, x0=x0,
+                               chunk_steps=16, dtype=np.float64)
+    frames = dc.read_images(path, dtype=np.float64)[:]
+    expected = plant.observe(plant.simulate(u, x0=x0))
+    assert frames.shape == expected.shape == (76, 10, 12)
+    np.testing.assert_allclose(frames, expected, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="chunk_steps"):
+        dc.write_simulation(tmp_path / "b.zarr", plant, u, chunk_steps=0)
+    with pytest.raises(ValueError, match="write_simulation writes"):
+        dc.write_simulation(tmp_path / "b.tif", plant, u)
+    if suffix == ".zarr":
+        with pytest.raises(FileExistsError):
+            dc.write_simulation(path, plant, u)

@@ -34,6 +34,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ``(m, H, W)`` (pixels flattened row-major; the model remembers
         ``(H, W)``).  Or a list of trajectories ``[(X_1, U_1), ...]`` (then
         `U` is None): snapshot pairs are formed inside each trajectory only.
+        A ``dask.array`` (either layout, chunked along pixels) or an
+        :class:`~dmdctrl.ImageStack` from :func:`~dmdctrl.read_images` is
+        fitted out of core, never loaded whole (see Notes).
     U : array_like, shape (q, m - 1) or (m - 1,)
         Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1`` (1-D:
         a single input).  Time-major data (``X`` (m, n), ``U`` (m - 1, q))
@@ -119,6 +122,21 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     tests and when 'auto' falls back to 'exact' is explained on the theory
     page, :ref:`the two truncated SVDs <theory-truncated-svds>`.
 
+    Lazy `X` (dask, or an image file; needs ``dmdctrl[dask]``) is read
+    twice, one block of pixels over all frames per task, on the default
+    dask scheduler or a ``dask.distributed`` client: a Gram pass ``D' D``
+    (float64), whose small pivoted-Cholesky factor has the singular values
+    and right vectors of ``Omega`` and ``Y`` (the SVD options above apply to
+    it), and a pass for the left vectors.  The Gram matrix squares the
+    condition number: a retained singular value ``sigma_k`` is resolved to
+    about ``eps (sigma_1 / sigma_k)^2`` (relative), and a
+    :class:`UserWarning` says when that exceeds `svd_tolerance`; on the
+    reference plate the model equals the exact in-memory fit to 6e-13
+    (:ref:`out-of-core identification <theory-out-of-core>`).  Peak memory
+    is a block per thread plus ``O(m^2 + n (2 s + r))``: wrapping an
+    in-memory float32 stack in ``dask.array.from_array`` is also the
+    lean way to fit it in memory.
+
     Examples
     --------
     >>> import numpy as np
@@ -135,6 +153,13 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     >>> named = dc.fit_dmdc(images, u, r=6, s=8, inputs="heater", name="plate")
     >>> named.ss.input_labels, named.ss.output_labels[:2], named.ss.name
     (['heater[0]', 'heater[1]'], ['y[0,0]', 'y[0,1]'], 'plate')
+
+    Out of core: the same fit from a dask array chunked in bands of rows.
+
+    >>> import dask.array as da
+    >>> lazy = dc.fit_dmdc(da.from_array(images, chunks=(-1, 2, -1)), u, r=6, s=8)
+    >>> bool(np.allclose(lazy.markov_parameters(5), model.markov_parameters(5)))
+    True
     """
     options = SVDOptions(method=svd_method, energy=energy,
                          tolerance=svd_tolerance,
