@@ -17,9 +17,9 @@ RSS (``resource.getrusage``; the in-memory cases include the data):
 * ``dask``: ``fit_dmdc(read_images(store), u, r=40, s=50)``, out of core on
   the threaded scheduler (the target: Markov parameters equal to the
   in-memory fit's to 1e-8, relative);
-* ``blocked``: the loaded float32 stack wrapped by
-  ``dask.array.from_array`` (same chunks): the out-of-core engine on data
-  in memory, whose peak is the data plus ``O(m^2 + n (2 s + r))``;
+* ``gram``: ``fit_dmdc(images, u, r=40, s=50, svd_method='gram')``, the
+  out-of-core engine on the stack in memory (float32 kept; peak = the data
+  plus ``O(m^2 + n (2 s + r))``);
 * ``pydmd``: the obvious peer, PyDMD's ``DMDc(svd_rank=40,
   svd_rank_omega=50)`` on the same data in memory (its SVD is LAPACK's).
 
@@ -27,7 +27,7 @@ Models are compared by their Markov parameters ``U_r A^k B`` (k < 10) on
 2,000 fixed pixels (all of them would be 10 x n x 36 values).
 
 Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
-[--cases memory,blocked,dask,pydmd] [--store DIR]``.  The defaults are the issue's
+[--cases memory,gram,dask,pydmd] [--store DIR]``.  The defaults are the issue's
 65,536-pixel row (about 1 GB of data; the peer needs several GB and
 minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
 (an 8 GB store).  ``--quick``: 64 x 64 pixels x 500 frames, under a minute.
@@ -136,12 +136,10 @@ def child(case, store, out):
     else:
         images = stack[:]                                   # float32
         start = time.perf_counter()
-        if case in ("memory", "blocked"):
-            if case == "blocked":       # the Gram engine on the loaded stack
-                import dask.array as da
-
-                images = da.from_array(images, chunks=chunks)
-            model = dc.fit_dmdc(images, u, r=40, s=50)
+        if case in ("memory", "gram"):
+            # 'gram': the out-of-core engine on the loaded float32 stack
+            model = dc.fit_dmdc(images, u, r=40, s=50,
+                                svd_method="gram" if case == "gram" else "auto")
             markov = markov_on_pixels(model.basis, model.A, model.B, pixels)
             methods = model.svd_methods
         else:
@@ -205,7 +203,7 @@ def main(side, frames, cases, store=None):
     for case, result in results.items():
         label = {"memory": "fit_dmdc in memory",
                  "dask": "fit_dmdc zarr on Dask",
-                 "blocked": "fit_dmdc in memory, dask",
+                 "gram": "fit_dmdc in memory, gram",
                  "pydmd": "PyDMD DMDc (peer)"}[case]
         versus = ("" if reference is None or case == "memory"
                   else f"{relative(result['markov'], reference['markov']):.1e}")
@@ -213,7 +211,7 @@ def main(side, frames, cases, store=None):
               f"{result['peak'] / data_gb:>11.2f}{versus:>18}  "
               f"{'/'.join(result['methods'])}")
     if "pydmd" in results:
-        for case in ("memory", "blocked", "dask"):
+        for case in ("memory", "gram", "dask"):
             if case in results:
                 print(f"time PyDMD / {case:<7}: "
                       f"{results['pydmd']['time'] / results[case]['time']:.1f}x, "
@@ -230,7 +228,7 @@ if __name__ == "__main__":
                         help="64 x 64 pixels x 500 frames (under a minute)")
     parser.add_argument("--side", type=int, default=256)
     parser.add_argument("--frames", type=int, default=4000)
-    parser.add_argument("--cases", default="memory,blocked,dask,pydmd")
+    parser.add_argument("--cases", default="memory,gram,dask,pydmd")
     parser.add_argument("--store", help="zarr store to use (written if missing)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)

@@ -30,6 +30,7 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
+from ._snapshots import _row_blocks
 from ._svd import SVDResult, _hard_threshold_rank, truncated_svds
 
 #: Partial Gram matrices summed per task (a binary tree: few m x m alive).
@@ -122,7 +123,16 @@ def _pixel_blocks(D):
 
 
 def gram_matrix(D):
-    """``D' D`` in float64, summed over the pixel blocks of the dask `D`."""
+    """``D' D`` in float64, summed over the pixel blocks of `D`.
+
+    A dask `D` as a tree of tasks; a NumPy `D` (``svd_method='gram'`` in
+    memory) one block of rows at a time.
+    """
+    if not _is_dask_array(D):
+        gram = np.zeros((D.shape[1], D.shape[1]))
+        for rows in _row_blocks(D.shape[0]):
+            gram += _block_gram(D[rows])
+        return gram
     import dask
 
     terms = [dask.delayed(_block_gram, pure=True)(block)
@@ -207,10 +217,16 @@ def _block_product(block, W):
 
 def _left_products(D, W, widths):
     """``D W`` split into C-contiguous column groups of `widths` (float64)."""
-    import dask
-
     outputs = [np.empty((D.shape[0], width)) for width in widths]
     edges = np.cumsum([0] + list(widths))
+    if not _is_dask_array(D):
+        for rows in _row_blocks(D.shape[0]):
+            product = _block_product(D[rows], W)
+            for out, a, b in zip(outputs, edges[:-1], edges[1:]):
+                out[rows] = product[:, a:b]
+        return outputs
+    import dask
+
     W_task = dask.delayed(W, pure=True)
     blocks = _pixel_blocks(D)
     starts = np.cumsum((0,) + D.chunks[0])
@@ -235,6 +251,8 @@ def blocked_svds(gram_data, requests, options):
     route's estimated relative error ``eps (sigma_1 / sigma_k)^2`` exceeds
     ``options.tolerance``.
     """
+    if options.method == "gram":
+        options = dataclasses.replace(options, method="auto")
     data, small = gram_data.data, truncated_svds(gram_data.small, requests,
                                                   options)
     s, r = small.s, small.r

@@ -57,11 +57,16 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     energy : {'squared', 'plain'}
         Convention for energy thresholds: ``p_v = sum_{i<=v} sigma_i^2 /
         sum sigma_i^2`` (the paper's) or the same with plain ``sigma_i``.
-    svd_method : {'auto', 'exact', 'randomized'}
+    svd_method : {'auto', 'exact', 'randomized', 'gram'}
         How the leading singular triplets are found: LAPACK's thin SVD
         ('exact'), a checked block Krylov approximation ('randomized'), or
         the latter on large problems with the former as fallback ('auto',
-        default); see Notes.
+        default); see Notes.  'gram': the out-of-core engine on data in
+        memory (the default for lazy `X`; 'auto' on its small factor):
+        float32 data stay float32, peak memory is the data plus ``O(m^2 +
+        n (2 s + r))``, accurate while the retained singular values stay
+        above about ``sqrt(eps / svd_tolerance)`` times the largest (see
+        Notes).
     svd_tolerance : float
         Accuracy required by the acceptance check of the randomized SVD
         (default 1e-6; see Notes).
@@ -170,14 +175,15 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     if not isinstance(affine, (bool, np.bool_)):
         raise TypeError(f"affine must be True or False, got {affine!r}")
-    data = _trajectory_snapshots(X, U)
+    gram = svd_method == "gram"
+    data = _trajectory_snapshots(X, U, keep_float32=gram)
     if affine:
         data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
     if isinstance(r, str) and r != "auto":
         raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
                          f"None, got {r!r}")
-    lazy = _blocked.is_lazy(data.D)
+    lazy = gram or _blocked.is_lazy(data.D)
     if lazy:
         data = _blocked.GramSnapshots.from_snapshots(data)
     if isinstance(r, str):

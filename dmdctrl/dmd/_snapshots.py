@@ -16,17 +16,36 @@ from .._validation import check_real
 from . import _blocked
 
 
-def _real_finite_array(value, name):
+def _real_finite_array(value, name, keep_float32=False):
+    """`value` as a finite real float64 array (float32 kept with `keep_float32`).
+
+    Kept float32 data are checked one block of rows at a time, so neither
+    a float64 copy nor a full array of flags is made.
+    """
     array = np.asarray(value)
     check_real(array, name)
     if array.dtype == object or not (np.issubdtype(array.dtype, np.number)
                                      or array.dtype == bool):
         raise ValueError(f"{name} must be a real numeric array, got dtype "
                          f"{array.dtype}")
-    array = array.astype(float, copy=False)
-    if not np.all(np.isfinite(array)):
+    if keep_float32 and array.dtype == np.float32 and array.ndim > 0:
+        per_block = max(1, 2 ** 24 // max(1, array[0].size))
+        finite = all(np.isfinite(array[rows]).all()
+                     for rows in _row_blocks(array.shape[0], per_block))
+    else:
+        array = array.astype(float, copy=False)
+        finite = np.all(np.isfinite(array))
+    if not finite:
         raise ValueError(f"{name} contains NaN or inf values")
     return array
+
+
+#: Rows (frames, or pixels) per block when data are read piecewise.
+_BLOCK_ROWS = 2048
+
+
+def _row_blocks(rows, size=_BLOCK_ROWS):
+    return [slice(i, min(i + size, rows)) for i in range(0, rows, size)]
 
 
 def _as_image_shape(value):
@@ -36,7 +55,7 @@ def _as_image_shape(value):
     return value or None
 
 
-def _snapshot_matrix(X, name):
+def _snapshot_matrix(X, name, keep_float32=False):
     """``(n, m)`` snapshots or an ``(m, H, W)`` stack -> ((n, m), image_shape).
 
     Lazy data (a dask array or an image stack read from a file) stay lazy:
@@ -44,7 +63,7 @@ def _snapshot_matrix(X, name):
     """
     if _blocked.is_lazy(X):
         return _blocked.lazy_snapshot_matrix(X, name)
-    X = _real_finite_array(X, name)
+    X = _real_finite_array(X, name, keep_float32)
     if X.ndim == 2:
         return X, None
     if X.ndim == 3:
@@ -159,8 +178,12 @@ def _trajectories(X, U):
     return list(X)
 
 
-def _trajectory_snapshots(X, U):
-    """:class:`Snapshots` of ``(X, U)`` or of a list of trajectories ``X``."""
+def _trajectory_snapshots(X, U, keep_float32=False):
+    """:class:`Snapshots` of ``(X, U)`` or of a list of trajectories ``X``.
+
+    With `keep_float32`, float32 snapshots stay float32 (for the Gram
+    engine, which casts them block by block).
+    """
     trajectories = _trajectories(X, U)
     snapshots, inputs, lengths = [], [], []
     image_shape = n_states = n_inputs = None
@@ -170,7 +193,7 @@ def _trajectory_snapshots(X, U):
             X_i, U_i = item
         except (TypeError, ValueError):
             raise ValueError(f"{label} must be an (X_i, U_i) pair") from None
-        D_i, shape = _snapshot_matrix(X_i, label)
+        D_i, shape = _snapshot_matrix(X_i, label, keep_float32)
         if D_i.shape[1] < 2:
             raise ValueError(f"{label} must hold at least 2 snapshots, got "
                              f"{D_i.shape[1]}")

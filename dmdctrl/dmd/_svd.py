@@ -19,7 +19,7 @@ from .._validation import integer_argument
 #: Cumulative-energy threshold used when a rank is None.
 DEFAULT_ENERGY = 0.9999
 
-_SVD_METHODS = ("auto", "exact", "randomized")
+_SVD_METHODS = ("auto", "exact", "randomized", "gram")
 _ENERGY_CONVENTIONS = ("squared", "plain")
 
 

@@ -182,3 +182,29 @@ def test_local_cluster_fit_equals_threaded(small_experiment, exact_fit, tmp_path
                             u, r=8, s=12)
     assert relative(model.markov_parameters(10),
                     exact_fit.markov_parameters(10)) < 1e-8
+
+
+def test_gram_method_in_memory_keeps_float32(small_experiment, exact_fit,
+                                             monkeypatch):
+    _, u, images = small_experiment
+    from dmdctrl.dmd import _blocked
+
+    seen = []
+    block_gram = _blocked._block_gram
+    monkeypatch.setattr(_blocked, "_block_gram",
+                        lambda block: seen.append(block.dtype) or block_gram(block))
+    model = dc.fit_dmdc(images.astype(np.float32), u, r=8, s=12,
+                        svd_method="gram")
+    assert set(seen) == {np.dtype(np.float32)}     # never a float64 copy
+    assert model.svd_methods[0].startswith("gram-")
+    reference = dc.fit_dmdc(images.astype(np.float32).astype(float), u, r=8,
+                            s=12, svd_method="exact")
+    assert relative(model.markov_parameters(10),
+                    reference.markov_parameters(10)) < 1e-8
+    # float64 data: the same model as the exact fit of the data
+    assert relative(dc.fit_dmdc(images, u, r=8, s=12, svd_method="gram")
+                    .markov_parameters(10), exact_fit.markov_parameters(10)) < 1e-8
+    bad = images.astype(np.float32)
+    bad[5, 3, 3] = np.inf
+    with pytest.raises(ValueError, match="X contains NaN or inf"):
+        dc.fit_dmdc(bad, u, r=8, s=12, svd_method="gram")
