@@ -30,7 +30,14 @@ Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
 [--cases memory,gram,dask,pydmd] [--store DIR]``.  The defaults are the issue's
 65,536-pixel row (about 1 GB of data; the peer needs several GB and
 minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
-(an 8 GB store).  ``--quick``: 64 x 64 pixels x 500 frames, under a minute.
+(an 8 GB store).  ``--quick``: 64 x 64 pixels x 300 frames, under a minute.
+
+Measured (2 cores shared with other jobs, load average 3-4): 65,536 px x
+4,000 frames (0.98 GB): in memory 32.4 s / 4.08 GB peak, ``'gram'`` in
+memory 12.6 s / 1.79 GB, zarr on Dask 14.5 s / 1.30 GB, Markov
+parameters 1.9e-12 / 7.7e-13 from the in-memory fit; PyDMD was stopped
+after 17 minutes at 9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
+written in 55 s): Dask 137 s, peak 2.61 GB.
 """
 
 import argparse
@@ -145,7 +152,8 @@ def child(case, store, out):
         else:
             from pydmd import DMDc
 
-            snapshots = images.reshape(m, -1).T
+            # float64, as dmdctrl computes (PyDMD would SVD float32 in float32)
+            snapshots = images.reshape(m, -1).T.astype(np.float64)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 peer = DMDc(svd_rank=40, svd_rank_omega=50).fit(snapshots, u)
@@ -192,8 +200,13 @@ def main(side, frames, cases, store=None):
         write_store(store, side, frames)
         print(f"store written band by band in {time.perf_counter() - start:.1f}"
               f" s ({band_rows(side, frames)} rows per chunk): {store}")
+    results = {}
     try:
-        results = {case: run_case(case, store) for case in cases}
+        for case in cases:
+            try:
+                results[case] = run_case(case, store)
+            except RuntimeError as error:       # report the others anyway
+                print(f"{case}: FAILED ({str(error).splitlines()[-1][:200]})")
     finally:
         if folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
@@ -217,6 +230,8 @@ def main(side, frames, cases, store=None):
                       f"{results['pydmd']['time'] / results[case]['time']:.1f}x, "
                       f"peak RSS PyDMD / {case}: "
                       f"{results['pydmd']['peak'] / results[case]['peak']:.1f}x")
+    if not results:
+        return results
     print(f"(peak RSS includes the interpreter and imports, about "
           f"{min(r['baseline'] for r in results.values()):.2f} GB)")
     return results
@@ -225,7 +240,7 @@ def main(side, frames, cases, store=None):
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="64 x 64 pixels x 500 frames (under a minute)")
+                        help="64 x 64 pixels x 300 frames (under a minute)")
     parser.add_argument("--side", type=int, default=256)
     parser.add_argument("--frames", type=int, default=4000)
     parser.add_argument("--cases", default="memory,gram,dask,pydmd")
@@ -236,5 +251,5 @@ if __name__ == "__main__":
     if args.child:
         child(args.child, args.store, args.out)
     else:
-        side, frames = (64, 500) if args.quick else (args.side, args.frames)
+        side, frames = (64, 300) if args.quick else (args.side, args.frames)
         main(side, frames, args.cases.split(","), args.store)
