@@ -12,14 +12,14 @@ Each case runs in its own subprocess, which reports its wall time and peak
 RSS (``resource.getrusage``; the in-memory cases include the data):
 
 * ``memory``: ``fit_dmdc(images, u, r=40, s=50)`` on the float32 stack
-  loaded from the store (the target: <= 10 s at 65,536 px x 4,000 frames,
-  peak RSS <= 2x the data);
+  loaded from the store; ``'auto'`` fits tall float32 data by the Gram
+  engine (float32 kept; the target: <= 10 s at 65,536 px x 4,000 frames,
+  peak RSS <= 2x the data); ``gram`` asks for it (``svd_method='gram'``);
+* ``float64``: the route before, a float64 copy of the stack and
+  ``'auto'`` on it (the Krylov SVD, the exact one as fallback);
 * ``dask``: ``fit_dmdc(read_images(store), u, r=40, s=50)``, out of core on
   the threaded scheduler (the target: Markov parameters equal to the
   in-memory fit's to 1e-8, relative);
-* ``gram``: ``fit_dmdc(images, u, r=40, s=50, svd_method='gram')``, the
-  out-of-core engine on the stack in memory (float32 kept; peak = the data
-  plus ``O(m^2 + n (2 s + r))``);
 * ``pydmd``: the obvious peer, PyDMD's ``DMDc(svd_rank=40,
   svd_rank_omega=50)`` on the same data in memory (its SVD is LAPACK's).
 
@@ -27,16 +27,16 @@ Models are compared by their Markov parameters ``U_r A^k B`` (k < 10) on
 2,000 fixed pixels (all of them would be 10 x n x 36 values).
 
 Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
-[--cases memory,gram,dask,pydmd] [--store DIR]``.  The defaults are the issue's
+[--cases memory,gram,float64,dask,pydmd] [--store DIR]``.  The defaults are the issue's
 65,536-pixel row (about 1 GB of data; the peer needs several GB and
 minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
 (an 8 GB store).  ``--quick``: 64 x 64 pixels x 300 frames, under a minute.
 
-Measured (2 cores shared with other jobs, load average 3-4): 65,536 px x
-4,000 frames (0.98 GB): in memory 32.4 s / 4.08 GB peak, ``'gram'`` in
-memory 12.6 s / 1.79 GB, zarr on Dask 14.5 s / 1.30 GB, Markov
-parameters 1.9e-12 / 7.7e-13 from the in-memory fit; PyDMD was stopped
-after 17 minutes at 9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
+Measured (2 cores shared with other jobs, load average 3-5): 65,536 px x
+4,000 frames (0.98 GB): float64 Krylov 32.4 s / 4.08 GB peak, Gram in
+memory 12.6 s / 1.79 GB (26-54 s under a heavier load), zarr on Dask
+14.5 s / 1.30 GB, Markov parameters 1.9e-12 / 7.7e-13 from the Krylov
+fit's; PyDMD was stopped after 17 minutes at 9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
 """
 
@@ -143,8 +143,12 @@ def child(case, store, out):
     else:
         images = stack[:]                                   # float32
         start = time.perf_counter()
-        if case in ("memory", "gram"):
-            # 'gram': the out-of-core engine on the loaded float32 stack
+        if case in ("memory", "gram", "float64"):
+            # 'auto' fits this tall float32 stack by the Gram engine, as
+            # 'gram' does; 'float64' is the route before: a float64 copy
+            # (made by fit_dmdc until then) and 'auto' on it (Krylov SVD)
+            if case == "float64":
+                images = images.astype(np.float64)
             model = dc.fit_dmdc(images, u, r=40, s=50,
                                 svd_method="gram" if case == "gram" else "auto")
             markov = markov_on_pixels(model.basis, model.A, model.B, pixels)
@@ -217,6 +221,7 @@ def main(side, frames, cases, store=None):
         label = {"memory": "fit_dmdc in memory",
                  "dask": "fit_dmdc zarr on Dask",
                  "gram": "fit_dmdc in memory, gram",
+                 "float64": "in memory, float64 (before)",
                  "pydmd": "PyDMD DMDc (peer)"}[case]
         versus = ("" if reference is None or case == "memory"
                   else f"{relative(result['markov'], reference['markov']):.1e}")
@@ -224,7 +229,7 @@ def main(side, frames, cases, store=None):
               f"{result['peak'] / data_gb:>11.2f}{versus:>18}  "
               f"{'/'.join(result['methods'])}")
     if "pydmd" in results:
-        for case in ("memory", "gram", "dask"):
+        for case in ("memory", "gram", "float64", "dask"):
             if case in results:
                 print(f"time PyDMD / {case:<7}: "
                       f"{results['pydmd']['time'] / results[case]['time']:.1f}x, "
@@ -243,7 +248,7 @@ if __name__ == "__main__":
                         help="64 x 64 pixels x 300 frames (under a minute)")
     parser.add_argument("--side", type=int, default=256)
     parser.add_argument("--frames", type=int, default=4000)
-    parser.add_argument("--cases", default="memory,gram,dask,pydmd")
+    parser.add_argument("--cases", default="memory,float64,dask,pydmd")
     parser.add_argument("--store", help="zarr store to use (written if missing)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)

@@ -62,7 +62,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ('exact'), a checked block Krylov approximation ('randomized'), or
         the latter on large problems with the former as fallback ('auto',
         default); see Notes.  'gram': the out-of-core engine on data in
-        memory (the default for lazy `X`; 'auto' on its small factor):
+        memory (the default for lazy `X`, and 'auto' picks it for float32
+        snapshots with more pixels than snapshots; 'auto' on its small
+        factor):
         float32 data stay float32, peak memory is the data plus ``O(m^2 +
         n (2 s + r))``, accurate while the retained singular values stay
         above about ``sqrt(eps / svd_tolerance)`` times the largest (see
@@ -175,8 +177,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     if not isinstance(affine, (bool, np.bool_)):
         raise TypeError(f"affine must be True or False, got {affine!r}")
-    gram = svd_method == "gram"
-    data = _trajectory_snapshots(X, U, keep_float32=gram)
+    data = _trajectory_snapshots(X, U, keep_float32=svd_method in ("auto",
+                                                                 "gram"))
+    data, gram = _float32_route(data, svd_method)
     if affine:
         data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
@@ -205,6 +208,23 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         model = dataclasses.replace(model, inputs=inputs, outputs=outputs,
                                     name=name)
     return model
+
+
+def _float32_route(data, svd_method):
+    """``(data, gram)``: whether in-memory `data` go to the Gram engine.
+
+    'gram' asks for it.  'auto' picks it for tall float32 snapshots (more
+    pixels than snapshots): their own precision (``6e-8`` relative) resolves no singular value below about
+    ``1e-7 sigma_1``, which the Gram route still resolves (down to
+    ``sqrt(eps) sigma_1 = 1.5e-8 sigma_1``); it keeps them float32 and
+    peaks at the data plus the small factors, where the Krylov and exact
+    engines need a float64 copy and more.  Other float32 data are cast.
+    """
+    if _blocked.is_lazy(data.D) or data.D.dtype != np.float32:
+        return data, svd_method == "gram"
+    if svd_method == "gram" or data.n_states > data.n_pairs:
+        return data, True
+    return dataclasses.replace(data, D=data.D.astype(float)), False
 
 
 def _model_from_svds(data, svds, dt, full_spectrum, affine=False):

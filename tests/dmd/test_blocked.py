@@ -208,3 +208,18 @@ def test_gram_method_in_memory_keeps_float32(small_experiment, exact_fit,
     bad[5, 3, 3] = np.inf
     with pytest.raises(ValueError, match="X contains NaN or inf"):
         dc.fit_dmdc(bad, u, r=8, s=12, svd_method="gram")
+
+
+def test_auto_fits_tall_float32_by_gram(small_experiment, rng):
+    _, u, images = small_experiment                  # n = 400 < 601 frames
+    tall = images[:300].astype(np.float32)           # 400 pixels, 300 frames
+    auto = dc.fit_dmdc(tall, u[:, :299], r=8, s=12)
+    assert auto.svd_methods[0].startswith("gram-")
+    reference = dc.fit_dmdc(tall.astype(float), u[:, :299], r=8, s=12,
+                            svd_method="exact")
+    assert relative(auto.markov_parameters(8),
+                    reference.markov_parameters(8)) < 1e-8
+    wide = images.astype(np.float32)                 # as before: cast
+    assert not dc.fit_dmdc(wide, u, r=8, s=12).svd_methods[0].startswith("gram")
+    assert dc.fit_dmdc(tall, u[:, :299], r=8, s=12,
+                       svd_method="exact").svd_methods == ("exact", "exact")
