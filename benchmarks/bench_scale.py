@@ -33,10 +33,11 @@ minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
 (an 8 GB store).  ``--quick``: 64 x 64 pixels x 300 frames, under a minute.
 
 Measured (2 cores shared with other jobs, load average 3-5): 65,536 px x
-4,000 frames (0.98 GB): float64 Krylov 32.4 s / 4.08 GB peak, Gram in
-memory 12.6 s / 1.79 GB (26-54 s under a heavier load), zarr on Dask
-14.5 s / 1.30 GB, Markov parameters 1.9e-12 / 7.7e-13 from the Krylov
-fit's; PyDMD was stopped after 17 minutes at 9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
+4,000 frames (0.98 GB): float64 Krylov 32-43 s / 3.4-4.1 GB peak, Gram
+in memory ('auto') 12.6-54 s / 1.79 GB, zarr on Dask 14.5-20 s / 1.3 GB
+(the spread is the other jobs' load), Markov parameters 1.9e-12 /
+7.7e-13 from the Krylov fit's; PyDMD was stopped after 17 minutes at
+9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
 """
 
