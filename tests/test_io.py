@@ -174,8 +174,12 @@ def test_fit_dmdc_takes_the_stack_as_its_array(tmp_path):
     images, u = rng.random((30, 8, 9)), rng.random((2, 29))
     stack = dc.read_images(dc.write_images(tmp_path / "s.zarr", images),
                            dtype=np.float64)
-    assert np.array_equal(dc.fit_dmdc(stack, u, 3, 4).A,
-                          dc.fit_dmdc(images, u, 3, 4).A)
+    # An ImageStack is fitted out of core (issue 12, section 2): the same
+    # model to round-off, not bit for bit.
+    lazy, in_memory = (dc.fit_dmdc(stack, u, 3, 4).markov_parameters(5),
+                       dc.fit_dmdc(images, u, 3, 4).markov_parameters(5))
+    np.testing.assert_allclose(lazy, in_memory, rtol=0,
+                               atol=1e-10 * np.abs(in_memory).max())
     with pytest.raises(ValueError, match="copy"):
         np.asarray(stack, copy=False) if np.lib.NumpyVersion(np.__version__) >= "2.0.0" \
             else stack.__array__(copy=False)
@@ -194,3 +198,25 @@ def test_missing_reader_names_the_extra(tmp_path, images, monkeypatch):
     monkeypatch.setattr(importlib, "import_module", refuse_h5py)
     with pytest.raises(ImportError, match=r"pip install dmdctrl\[io\]"):
         dc.write_images(tmp_path / "x.h5", images)
+
+
+@pytest.mark.parametrize("suffix", [".zarr", ".h5"])
+def test_write_simulation_streams_the_window(tmp_path, suffix):
+    pytest.importorskip("zarr" if suffix == ".zarr" else "h5py")
+    plant = dc.HeatPlant2D(grid_shape=14, heater_positions=[[4, 4], [9, 9]],
+                           window=((2, 12), (1, 13)))
+    u = dc.random_steps(2, 75, hold=10, seed=2)
+    x0 = plant.state_to_grid(0.1 * np.ones(plant.n_states))
+    path = dc.write_simulation(tmp_path / f"run{suffix}", plant, u, x0=x0,
+                               chunk_steps=16, dtype=np.float64)
+    frames = dc.read_images(path, dtype=np.float64)[:]
+    expected = plant.observe(plant.simulate(u, x0=x0))
+    assert frames.shape == expected.shape == (76, 10, 12)
+    np.testing.assert_allclose(frames, expected, rtol=0, atol=1e-13)
+    with pytest.raises(ValueError, match="chunk_steps"):
+        dc.write_simulation(tmp_path / "b.zarr", plant, u, chunk_steps=0)
+    with pytest.raises(ValueError, match="write_simulation writes"):
+        dc.write_simulation(tmp_path / "b.tif", plant, u)
+    if suffix == ".zarr":
+        with pytest.raises(FileExistsError):
+            dc.write_simulation(path, plant, u)

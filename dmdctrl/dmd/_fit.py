@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 
 from .._validation import integer_argument
+from . import _blocked
 from ._model import DMDcModel, UnstableModelWarning
 from ._snapshots import _trajectory_snapshots, _with_constant_input
 from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
@@ -33,6 +34,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ``(m, H, W)`` (pixels flattened row-major; the model remembers
         ``(H, W)``).  Or a list of trajectories ``[(X_1, U_1), ...]`` (then
         `U` is None): snapshot pairs are formed inside each trajectory only.
+        A ``dask.array`` (either layout, chunked along pixels) or an
+        :class:`~dmdctrl.ImageStack` from :func:`~dmdctrl.read_images` is
+        fitted out of core, never loaded whole (see Notes).
     U : array_like, shape (q, m - 1) or (m - 1,)
         Inputs; column ``k`` acts between snapshots ``k`` and ``k + 1`` (1-D:
         a single input).  Time-major data (``X`` (m, n), ``U`` (m - 1, q))
@@ -53,11 +57,18 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     energy : {'squared', 'plain'}
         Convention for energy thresholds: ``p_v = sum_{i<=v} sigma_i^2 /
         sum sigma_i^2`` (the paper's) or the same with plain ``sigma_i``.
-    svd_method : {'auto', 'exact', 'randomized'}
+    svd_method : {'auto', 'exact', 'randomized', 'gram'}
         How the leading singular triplets are found: LAPACK's thin SVD
         ('exact'), a checked block Krylov approximation ('randomized'), or
         the latter on large problems with the former as fallback ('auto',
-        default); see Notes.
+        default); see Notes.  'gram': the out-of-core engine on data in
+        memory (the default for lazy `X`, and 'auto' picks it for float32
+        snapshots with more pixels than snapshots; 'auto' on its small
+        factor):
+        float32 data stay float32, peak memory is the data plus ``O(m^2 +
+        n (2 s + r))``, accurate while the retained singular values stay
+        above about ``sqrt(eps / svd_tolerance)`` times the largest (see
+        Notes).
     svd_tolerance : float
         Accuracy required by the acceptance check of the randomized SVD
         (default 1e-6; see Notes).
@@ -118,6 +129,21 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     tests and when 'auto' falls back to 'exact' is explained on the theory
     page, :ref:`the two truncated SVDs <theory-truncated-svds>`.
 
+    Lazy `X` (dask, or an image file; needs ``dmdctrl[dask]``) is read
+    twice, one block of pixels over all frames per task, on the default
+    dask scheduler or a ``dask.distributed`` client: a Gram pass ``D' D``
+    (float64), whose small pivoted-Cholesky factor has the singular values
+    and right vectors of ``Omega`` and ``Y`` (the SVD options above apply to
+    it), and a pass for the left vectors.  The Gram matrix squares the
+    condition number: a retained singular value ``sigma_k`` is resolved to
+    about ``eps (sigma_1 / sigma_k)^2`` (relative), and a
+    :class:`UserWarning` says when that exceeds `svd_tolerance`; on the
+    reference plate the model equals the exact in-memory fit to 6e-13
+    (:ref:`out-of-core identification <theory-out-of-core>`).  Peak memory
+    is a block per thread plus ``O(m^2 + n (2 s + r))``: wrapping an
+    in-memory float32 stack in ``dask.array.from_array`` is also the
+    lean way to fit it in memory.
+
     Examples
     --------
     >>> import numpy as np
@@ -134,6 +160,13 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     >>> named = dc.fit_dmdc(images, u, r=6, s=8, inputs="heater", name="plate")
     >>> named.ss.input_labels, named.ss.output_labels[:2], named.ss.name
     (['heater[0]', 'heater[1]'], ['y[0,0]', 'y[0,1]'], 'plate')
+
+    Out of core: the same fit from a dask array chunked in bands of rows.
+
+    >>> import dask.array as da
+    >>> lazy = dc.fit_dmdc(da.from_array(images, chunks=(-1, 2, -1)), u, r=6, s=8)
+    >>> bool(np.allclose(lazy.markov_parameters(5), model.markov_parameters(5)))
+    True
     """
     options = SVDOptions(method=svd_method, energy=energy,
                          tolerance=svd_tolerance,
@@ -144,19 +177,26 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     if not isinstance(affine, (bool, np.bool_)):
         raise TypeError(f"affine must be True or False, got {affine!r}")
-    data = _trajectory_snapshots(X, U)
+    data = _trajectory_snapshots(X, U, keep_float32=svd_method in ("auto",
+                                                                 "gram"))
+    data, gram = _float32_route(data, svd_method)
     if affine:
         data = _with_constant_input(data)
     omega_shape, y_shape = data.shapes
+    if isinstance(r, str) and r != "auto":
+        raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
+                         f"None, got {r!r}")
+    lazy = gram or _blocked.is_lazy(data.D)
+    if lazy:
+        data = _blocked.GramSnapshots.from_snapshots(data)
     if isinstance(r, str):
-        if r != "auto":
-            raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
-                             f"None, got {r!r}")
-        r = optimal_hard_threshold_rank(data.Y)
+        r = (data.hard_threshold_rank() if lazy
+             else optimal_hard_threshold_rank(data.Y))
     requests = (_rank_request(s, "s", min(omega_shape)),
                 _rank_request(r, "r", min(y_shape)))
-    model = _model_from_svds(data, truncated_svds(data, requests, options),
-                             dt, full_spectrum, bool(affine))
+    svds = (_blocked.blocked_svds if lazy else truncated_svds)(
+        data, requests, options)
+    model = _model_from_svds(data, svds, dt, full_spectrum, bool(affine))
     if warn_unstable and model.spectral_radius > 1.0:
         warnings.warn(f"identified model is unstable: spectral radius "
                       f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
@@ -168,6 +208,23 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         model = dataclasses.replace(model, inputs=inputs, outputs=outputs,
                                     name=name)
     return model
+
+
+def _float32_route(data, svd_method):
+    """``(data, gram)``: whether in-memory `data` go to the Gram engine.
+
+    'gram' asks for it.  'auto' picks it for tall float32 snapshots (more
+    pixels than snapshots): their own precision (``6e-8`` relative) resolves no singular value below about
+    ``1e-7 sigma_1``, which the Gram route still resolves (down to
+    ``sqrt(eps) sigma_1 = 1.5e-8 sigma_1``); it keeps them float32 and
+    peaks at the data plus the small factors, where the Krylov and exact
+    engines need a float64 copy and more.  Other float32 data are cast.
+    """
+    if _blocked.is_lazy(data.D) or data.D.dtype != np.float32:
+        return data, svd_method == "gram"
+    if svd_method == "gram" or data.n_states > data.n_pairs:
+        return data, True
+    return dataclasses.replace(data, D=data.D.astype(float)), False
 
 
 def _model_from_svds(data, svds, dt, full_spectrum, affine=False):
@@ -182,7 +239,7 @@ def _model_from_svds(data, svds, dt, full_spectrum, affine=False):
         _check_numerical_rank(svd.s, rank, name, label, shape, hint=(
             f"; choose a smaller {name} or an energy threshold"))
     omega_values, omega_energy = _spectrum(
-        svds.omega, data.omega, full_spectrum, data.squared_norms[0])
+        svds.omega, lambda: data.omega(), full_spectrum, data.squared_norms[0])
     y_values, y_energy = _spectrum(
         svds.y, lambda: data.Y, full_spectrum, data.squared_norms[1])
     basis = np.ascontiguousarray(svds.y.U)
