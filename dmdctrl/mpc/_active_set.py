@@ -38,6 +38,18 @@ class _ActiveFactor:
     index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
 
 
+def _cho_solve(chol, b):
+    """``scipy.linalg.cho_solve(chol, b, check_finite=False)`` without its
+    argument handling (the same LAPACK ``potrs`` call, a few microseconds
+    less on each of the several solves of a step)."""
+    if b.size == 0:                     # every input fixed, or no rows
+        return np.empty_like(b, dtype=float)
+    x, info = scipy.linalg.lapack.dpotrs(chol[0], b, lower=chol[1])
+    if info != 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK potrs")
+    return x
+
+
 def _rows_times(H, rows, v):
     """``H[rows] @ v``: by copying the rows when they are few, else from the
     whole product (a copy of most of H costs three products)."""
@@ -155,8 +167,11 @@ class _ActiveSetPredictor:
         side = np.zeros((self.N, self.q), dtype=np.int8)
         side[inputs <= self.du_min.reshape(self.N, self.q) + tol] = -1
         side[inputs >= self.du_max.reshape(self.N, self.q) - tol] = 1
-        rows = np.concatenate([outputs >= self.y_max[:, None] - tol,
-                               outputs <= self.y_min[:, None] + tol]).T
+        # Stage-major (N, 2 p) directly: `outputs` is often the transpose
+        # of contiguous (N, p) rows.
+        stages = outputs.T
+        rows = np.concatenate([stages >= self.y_max - tol,
+                               stages <= self.y_min + tol], axis=1)
         if candidates is not None and (
                 not crowded_only or (np.count_nonzero(rows) > self.r and (
                     np.count_nonzero(rows, axis=1) > self.r).any())):
@@ -209,8 +224,31 @@ class _ActiveSetPredictor:
             keep[at[order[:r]]] = True
         return stage[keep], index[keep]
 
-    def _factor(self, side, rows):
-        """Everything the solve needs for one active set (cached)."""
+    def _solved_rows(self, chol, E_f, stage, index, reuse):
+        """``H_ff^-1 E_f'``; the columns of rows that `reuse` (the factor of
+        the previous round, same free inputs) has are taken from its ``W``.
+
+        A correction round adds a few rows to the last set: only those need
+        the triangular solves (each column of the solve depends on its own
+        right-hand side only).
+        """
+        if reuse is None or reuse.chol is not chol or not reuse.stage.size:
+            return _cho_solve(chol, E_f.T)
+        width = 2 * self.C.shape[0]
+        known = reuse.stage * width + reuse.index
+        order = np.argsort(known, kind="stable")
+        wanted = stage * width + index
+        at = np.minimum(np.searchsorted(known[order], wanted), known.size - 1)
+        found = known[order][at] == wanted
+        W = np.empty((E_f.shape[1], E_f.shape[0]))
+        W[:, found] = reuse.W[:, order[at[found]]]
+        if not found.all():
+            W[:, ~found] = _cho_solve(chol, E_f[~found].T)
+        return W
+
+    def _factor(self, side, rows, reuse=None):
+        """Everything the solve needs for one active set (cached; `reuse`:
+        the factor of the previous round, see :meth:`_solved_rows`)."""
         key = (side.tobytes(), rows.tobytes())
         if key in self._factors:
             return self._factors[key]
@@ -231,8 +269,7 @@ class _ActiveSetPredictor:
         factor = None
         if chol is not None:
             E_f = E[:, free]
-            W = scipy.linalg.cho_solve(chol, E_f.T,            # H_ff^-1 E_f'
-                                       check_finite=False)
+            W = self._solved_rows(chol, E_f, stage, index, reuse)  # H_ff^-1 E_f'
             S = E_f @ W
             chol_S = _well_conditioned_cholesky(S)
             if chol_S is False:
@@ -263,18 +300,30 @@ class _ActiveSetPredictor:
                                      base.reshape(self.N, r)[stage])
         e = bound - base_rows - E[:, fixed] @ v[fixed]
         coupling = _rows_times(self.H, free, v)  # v is zero on the free inputs
-        u_free = -scipy.linalg.cho_solve(factor.chol, g[free] + coupling,
-                                         check_finite=False)
+        u_free = -_cho_solve(factor.chol, g[free] + coupling)
         lam = np.zeros(0)
         if E.shape[0]:
             # E_f (u_free - W lam) = e  ->  S lam = E_f u_free - e
-            lam = scipy.linalg.cho_solve(factor.chol_S, E[:, free] @ u_free - e,
-                                         check_finite=False)
+            lam = _cho_solve(factor.chol_S, E[:, free] @ u_free - e)
             u_free -= factor.W @ lam
         v[free] = u_free
         gradient = _rows_times(self.H, fixed, v) + g[fixed] + E[:, fixed].T @ lam
         mu = -flat_side[fixed] * gradient
         return v, lam, mu
+
+    def _excess(self, states):
+        """Outputs ``C x_k`` as rows (N, p) and the excess of every bound row,
+        (N, 2 p): ``[C x_k - y_max | y_min - C x_k]`` per stage.
+
+        One ``N x r`` by ``r x p`` product; stage-major, so the per-stage
+        maxima and the carried working set read contiguous rows.
+        """
+        p = self.C.shape[0]
+        outputs = states @ self.C.T
+        excess = np.empty((self.N, 2 * p))
+        np.subtract(outputs, self.y_max, out=excess[:, :p])
+        np.subtract(self.y_min, outputs, out=excess[:, p:])
+        return outputs, excess
 
     def solve(self, dx0, rounds=6):
         """Certified optimum near the predicted active set, or None.
@@ -292,18 +341,17 @@ class _ActiveSetPredictor:
         g = self.G @ base
         tol = self.tolerance
         p = self.C.shape[0]
+        factor = None
         for _ in range(rounds):
-            factor = self._factor(side, rows)
+            factor = self._factor(side, rows, reuse=factor)
             if factor is None:
                 self.rejection = "singular active set"
                 return None
             v, lam, mu = self._equality_solution(factor, side, g, base)
             X = base + self.Gamma @ v
             states = X.reshape(self.N, self.r)
-            outputs = self.C @ states.T
-            over = outputs - self.y_max[:, None]
-            under = self.y_min[:, None] - outputs
-            worst = np.stack([over.max(axis=0), under.max(axis=0)])   # (2, N)
+            outputs, excess = self._excess(states)
+            worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             low = v < self.du_min - tol
             high = v > self.du_max + tol
             scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
@@ -316,13 +364,13 @@ class _ActiveSetPredictor:
                 inputs = v.reshape(self.N, self.q)
                 needed = np.zeros_like(rows)
                 needed[factor.stage, factor.index] = True
-                self.predict_from(inputs, outputs, candidates=needed,
+                self.predict_from(inputs, outputs.T, candidates=needed,
                                   crowded_only=True)
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
-                    rows=int(rows.sum()), outputs=outputs,
-                    max_violation=float(max(worst.max(), 0.0)))
+                    rows=int(rows.sum()), outputs=outputs.T,
+                    max_violation=float(max(worst.max(), 0.0)), excess=excess)
             flat = side.ravel()
             flat[low] = -1
             flat[high] = 1
@@ -330,11 +378,11 @@ class _ActiveSetPredictor:
             rows[factor.stage[negative_rows],
                  factor.index[negative_rows]] = False
             # The most violated rows of each stage and side join the set.
-            for part, excess in ((0, over), (1, under)):
+            for part in (0, 1):
                 for k in np.flatnonzero(violated[part]):
-                    column = excess[:, k]
-                    count = min(_ACTIVE_ROWS_PER_ROUND, int((column > tol).sum()))
-                    top = np.argpartition(-column, count - 1)[:count]
+                    row = excess[k, part * p:(part + 1) * p]
+                    count = min(_ACTIVE_ROWS_PER_ROUND, int(np.count_nonzero(row > tol)))
+                    top = np.argpartition(-row, count - 1)[:count]
                     rows[k, part * p + top] = True
             side = flat.reshape(side.shape)
         self.rejection = "active set not found"

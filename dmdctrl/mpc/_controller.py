@@ -446,7 +446,10 @@ class MPC:
         certified = self._predictor.solve(dx0)
         if certified is None:
             return None
-        self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin)
+        # The certificate's check computed the excess of every row (the same
+        # bounds as the engine's, moved together): carried without a second pass.
+        self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin,
+                                     certified.excess)
         return _certified_result(certified)
 
     def _dual_step(self, dx0):

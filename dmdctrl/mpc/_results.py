@@ -314,7 +314,9 @@ class CertifiedSolution:
 
     ``states`` (N, r) and ``inputs`` (N, q) are deviations from the target,
     ``outputs`` (p, N) the deviations of ``C x_1 .. C x_N``; ``objective``
-    includes the constant of the initial stage.
+    includes the constant of the initial stage; ``excess`` (N, 2 p), if
+    given, the bound rows' excesses (``_OutputBoundQP.violations`` of
+    ``outputs``, computed once by the certificate's check).
     """
 
     states: np.ndarray
@@ -323,6 +325,7 @@ class CertifiedSolution:
     rows: int
     outputs: np.ndarray
     max_violation: float
+    excess: np.ndarray = None
 
 
 @dataclasses.dataclass(frozen=True)

@@ -429,10 +429,13 @@ class _SoftenedQP:
         engine.carry(z, shift, margin)
         self._share(engine)
 
-    def carry_outputs(self, outputs, shift, margin):
+    def carry_outputs(self, outputs, shift, margin, excess=None):
         """Carry the rows near binding at the stage outputs (p, N) (a
-        solution found without PIQP), for every engine."""
-        self.hard.carry_excess(self.hard.violations(outputs), shift, margin)
+        solution found without PIQP), for every engine; `excess`: their
+        :meth:`_OutputBoundQP.violations`, when already computed."""
+        if excess is None:
+            excess = self.hard.violations(outputs)
+        self.hard.carry_excess(excess, shift, margin)
         self._share(self.hard)
 
     def reset(self):
