@@ -109,6 +109,9 @@ class _ActiveSetPredictor:
                  residual, tolerance):
         r, q, N = A.shape[0], B.shape[1], horizon
         self.r, self.q, self.N, self.C = r, q, N, C
+        # C' contiguous: the all-rows check X' C' is a plain (N x r)(r x p)
+        # product (half the time of the transposed operand's).
+        self._C_rows = np.ascontiguousarray(C.T)
         self.du_min, self.du_max = np.tile(du_min, N), np.tile(du_max, N)
         self.y_min, self.y_max = y_min, y_max
         self.tolerance = tolerance
@@ -127,11 +130,12 @@ class _ActiveSetPredictor:
         self.Rbar = np.kron(np.eye(N), R)
         self.H = 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
         self.G = 2 * self.Gamma.T @ self.Qbar
-        self.Q = Q
+        self.Q, self._QN, self._R = Q, QN, R
         self.prediction = None
         self.rejection = None
         self._factors = {}
         self._hessians = {}
+        self._recent = None     # the last factor, whose W columns may be reused
 
     def move_bounds(self, du_min, du_max, y_min, y_max, residual):
         """Re-centre on a new target: new deviation bounds and drift.
@@ -194,7 +198,7 @@ class _ActiveSetPredictor:
             free = side.ravel() == 0
             try:
                 self._hessians[key] = scipy.linalg.cho_factor(
-                    self.H[np.ix_(free, free)], check_finite=False)
+                    self.H[free][:, free], check_finite=False)
             except np.linalg.LinAlgError:
                 self._hessians[key] = None
         return self._hessians[key]
@@ -210,7 +214,9 @@ class _ActiveSetPredictor:
         the others get multiplier 0 and are checked like inactive rows.
         """
         p, r = self.C.shape
-        stage, index = np.nonzero(rows)
+        # (np.nonzero of the 2-D mask costs ~90 us at (10, 5000); the flat
+        # indices, the same pairs in the same order, ~8 us.)
+        stage, index = np.divmod(np.flatnonzero(rows), rows.shape[1])
         keep = np.ones(stage.size, dtype=bool)
         crowded = (np.flatnonzero(np.bincount(stage, minlength=self.N) > r)
                    if stage.size > r else ())
@@ -224,52 +230,69 @@ class _ActiveSetPredictor:
             keep[at[order[:r]]] = True
         return stage[keep], index[keep]
 
-    def _solved_rows(self, chol, E_f, stage, index, reuse):
-        """``H_ff^-1 E_f'``; the columns of rows that `reuse` (the factor of
-        the previous round, same free inputs) has are taken from its ``W``.
-
-        A correction round adds a few rows to the last set: only those need
-        the triangular solves (each column of the solve depends on its own
-        right-hand side only).
-        """
-        if reuse is None or reuse.chol is not chol or not reuse.stage.size:
-            return _cho_solve(chol, E_f.T)
+    def _known_rows(self, reuse, stage, index):
+        """Which active rows ``(stage, index)`` the factor `reuse` has, and
+        where: a mask over the rows and their positions in `reuse`."""
+        if reuse is None or not reuse.stage.size:
+            return np.zeros(stage.size, dtype=bool), np.zeros(0, dtype=np.int64)
         width = 2 * self.C.shape[0]
         known = reuse.stage * width + reuse.index
         order = np.argsort(known, kind="stable")
+        known = known[order]
         wanted = stage * width + index
-        at = np.minimum(np.searchsorted(known[order], wanted), known.size - 1)
-        found = known[order][at] == wanted
-        W = np.empty((E_f.shape[1], E_f.shape[0]))
-        W[:, found] = reuse.W[:, order[at[found]]]
-        if not found.all():
-            W[:, ~found] = _cho_solve(chol, E_f[~found].T)
-        return W
+        at = np.minimum(np.searchsorted(known, wanted), known.size - 1)
+        found = known[at] == wanted
+        return found, order[at[found]]
+
+    def _constraint_rows(self, stage, pixel, sign, found, source, reuse):
+        """The active rows' ``E = sign C_pixel Gamma_stage`` (rows of `reuse`
+        copied where `found`)."""
+        r = self.r
+        E = np.empty((stage.size, self.N * self.q))
+        if source.size:
+            E[found] = reuse.E[source]
+        new = np.flatnonzero(~found)
+        for k in np.unique(stage[new]):
+            at = new[stage[new] == k]
+            E[at] = sign[at, None] * (self.C[pixel[at]]
+                                      @ self.Gamma[k * r:(k + 1) * r])
+        return E
 
     def _factor(self, side, rows, reuse=None):
-        """Everything the solve needs for one active set (cached; `reuse`:
-        the factor of the previous round, see :meth:`_solved_rows`)."""
+        """Everything the solve needs for one active set (cached).
+
+        `reuse`: the factor of the last round (of this step or an earlier
+        one).  A correction round adds a few rows to the last set, and the
+        next step's shifted set mostly repeats the rows of the last (a pixel
+        active at stages k and k + 1): the rows of ``E`` and, with the same
+        free inputs, the columns of ``W = H_ff^-1 E_f'`` that `reuse` has
+        are copied (each column of the solve depends on its own row of
+        ``E`` only), only the new rows need products and solves.
+        """
         key = (side.tobytes(), rows.tobytes())
         if key in self._factors:
             return self._factors[key]
         if len(self._factors) > 64:
             self._factors.clear()
         chol = self._hessian_factor(side)
-        p, r, q = self.C.shape[0], self.r, self.q
+        p = self.C.shape[0]
         fixed = side.ravel() != 0
         free = ~fixed
         stage, index = self._stage_rows(rows)
         sign = np.where(index < p, 1.0, -1.0)
         pixel = index % p
-        E = np.empty((stage.size, self.N * q))
-        for k in np.unique(stage):
-            at = stage == k
-            E[at] = self.C[pixel[at]] @ self.Gamma[k * r:(k + 1) * r]
-        E *= sign[:, None]
+        found, source = self._known_rows(reuse, stage, index)
+        E = self._constraint_rows(stage, pixel, sign, found, source, reuse)
         factor = None
         if chol is not None:
             E_f = E[:, free]
-            W = self._solved_rows(chol, E_f, stage, index, reuse)  # H_ff^-1 E_f'
+            if reuse is not None and reuse.chol is chol and source.size:
+                W = np.empty((E_f.shape[1], E_f.shape[0]))   # H_ff^-1 E_f'
+                W[:, found] = reuse.W[:, source]
+                if not found.all():
+                    W[:, ~found] = _cho_solve(chol, E_f[~found].T)
+            else:
+                W = _cho_solve(chol, E_f.T)
             S = E_f @ W
             chol_S = _well_conditioned_cholesky(S)
             if chol_S is False:
@@ -299,8 +322,10 @@ class _ActiveSetPredictor:
         base_rows = sign * np.einsum("ar,ar->a", self.C[pixel],
                                      base.reshape(self.N, r)[stage])
         e = bound - base_rows - E[:, fixed] @ v[fixed]
-        coupling = _rows_times(self.H, free, v)  # v is zero on the free inputs
-        u_free = -_cho_solve(factor.chol, g[free] + coupling)
+        rhs = g[free]
+        if fixed.any():
+            rhs += _rows_times(self.H, free, v)  # v is zero on the free inputs
+        u_free = -_cho_solve(factor.chol, rhs)
         lam = np.zeros(0)
         if E.shape[0]:
             # E_f (u_free - W lam) = e  ->  S lam = E_f u_free - e
@@ -311,6 +336,13 @@ class _ActiveSetPredictor:
         mu = -flat_side[fixed] * gradient
         return v, lam, mu
 
+    def _cost(self, dx0, states, inputs):
+        """``dx0' Q dx0 + X' Qbar X + v' Rbar v`` stage by stage (the
+        block-diagonal weights, without the dense (N r)^2 and (N q)^2 products)."""
+        return (dx0 @ self.Q @ dx0 + np.sum((states[:-1] @ self.Q) * states[:-1])
+                + states[-1] @ self._QN @ states[-1]
+                + np.sum((inputs @ self._R) * inputs))
+
     def _excess(self, states):
         """Outputs ``C x_k`` as rows (N, p) and the excess of every bound row,
         (N, 2 p): ``[C x_k - y_max | y_min - C x_k]`` per stage.
@@ -319,11 +351,32 @@ class _ActiveSetPredictor:
         maxima and the carried working set read contiguous rows.
         """
         p = self.C.shape[0]
-        outputs = states @ self.C.T
+        outputs = states @ self._C_rows
         excess = np.empty((self.N, 2 * p))
         np.subtract(outputs, self.y_max, out=excess[:, :p])
         np.subtract(self.y_min, outputs, out=excess[:, p:])
         return outputs, excess
+
+    def _add_most_violated(self, rows, excess, violated):
+        """Set in `rows` the (up to) ``_ACTIVE_ROWS_PER_ROUND`` most violated
+        rows of each stage and side that has a violated row.
+
+        One partition of all those stages at once: the ``count`` largest
+        excesses of a row are the entries above the tolerance among its
+        ``_ACTIVE_ROWS_PER_ROUND`` largest (all of them when there are that
+        many), the same rows as one partition per stage.
+        """
+        p = self.C.shape[0]
+        kth = min(_ACTIVE_ROWS_PER_ROUND, p) - 1
+        for part in (0, 1):
+            stages = np.flatnonzero(violated[part])
+            if not stages.size:
+                continue
+            block = excess[stages, part * p:(part + 1) * p]
+            top = np.argpartition(-block, kth, axis=1)[:, :kth + 1]
+            picked = np.take_along_axis(block, top, axis=1) > self.tolerance
+            rows[np.repeat(stages, kth + 1)[picked.ravel()],
+                 part * p + top[picked]] = True
 
     def solve(self, dx0, rounds=6):
         """Certified optimum near the predicted active set, or None.
@@ -341,12 +394,15 @@ class _ActiveSetPredictor:
         g = self.G @ base
         tol = self.tolerance
         p = self.C.shape[0]
-        factor = None
+        # The last factor of any round (of this or an earlier step): the
+        # shifted active set of the next step shares most of its rows.
+        factor = self._recent
         for _ in range(rounds):
             factor = self._factor(side, rows, reuse=factor)
             if factor is None:
                 self.rejection = "singular active set"
                 return None
+            self._recent = factor
             v, lam, mu = self._equality_solution(factor, side, g, base)
             X = base + self.Gamma @ v
             states = X.reshape(self.N, self.r)
@@ -360,8 +416,8 @@ class _ActiveSetPredictor:
             violated = worst > tol
             if not (low.any() or high.any() or violated.any()
                     or negative_rows.any() or negative_inputs.any()):
-                cost = dx0 @ self.Q @ dx0 + X @ self.Qbar @ X + v @ self.Rbar @ v
                 inputs = v.reshape(self.N, self.q)
+                cost = self._cost(dx0, states, inputs)
                 needed = np.zeros_like(rows)
                 needed[factor.stage, factor.index] = True
                 self.predict_from(inputs, outputs.T, candidates=needed,
@@ -369,7 +425,7 @@ class _ActiveSetPredictor:
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
-                    rows=int(rows.sum()), outputs=outputs.T,
+                    rows=int(np.count_nonzero(rows)), outputs=outputs.T,
                     max_violation=float(max(worst.max(), 0.0)), excess=excess)
             flat = side.ravel()
             flat[low] = -1
@@ -378,12 +434,7 @@ class _ActiveSetPredictor:
             rows[factor.stage[negative_rows],
                  factor.index[negative_rows]] = False
             # The most violated rows of each stage and side join the set.
-            for part in (0, 1):
-                for k in np.flatnonzero(violated[part]):
-                    row = excess[k, part * p:(part + 1) * p]
-                    count = min(_ACTIVE_ROWS_PER_ROUND, int(np.count_nonzero(row > tol)))
-                    top = np.argpartition(-row, count - 1)[:count]
-                    rows[k, part * p + top] = True
+            self._add_most_violated(rows, excess, violated)
             side = flat.reshape(side.shape)
         self.rejection = "active set not found"
         return None

@@ -40,12 +40,23 @@ def test_reused_columns_equal_a_fresh_solve():
     fresh = predictor._factor(side, more)
     predictor._factors.clear()
     reused = predictor._factor(side, more, reuse=previous)
-    E_f = fresh.E[:, fresh.free]
-    direct = scipy.linalg.cho_solve(fresh.chol, E_f.T)
-    np.testing.assert_allclose(reused.W, direct, rtol=1e-12, atol=1e-14)
-    np.testing.assert_allclose(fresh.W, direct, rtol=1e-12, atol=1e-14)
+    # The copied rows and columns belong together (W = H_ff^-1 E_f' of the
+    # factor's own E), and equal the recomputed ones to rounding.
     np.testing.assert_array_equal(reused.index, fresh.index)
     np.testing.assert_array_equal(reused.stage, fresh.stage)
+    np.testing.assert_allclose(reused.E, fresh.E, rtol=1e-13, atol=1e-15)
+    direct = scipy.linalg.cho_solve(fresh.chol, reused.E[:, reused.free].T)
+    np.testing.assert_allclose(reused.W, direct, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(fresh.W, direct, rtol=1e-12, atol=1e-14)
+    # A factor of other free inputs (another Cholesky factor): rows copied,
+    # columns solved afresh.
+    other = side.copy()
+    other[2, 0] = -1
+    predictor._factors.clear()
+    shifted = predictor._factor(other, more, reuse=previous)
+    direct = scipy.linalg.cho_solve(shifted.chol, shifted.E[:, shifted.free].T)
+    np.testing.assert_allclose(shifted.W, direct, rtol=1e-12, atol=1e-14)
+    assert shifted.W.shape == (int(shifted.free.sum()), shifted.E.shape[0])
 
 
 def test_check_excess_is_the_engines_violations():
