@@ -102,7 +102,12 @@ class _ActiveSetPredictor:
 
     Factorizations depend only on the target and the active set, so they
     are cached: a step whose active set repeats costs triangular solves and
-    one all-rows product.
+    one all-rows product.  A new active set copies the rows of ``E`` and
+    the columns of ``H_ff^-1 E_f'`` it shares with the last factor (the
+    shifted set of the next step mostly repeats it), so only its new rows
+    cost products and solves; the all-rows check is one ``(N x r)(r x p)``
+    product into the stage-major excess that the carried working set then
+    reads (no second pass over the ``p x N`` outputs).
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
@@ -269,7 +274,9 @@ class _ActiveSetPredictor:
         are copied (each column of the solve depends on its own row of
         ``E`` only), only the new rows need products and solves.
         """
-        key = (side.tobytes(), rows.tobytes())
+        # The active rows' flat indices: a key of a few bytes (hashing the
+        # (N, 2 p) mask itself costs ~20 us a look-up).
+        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
         if key in self._factors:
             return self._factors[key]
         if len(self._factors) > 64:
