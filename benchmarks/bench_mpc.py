@@ -292,6 +292,10 @@ def main(args, plant, model):
     print(f"\ntarget: median < 5 ms per step -> wall {1e3 * base:.2f} ms, CPU "
           f"{1e3 * base_cpu:.2f} ms ({'met' if base < 5e-3 else 'NOT met'} in "
           f"wall time)")
+    print(f"issue 11 target: nominal median <= 2 ms -> wall {1e3 * base:.2f} ms "
+          f"({'met' if base <= 2e-3 else 'NOT met'}), CPU {1e3 * base_cpu:.2f} ms "
+          f"({'met' if base_cpu <= 2e-3 else 'NOT met'}); load average "
+          f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
 
 
 def parse_args():
