@@ -203,16 +203,21 @@ class _TargetActiveSet:
         self.weight = mpc.problem.target_weight
         self.H = 2 * self.G.T @ (self.weight[:, None] * self.G)
         self._mpc = mpc      # its bounds move (adaptation, input gains)
+        self._backed_off = None
         self.tolerance = mpc.tolerance
         self.active = None
         self._factors = {}
 
     def _bounds(self):
-        """The MPC's output bounds, backed off by ``_BACKOFF`` tolerances."""
-        low, high = self._mpc._y_bounds
-        backoff = np.where(high - low > 2 * _BACKOFF * self.tolerance,
-                           _BACKOFF * self.tolerance, 0.0)
-        return low + backoff, high - backoff
+        """The MPC's output bounds, backed off by ``_BACKOFF`` tolerances
+        (recomputed only when the MPC's bounds are new)."""
+        bounds = self._mpc._y_bounds
+        if self._backed_off is None or self._backed_off[0] is not bounds:
+            low, high = bounds
+            backoff = np.where(high - low > 2 * _BACKOFF * self.tolerance,
+                               _BACKOFF * self.tolerance, 0.0)
+            self._backed_off = (bounds, (low + backoff, high - backoff))
+        return self._backed_off[1]
 
     def predict_from(self, target, x_ref):
         """The active set of a PIQP target (None if it needed slack)."""
@@ -234,13 +239,17 @@ class _TargetActiveSet:
             if len(self._factors) > 32:
                 self._factors.clear()
             free = side == 0
+            fixed = ~free
             E = np.vstack([self.CG[upper], -self.CG[lower]])
             try:
                 chol = scipy.linalg.cho_factor(self.H[np.ix_(free, free)])
                 W = scipy.linalg.cho_solve(chol, E[:, free].T)
                 chol_S = (scipy.linalg.cho_factor(E[:, free] @ W)
                           if E.shape[0] else None)
-                self._factors[key] = (free, E, chol, W, chol_S)
+                # The slices every solve on this set uses (copied once).
+                blocks = (np.ascontiguousarray(E[:, free]), E[:, fixed],
+                          self.H[np.ix_(free, fixed)], self.H[fixed])
+                self._factors[key] = (free, E, chol, W, chol_S, blocks)
             except np.linalg.LinAlgError:
                 self._factors[key] = None
         return self._factors[key]
@@ -253,9 +262,9 @@ class _TargetActiveSet:
         factor = self._factor(side, upper, lower)
         if factor is None:
             return None
-        free, E, chol, W, chol_S = factor
+        free, E, chol, W, chol_S, (E_free, E_fixed, H_free_fixed, H_fixed) = factor
         fixed = ~free
-        h = scipy.linalg.lu_solve(self.lu, e)
+        h = scipy.linalg.lu_solve(self.lu, e, check_finite=False)
         base = h - x_ref                                  # deviation at u = 0
         f = 2 * self.G.T @ (self.weight * base)
         Ch = self.C @ h
@@ -263,15 +272,18 @@ class _TargetActiveSet:
         u = np.where(side > 0, u_max, np.where(side < 0, u_min, 0.0))
         low, high = self._bounds()
         rhs = np.concatenate([high[upper] - Ch[upper], Ch[lower] - low[lower]])
-        rhs = rhs - E[:, fixed] @ u[fixed]
-        u_free = -scipy.linalg.cho_solve(chol, f[free] + self.H[np.ix_(free, fixed)]
-                                         @ u[fixed])
+        f_free = f[free]
+        if H_fixed.shape[0]:
+            rhs = rhs - E_fixed @ u[fixed]
+            f_free = f_free + H_free_fixed @ u[fixed]
+        u_free = -scipy.linalg.cho_solve(chol, f_free, check_finite=False)
         lam = np.zeros(0)
         if E.shape[0]:
-            lam = scipy.linalg.cho_solve(chol_S, E[:, free] @ u_free - rhs)
+            lam = scipy.linalg.cho_solve(chol_S, E_free @ u_free - rhs,
+                                         check_finite=False)
             u_free = u_free - W @ lam
         u[free] = u_free
-        mu = -side[fixed] * (self.H[fixed] @ u + f[fixed] + E[:, fixed].T @ lam)
+        mu = -side[fixed] * (H_fixed @ u + f[fixed] + E_fixed.T @ lam)
         y = self.CG @ u + Ch
         tol = self.tolerance
         scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))

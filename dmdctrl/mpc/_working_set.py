@@ -87,7 +87,7 @@ class _OutputBoundQP:
         self.solver = None
         self.capacity = (0, 0)
         self._loaded = None
-        self._rows_stale = False
+        self._rows_stale = self._box_stale = False
 
     def move_bounds(self, du_min, du_max, y_min, y_max):
         """Re-centre on a new target: input and output bounds of the
@@ -97,13 +97,9 @@ class _OutputBoundQP:
         self.y_min, self.y_max = y_min, y_max
         self.bound = np.concatenate([y_max, -y_min])
         # The slot rows' right-hand sides (and the split penalty's constant)
-        # follow the bounds: rebuild them on the next load.
-        self._rows_stale = True
-        if self.solver is not None:
-            slots = (self.n_stages * sum(self.capacity)
-                     if self.penalty is not None else 0)
-            self.solver.update(x_l=np.concatenate([self.x_l, np.zeros(slots)]),
-                               x_u=np.concatenate([self.x_u, np.full(slots, np.inf)]))
+        # follow the bounds, and PIQP gets the new box, on the next load:
+        # most re-centred steps are certified without PIQP.
+        self._rows_stale = self._box_stale = True
 
     # -- the working set
     def set_rows(self, members):
@@ -232,6 +228,11 @@ class _OutputBoundQP:
         if (self.solver is not None and upper <= self.capacity[0]
                 and lower <= self.capacity[1]):
             vectors = {"b": b}
+            if self._box_stale:
+                slots = self.n_stages * sum(self.capacity) if soft else 0
+                vectors["x_l"] = np.concatenate([self.x_l, np.zeros(slots)])
+                vectors["x_u"] = np.concatenate([self.x_u, np.full(slots, np.inf)])
+                self._box_stale = False
             if soft and (self._rows_stale
                          or not np.array_equal(self._loaded[1], self.linear)):
                 c, self._constant = self._split_penalty(self.linear)
@@ -261,7 +262,7 @@ class _OutputBoundQP:
         else:
             self.solver.setup(P, c, A, b, x_l=x_l, x_u=x_u)
         self._loaded = tuple(mask.copy() for mask in state)
-        self._rows_stale = False
+        self._rows_stale = self._box_stale = False
         return True
 
     def export(self, b, constant):
