@@ -17,10 +17,23 @@ The generic low-rank Smith iteration (``controllability_gramian_factor``,
 what ``method='auto'`` uses for large non-symmetric systems) is timed on the
 default plate too, for scale.
 
-Run: ``PYTHONPATH=. python benchmarks/bench_gramian.py [--repeats 3] [--full-dense]``
+3. ``--window-side 50 100``: the window Gramian of bigger plates (the
+   reference physics and node spacing, a side x side window, as in
+   bench_mpc_stress.larger_plant), each route in its own subprocess for its
+   peak RSS (VmHWM): the separable blocked route (default since issue 12)
+   against the previous congruence route (two fast transforms of the dense
+   (n, n) modal Gramian), with their agreement on a sample of rows.
+
+Run: ``PYTHONPATH=. python benchmarks/bench_gramian.py [--repeats 3] [--full-dense]
+[--window-side 50 100 [--window-only]]``
 """
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -74,7 +87,64 @@ def lyapunov_residual(plant):
     return relative(applied, gramian)
 
 
+def peak_rss_gb():
+    """VmHWM of this process, GB (Linux)."""
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 2 ** 20
+    return float("nan")
+
+
+def window_child(route, side, out):
+    """One route on the larger plate; its time, peak RSS and sampled rows to `out`."""
+    from bench_mpc_stress import larger_plant
+    from dmdctrl.analysis import gramians
+
+    plant = larger_plant(side)
+    modal = plant.modal_form()
+    base = peak_rss_gb()
+    start = time.perf_counter()
+    if route == "separable":
+        gramian = dc.output_controllability_gramian(plant)
+    else:
+        gramian = gramians._modal_gramian_of(modal, "c", None, True, separable=False)
+    elapsed = time.perf_counter() - start
+    np.save(out + ".npy", gramian[::97])
+    with open(out, "w") as handle:
+        json.dump({"time": elapsed, "peak": peak_rss_gb(), "base": base,
+                   "states": plant.n_states, "result": gramian.nbytes / 2 ** 30},
+                  handle)
+
+
+def window_scaling(sides):
+    print("\nwindow Gramian of bigger plates (one subprocess per route; peak = VmHWM,"
+          " 'before' = the plant and modal form alone)")
+    for side in sides:
+        results = {}
+        with tempfile.TemporaryDirectory() as folder:
+            for route in ("separable", "congruence"):
+                out = os.path.join(folder, route)
+                subprocess.run([sys.executable, __file__, "--child", route, str(side),
+                                out], check=True)
+                with open(out) as handle:
+                    results[route] = json.load(handle)
+                results[route]["rows"] = np.load(out + ".npy")
+        new, old = results["separable"], results["congruence"]
+        print(f"  {side * side:7d} pixels, {new['states']} states, result "
+              f"{new['result']:.2f} GB:")
+        for name, row in (("separable blocked (now)", new), ("congruence (before)", old)):
+            print(f"    {name:24s} {row['time']:7.2f} s, peak RSS {row['peak']:5.2f} GB"
+                  f" (before the call {row['base']:4.2f} GB)")
+        print(f"    ratio before / now: time {old['time'] / new['time']:5.1f}x, peak "
+              f"{old['peak'] / new['peak']:4.1f}x; relative difference "
+              f"{relative(new['rows'], old['rows']):.1e}")
+
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        window_child(sys.argv[2], int(sys.argv[3]), sys.argv[4])
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--coarse-nodes", type=int, default=41)
@@ -82,7 +152,14 @@ def main():
                         help="skip the generic low-rank Smith iteration")
     parser.add_argument("--full-dense", action="store_true",
                         help="also run the dense solve on the 4761-state plate")
+    parser.add_argument("--window-side", type=int, nargs="*", default=[],
+                        help="window sides of the bigger-plate section (e.g. 50 100)")
+    parser.add_argument("--window-only", action="store_true",
+                        help="run only the bigger-plate section")
     args = parser.parse_args()
+    if args.window_only:
+        window_scaling(args.window_side)
+        return
 
     plant = dc.HeatPlant2D()
     print(f"default plate: {plant.n_states} states, {plant.n_inputs} inputs, "
@@ -129,6 +206,8 @@ def main():
         print(f"  measured dense solve on {plant.n_states} states: {elapsed:8.1f} s, "
               f"ratio {elapsed / ours:8.1f}x, relative difference "
               f"{relative(gramian, dense_full):.2e}")
+    if args.window_side:
+        window_scaling(args.window_side)
 
 
 if __name__ == "__main__":

@@ -8,9 +8,10 @@ low-rank Smith iteration, which only applies ``A`` to blocks of columns.
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.blas
 import scipy.sparse as sp
 
-from .._linalg import as_dense
+from .._linalg import _dst_matrix, as_dense
 from .._validation import integer_argument
 from ..systems import as_linear_system
 
@@ -38,9 +39,11 @@ def _require_stable(radius, name, horizon):
 
 def _modal_weights(eigenvalues, horizon, rows=slice(None)):
     """``sum_{k<N} (l_i l_j)^k`` for the rows `rows` (N = inf if None)."""
-    product = eigenvalues[rows, None] * eigenvalues[None, :]
+    product = np.multiply.outer(eigenvalues[rows], eigenvalues)
     if horizon is None:
-        return 1.0 / (1.0 - product)
+        # In place: the same values as 1 / (1 - product), one array.
+        np.subtract(1.0, product, out=product)
+        return np.divide(1.0, product, out=product)
     with np.errstate(divide="ignore", invalid="ignore"):
         weights = (1.0 - product ** horizon) / (1.0 - product)
     # l_i l_j = 1 exactly: the geometric sum is N.
@@ -48,11 +51,15 @@ def _modal_weights(eigenvalues, horizon, rows=slice(None)):
                     weights)
 
 
-def _modal_gramian(gram, eigenvalues, horizon, block=512):
-    """``K = Q_m .* weights`` in place, in row blocks to bound temporaries."""
+def _modal_gramian(gram, eigenvalues, horizon, block=512, offset=0):
+    """``K = Q_m .* weights`` in place, in row blocks to bound temporaries.
+
+    `gram` holds the modal rows ``offset, offset + 1, ...`` (all columns).
+    """
     for start in range(0, gram.shape[0], block):
-        rows = slice(start, start + block)
-        gram[rows] *= _modal_weights(eigenvalues, horizon, rows)
+        stop = min(start + block, gram.shape[0])
+        gram[start:stop] *= _modal_weights(eigenvalues, horizon,
+                                           slice(offset + start, offset + stop))
     return gram
 
 
@@ -307,8 +314,11 @@ def _gramian(system, kind, horizon, method, output, project=False):
     return _dense_gramian(view, kind, horizon, method, project)
 
 
-def _modal_gramian_of(modal, kind, horizon, project):
+def _modal_gramian_of(modal, kind, horizon, project, separable=True):
     _require_stable(modal.spectral_radius, "system", horizon)
+    window = _window_selection(modal) if separable and project and kind == "c" else None
+    if window is not None:
+        return _window_output_gramian(modal, horizon, *window)
     if kind == "c":
         product = modal.input_modal @ modal.input_modal.T
     elif sp.issparse(modal.output_matrix):
@@ -321,6 +331,106 @@ def _modal_gramian_of(modal, kind, horizon, project):
         product = rows.T @ rows
     return modal.congruence(_modal_gramian(product, modal.eigenvalues, horizon),
                             modal.output_matrix if project else None)
+
+
+#: Bytes of the per-block temporaries of :func:`_window_output_gramian`.
+WINDOW_BLOCK_BYTES = 256 * 2 ** 20
+
+
+def _window_selection(modal):
+    """``(rows, cols, scale)`` if ``C`` picks a rectangle of a DST-I grid, else None.
+
+    ``C`` must select (with one entry per row, or an empty row for a pixel on
+    the boundary) the pixels ``(rows[a], cols[b])`` of the interior grid,
+    row-major over the image; ``rows``/``cols`` are -1 for a boundary line.
+    Then ``C V = (S1[rows] kron S2[cols]) diag-scaled``: separable.
+    """
+    selection, shape = modal.output_matrix, modal.image_shape
+    if modal.sine_grid is None or not sp.issparse(selection) or shape is None:
+        return None
+    selection = sp.csr_array(selection)
+    counts = np.diff(selection.indptr)
+    if counts.max(initial=0) > 1 or int(np.prod(shape)) != selection.shape[0]:
+        return None
+    index = np.full(selection.shape[0], -1)
+    index[counts == 1] = selection.indices
+    index = index.reshape(shape)
+    cols_of = modal.sine_grid[1]
+    # The first selected pixel of each image row / column names its grid line.
+    rows = np.array([line[line >= 0][0] // cols_of if (line >= 0).any() else -1
+                     for line in index])
+    cols = np.array([line[line >= 0][0] % cols_of if (line >= 0).any() else -1
+                     for line in index.T])
+    expected = np.where((rows[:, None] >= 0) & (cols[None, :] >= 0),
+                        rows[:, None] * cols_of + cols[None, :], -1)
+    if not np.array_equal(expected, index):
+        return None
+    scale = np.zeros(selection.shape[0])
+    scale[counts == 1] = selection.data
+    return rows, cols, scale
+
+
+def _window_output_gramian(modal, horizon, rows, cols, scale,
+                           block_bytes=WINDOW_BLOCK_BYTES):
+    """``C V K V' C'`` for a window ``C`` of a DST-I grid, in blocks of modes.
+
+    With ``C V = R kron Q`` (``R = S1[rows]``, ``Q = S2[cols]``) and
+    ``K[(i, j), (k, l)] = (V'B B'V)[(i, j), (k, l)] w[(i, j), (k, l)]``,
+    ``G[(x, y), (z, w)] = sum R[x, i] Q[y, j] K[(i, j), (k, l)] R[z, k] Q[w, l]``.
+    The modal rows of a few first indices ``i`` at a time are formed,
+    contracted with ``Q``, ``R``, ``Q`` by matrix products and folded into
+    ``G`` by an in-place rank-update (BLAS ``dgemm`` with ``beta = 1``), so
+    neither the ``(n, n)`` matrix ``K`` nor a ``(p, n)`` or second ``(p, p)``
+    array ever exists: peak memory is ``G`` plus `block_bytes`.
+    """
+    (n1, n2), n = modal.sine_grid, modal.n_states
+
+    def lines(indices, size):
+        matrix = _dst_matrix(size)[np.maximum(indices, 0)]
+        matrix[indices < 0] = 0.0   # boundary pixels are identically zero
+        return matrix
+
+    first, second = lines(rows, n1), lines(cols, n2)
+    p1, p2 = first.shape[0], second.shape[0]
+    gramian = np.zeros((p1 * p2, p1 * p2))
+    # G as (p1, p2 p) row-major is a Fortran (p2 p, p1) array: dgemm's C.
+    target = gramian.reshape(p1, p2 * p1 * p2).T
+    # Per first index: its modal rows, then two contracted copies at once.
+    per_line = 8 * (n2 * n + 2 * n2 * n1 * p2)
+    # Temporaries at most the result's size (the bound users can plan on)
+    # and `block_bytes`; more lines per block mean fewer passes over G.
+    budget = min(block_bytes, max(gramian.nbytes, 2 ** 24))
+    step = max(1, min(n1, budget // per_line))
+    inputs = modal.input_modal
+    for start in range(0, n1, step):
+        lines_here = slice(start, min(n1, start + step))
+        count = lines_here.stop - lines_here.start
+        modes = slice(lines_here.start * n2, lines_here.stop * n2)
+        block = _modal_gramian(inputs[modes] @ inputs.T, modal.eigenvalues,
+                               horizon, offset=modes.start)
+        # [i, j, k, l] -> [i, j, k, w] -> [i, j, z, w] -> [i, y, z, w].
+        block = block.reshape(-1, n2) @ second.T
+        block = np.matmul(first, block.reshape(count * n2, n1, p2))
+        block = np.matmul(second, block.reshape(count, n2, p1 * p2))
+        scipy.linalg.blas.dgemm(1.0, block.reshape(count, -1).T,
+                                np.asfortranarray(first[:, lines_here].T),
+                                beta=1.0, c=target, overwrite_c=True)
+    if not np.all(scale[scale != 0] == 1.0):
+        gramian *= scale[:, None]
+        gramian *= scale[None, :]
+    # The products sum in different orders above and below the diagonal.
+    return _symmetrize_in_place(gramian)
+
+
+def _symmetrize_in_place(matrix, block=1024):
+    """``(M + M') / 2`` without a second full-size array."""
+    for start in range(0, matrix.shape[0], block):
+        stop = min(matrix.shape[0], start + block)
+        upper = matrix[start:stop, start:]
+        mean = 0.5 * (upper + matrix[start:, start:stop].T)
+        matrix[start:stop, start:] = mean
+        matrix[start:, start:stop] = mean.T
+    return matrix
 
 
 def _dense_gramian(view, kind, horizon, method, project):
@@ -443,6 +553,13 @@ def output_controllability_gramian(system, horizon=None, method="auto",
     ``y`` (over `horizon` steps, or asymptotically).  For a plate with
     ``output='window'`` this is the 2500 x 2500 Gramian of the camera pixels;
     for a DMD model it is ``U_r W~ U_r'`` in pixel space.
+
+    For a plate whose outputs are a rectangular window (its camera), the
+    modal closed form is evaluated separably (``C V`` is a Kronecker product
+    of two rows-of-DST matrices) in blocks of modes, accumulated in place:
+    no ``(n, n)`` or second ``(p, p)`` array, peak memory about the result
+    plus at most its own size (at 10,000 pixels: 0.75 GB result, 1.1 GB
+    peak; see benchmarks/bench_gramian.py ``--window-side``).
 
     Parameters
     ----------
