@@ -27,7 +27,7 @@ Models are compared by their Markov parameters ``U_r A^k B`` (k < 10) on
 2,000 fixed pixels (all of them would be 10 x n x 36 values).
 
 Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
-[--cases memory,gram,float64,dask,pydmd] [--store DIR]``.  The defaults are the issue's
+[--cases memory,gram,float64,dask,pydmd] [--store DIR] [--mpc [SIDE ...]]``.  The defaults are the issue's
 65,536-pixel row (about 1 GB of data; the peer needs several GB and
 minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
 (an 8 GB store).  ``--quick``: 64 x 64 pixels x 300 frames, under a minute.
@@ -39,6 +39,18 @@ in memory ('auto') 12.6-54 s / 1.79 GB, zarr on Dask 14.5-20 s / 1.3 GB
 7.7e-13 from the Krylov fit's; PyDMD was stopped after 17 minutes at
 9.9 GB.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
+
+``--mpc [SIDE ...]`` (default 256 1024) instead reports the MPC step at
+those sizes: ``dc.MPC(model, horizon=10)`` (default method) and
+``method='dual_active_set'`` on :func:`upsampled_model` (the reference DMDc
+model, basis interpolated to side x side and re-orthonormalised: a model
+whose C has side^2 rows, not a fit at that size), target the steady state
+of u = 0.4, 10 steps from 80% of it with the model as the plant; each in a
+subprocess, peak RSS (VmHWM reset after the model is built) of the MPC
+phase with the model held.  Measured (load average 1.5): 65,536 px:
+setup 0.6 s, median step 30 ms (working_set) / 34 ms (dual_active_set),
+peak 0.45 GB; 1,048,576 px: setup 13 s, median 0.53 s / 1.4 s, worst
+3.1 s / 2.2 s, peak 4.6 GB (the basis alone is 0.34 GB).
 """
 
 import argparse
@@ -191,6 +203,101 @@ def relative(a, b):
     return float(np.abs(a - b).max() / np.abs(b).max())
 
 
+def upsampled_model(side):
+    """The reference plate's DMDc model with its basis upsampled to side x side.
+
+    ``fit_dmdc`` on the 50 x 50 reference recording (4,000 steps, r = 40,
+    s = 50), each basis image interpolated as in :func:`write_store`, and
+    re-orthonormalised (``R B = Q T``): the model in the new coordinates is
+    ``(T A T^-1, T B, Q)``, so its outputs are the interpolated outputs of
+    the reference model.  Not a fit at that size (that takes minutes; see
+    the ``dask`` case): a model whose ``C`` has side^2 orthonormal columns.
+    """
+    import dmdctrl as dc
+
+    plant = dc.HeatPlant2D()
+    u = dc.random_steps(36, 4000, hold=50, seed=0)
+    images = plant.observe(plant.simulate(u))
+    reference = dc.fit_dmdc(images[:3001], u[:, :3000], r=40, s=50)
+    coarse = reference.basis.reshape(*plant.image_shape, -1)
+    R = interpolation_matrix(side, coarse.shape[0])
+    fine = np.einsum("ia,abk->ibk", R, coarse)
+    fine = np.einsum("jb,ibk->ijk", R, fine).reshape(side * side, -1)
+    basis, triangle = np.linalg.qr(fine)
+    del fine
+    A = triangle @ reference.A @ np.linalg.inv(triangle)
+    return dc.DMDcModel(A, triangle @ reference.B, basis, reference.dt,
+                        s=reference.s, image_shape=(side, side))
+
+
+def mpc_child(side, method, steps, out):
+    """Build an MPC on the upsampled model; run `steps` steps with the model as plant."""
+    import dmdctrl as dc
+
+    start = time.perf_counter()
+    model = upsampled_model(side)
+    built = time.perf_counter() - start
+    after_model = peak_rss_gb()
+    try:
+        # Reset VmHWM to the current RSS (Linux >= 4.0), so the reported peak
+        # is that of the MPC (model held), not of the reference simulation.
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+    except OSError:
+        pass
+    # Target: the steady state of a constant input inside the bounds; start
+    # from 80% of it plus a bump (the model is the plant: z+ = A z + B u).
+    q = model.n_inputs
+    steady = np.linalg.solve(np.eye(model.r) - model.A, model.B @ np.full(q, 0.4))
+    options = {} if method == "default" else {"method": method}
+    start = time.perf_counter()
+    mpc = dc.MPC(model, horizon=10, **options)
+    mpc.set_target(model.reconstruct(steady))
+    setup = time.perf_counter() - start
+    z = 0.8 * steady + 0.05 * np.random.default_rng(0).standard_normal(model.r)
+    times, solver = [], []
+    for _ in range(steps):
+        image = model.reconstruct(z)
+        start = time.perf_counter()
+        u = mpc.control(image)
+        times.append(time.perf_counter() - start)
+        solver.append(mpc.last.solve_time)
+        z = model.A @ z + model.B @ u
+    error = float(np.linalg.norm(z - steady) / np.linalg.norm(steady))
+    with open(out, "w") as handle:
+        json.dump({"times": times, "solver": solver, "build": built, "setup": setup,
+                   "model_peak": after_model, "peak": peak_rss_gb(),
+                   "error": error, "method": mpc.solver_options.method}, handle)
+
+
+def mpc_cases(sides, steps):
+    print(f"MPC step on the upsampled reference model (r = 40, 36 heaters, horizon 10;"
+          f" the model is the plant; {steps} steps; load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    print(f"{'pixels':>10} {'method':>16} {'setup s':>8} {'median ms':>10} "
+          f"{'worst ms':>9} {'MPC peak GB':>12} {'build peak':>11} {'final error':>12}")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [os.path.dirname(HERE), os.environ.get("PYTHONPATH", "")]))
+    for side in sides:
+        for method in ("default", "dual_active_set"):
+            with tempfile.TemporaryDirectory() as folder:
+                out = os.path.join(folder, "mpc.json")
+                done = subprocess.run(
+                    [sys.executable, __file__, "--mpc-child", str(side), method,
+                     str(steps), out], env=env, capture_output=True, text=True)
+                if done.returncode:
+                    print(f"{side * side:>10,} {method:>16} FAILED: "
+                          f"{done.stderr.strip().splitlines()[-1][:160]}")
+                    continue
+                with open(out) as handle:
+                    row = json.load(handle)
+            times = 1e3 * np.array(row["times"])
+            label = (f"({row['method']})" if method == "default" else method)
+            print(f"{side * side:>10,} {label:>16} {row['setup']:>8.2f} "
+                  f"{np.median(times):>10.1f} {times.max():>9.1f} {row['peak']:>12.2f} "
+                  f"{row['model_peak']:>11.2f} {row['error']:>12.1e}")
+
+
 def main(side, frames, cases, store=None):
     data_gb = side * side * frames * 4 / 2 ** 30
     print(f"bench_scale: {side} x {side} = {side * side:,} pixels x {frames:,} "
@@ -244,6 +351,9 @@ def main(side, frames, cases, store=None):
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--mpc-child":
+        mpc_child(int(sys.argv[2]), sys.argv[3], int(sys.argv[4]), sys.argv[5])
+        sys.exit()
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="64 x 64 pixels x 300 frames (under a minute)")
@@ -251,10 +361,16 @@ if __name__ == "__main__":
     parser.add_argument("--frames", type=int, default=4000)
     parser.add_argument("--cases", default="memory,float64,dask,pydmd")
     parser.add_argument("--store", help="zarr store to use (written if missing)")
+    parser.add_argument("--mpc", type=int, nargs="*", default=None, metavar="SIDE",
+                        help="instead: the MPC step at these image sides "
+                        "(default 256 1024) on the upsampled reference model")
+    parser.add_argument("--mpc-steps", type=int, default=10)
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.child:
+    if args.mpc is not None:
+        mpc_cases(args.mpc or [256, 1024], args.mpc_steps)
+    elif args.child:
         child(args.child, args.store, args.out)
     else:
         side, frames = (64, 300) if args.quick else (args.side, args.frames)
