@@ -28,6 +28,7 @@ import warnings
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.blas
 import scipy.linalg.lapack
 
 from ._snapshots import _row_blocks
@@ -105,9 +106,33 @@ def concatenate_snapshots(matrices):
 
 
 # ---------------------------------------------------------------- pass 1
+def _add_block_gram(gram, block):
+    """``gram += block' block`` in place, upper triangle only (BLAS ``dsyrk``).
+
+    `gram` is Fortran-ordered (dsyrk's C, updated without a copy); half the
+    flops of a general product and no ``M x M`` temporary per block.
+    """
+    block = np.asarray(block, dtype=np.float64, order="C")
+    # A C-ordered (b, M) block is the Fortran (M, b) matrix block'.
+    scipy.linalg.blas.dsyrk(1.0, block.T, beta=1.0, c=gram, trans=0, lower=0,
+                            overwrite_c=True)
+    return gram
+
+
 def _block_gram(block):
-    block = np.asarray(block, dtype=np.float64)
-    return block.T @ block
+    """``block' block`` (upper triangle; the lower is mirrored at the end)."""
+    size = block.shape[1]
+    return _add_block_gram(np.zeros((size, size), order="F"), block)
+
+
+def _mirror_upper(matrix, block=512):
+    """Copy the upper triangle onto the lower, in place."""
+    for start in range(0, matrix.shape[0], block):
+        stop = min(start + block, matrix.shape[0])
+        matrix[stop:, start:stop] = matrix[start:stop, stop:].T
+        diagonal = matrix[start:stop, start:stop]
+        diagonal[...] = np.triu(diagonal) + np.triu(diagonal, 1).T
+    return matrix
 
 
 def _sum(*terms):
@@ -129,10 +154,10 @@ def gram_matrix(D):
     memory) one block of rows at a time.
     """
     if not _is_dask_array(D):
-        gram = np.zeros((D.shape[1], D.shape[1]))
+        gram = np.zeros((D.shape[1], D.shape[1]), order="F")
         for rows in _row_blocks(D.shape[0]):
-            gram += _block_gram(D[rows])
-        return gram
+            _add_block_gram(gram, D[rows])
+        return _mirror_upper(gram)
     import dask
 
     terms = [dask.delayed(_block_gram, pure=True)(block)
@@ -141,7 +166,7 @@ def gram_matrix(D):
         terms = [dask.delayed(_sum, pure=True)(*terms[i:i + _FAN_IN])
                  for i in range(0, len(terms), _FAN_IN)]
     (gram,) = dask.compute(terms[0])
-    return gram
+    return _mirror_upper(gram)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -190,9 +190,10 @@ def test_gram_method_in_memory_keeps_float32(small_experiment, exact_fit,
     from dmdctrl.dmd import _blocked
 
     seen = []
-    block_gram = _blocked._block_gram
-    monkeypatch.setattr(_blocked, "_block_gram",
-                        lambda block: seen.append(block.dtype) or block_gram(block))
+    add_block_gram = _blocked._add_block_gram
+    monkeypatch.setattr(_blocked, "_add_block_gram",
+                        lambda gram, block: seen.append(block.dtype)
+                        or add_block_gram(gram, block))
     model = dc.fit_dmdc(images.astype(np.float32), u, r=8, s=12,
                         svd_method="gram")
     assert set(seen) == {np.dtype(np.float32)}     # never a float64 copy
