@@ -37,9 +37,9 @@ def _require_stable(radius, name, horizon):
             f" pass horizon=N for the finite-horizon Gramian")
 
 
-def _modal_weights(eigenvalues, horizon, rows=slice(None)):
-    """``sum_{k<N} (l_i l_j)^k`` for the rows `rows` (N = inf if None)."""
-    product = np.multiply.outer(eigenvalues[rows], eigenvalues)
+def _modal_weights(eigenvalues, horizon, rows=slice(None), columns=slice(None)):
+    """``sum_{k<N} (l_i l_j)^k`` for `rows` x `columns` (N = inf if None)."""
+    product = np.multiply.outer(eigenvalues[rows], eigenvalues[columns])
     if horizon is None:
         # In place: the same values as 1 / (1 - product), one array.
         np.subtract(1.0, product, out=product)
@@ -51,15 +51,16 @@ def _modal_weights(eigenvalues, horizon, rows=slice(None)):
                     weights)
 
 
-def _modal_gramian(gram, eigenvalues, horizon, block=512, offset=0):
+def _modal_gramian(gram, eigenvalues, horizon, block=512, offset=0, columns=slice(None)):
     """``K = Q_m .* weights`` in place, in row blocks to bound temporaries.
 
-    `gram` holds the modal rows ``offset, offset + 1, ...`` (all columns).
+    `gram` holds the modal rows ``offset, offset + 1, ...`` and `columns`.
     """
     for start in range(0, gram.shape[0], block):
         stop = min(start + block, gram.shape[0])
         gram[start:stop] *= _modal_weights(eigenvalues, horizon,
-                                           slice(offset + start, offset + stop))
+                                           slice(offset + start, offset + stop),
+                                           columns)
     return gram
 
 
@@ -379,7 +380,8 @@ def _window_output_gramian(modal, horizon, rows, cols, scale,
     ``G[(x, y), (z, w)] = sum R[x, i] Q[y, j] K[(i, j), (k, l)] R[z, k] Q[w, l]``.
     The modal rows of a few first indices ``i`` at a time are formed,
     contracted with ``Q``, ``R``, ``Q`` by matrix products and folded into
-    ``G`` by an in-place rank-update (BLAS ``dgemm`` with ``beta = 1``), so
+    ``G`` by an in-place rank-update (BLAS ``dgemm`` with ``beta = 1``);
+    by the symmetry of ``K`` only its block upper triangle is formed, so
     neither the ``(n, n)`` matrix ``K`` nor a ``(p, n)`` or second ``(p, p)``
     array ever exists: peak memory is ``G`` plus `block_bytes`.
     """
@@ -406,11 +408,15 @@ def _window_output_gramian(modal, horizon, rows, cols, scale,
         lines_here = slice(start, min(n1, start + step))
         count = lines_here.stop - lines_here.start
         modes = slice(lines_here.start * n2, lines_here.stop * n2)
-        block = _modal_gramian(inputs[modes] @ inputs.T, modal.eigenvalues,
-                               horizon, offset=modes.start)
+        # K is symmetric: only the columns of lines k >= start, the ones
+        # past this block doubled; H = sum of these terms has H + H' = 2 G.
+        later = slice(modes.start, n)
+        block = _modal_gramian(inputs[modes] @ inputs[later].T, modal.eigenvalues,
+                               horizon, offset=modes.start, columns=later)
+        block[:, count * n2:] *= 2.0
         # [i, j, k, l] -> [i, j, k, w] -> [i, j, z, w] -> [i, y, z, w].
         block = block.reshape(-1, n2) @ second.T
-        block = np.matmul(first, block.reshape(count * n2, n1, p2))
+        block = np.matmul(first[:, start:], block.reshape(count * n2, n1 - start, p2))
         block = np.matmul(second, block.reshape(count, n2, p1 * p2))
         scipy.linalg.blas.dgemm(1.0, block.reshape(count, -1).T,
                                 np.asfortranarray(first[:, lines_here].T),
@@ -418,7 +424,7 @@ def _window_output_gramian(modal, horizon, rows, cols, scale,
     if not np.all(scale[scale != 0] == 1.0):
         gramian *= scale[:, None]
         gramian *= scale[None, :]
-    # The products sum in different orders above and below the diagonal.
+    # G = (H + H') / 2 (which also makes the result exactly symmetric).
     return _symmetrize_in_place(gramian)
 
 
