@@ -23,10 +23,10 @@ default plate too, for scale.
    peak RSS (VmHWM): the separable blocked route (default since issue 12)
    against the previous congruence route (two fast transforms of the dense
    (n, n) modal Gramian), with their agreement on a sample of rows.
-   Measured (2 cores, load average 1.0-1.3): 2,500 px: 0.60 s / 0.26 GB
-   peak against 1.10 s / 0.51 GB; 10,000 px (14,161 states, 0.75 GB
-   result): 9.0 s / 1.12 GB against 15.8 s / 4.19 GB (main before the
-   change: 16.0 s / 4.19 GB), relative difference 1.5e-15.
+   Measured (2 cores, load average 1.2-1.3): 2,500 px: 0.66 s / 0.27 GB
+   peak against 1.26 s / 0.51 GB; 10,000 px (14,161 states, 0.75 GB
+   result): 7.0 s / 1.19 GB against 15.6 s / 4.19 GB (main before the
+   change: 11.1-16.0 s / 4.19 GB), relative difference 1.5e-15.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_gramian.py [--repeats 3] [--full-dense]
 [--window-side 50 100 [--window-only]]``

@@ -37,10 +37,10 @@ Measured (2 cores shared with other jobs, load average 3-5): 65,536 px x
 in memory ('auto') 12.6-54 s / 1.79 GB, zarr on Dask 14.5-20 s / 1.3 GB
 (the spread is the other jobs' load), Markov parameters 1.9e-12 /
 7.7e-13 from the Krylov fit's; PyDMD was stopped after 17 minutes at
-9.9 GB.  With the Gram pass as in-place dsyrk updates: 'gram' 37.7 and
-42.6 s against main's 39.3 and 46.7 s, alternated, at load average
-2.3-3.7 (the machine shared; not a measurement of the 10 s target),
-1.70-1.73 GB peak against 1.76-1.79.  1,048,576 px x 2,000 frames (7.8 GB store,
+9.9 GB.  With the Gram pass as in-place dsyrk updates: 'gram' 13.5 s /
+1.73 GB against main's 14.2 s / 1.79 GB at load average 1.0-1.3 (37.7
+and 42.6 s against 39.3 and 46.7 s at 2.3-3.7); the dsyrk of the
+65,536 x 4,000 block columns (1e12 flops) is most of it.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
 
 ``--mpc [SIDE ...]`` (default 256 1024) instead reports the MPC step at
