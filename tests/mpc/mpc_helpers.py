@@ -94,3 +94,14 @@ def drifting_closed_loop(mpc, steps=25):
         u = mpc.control(y)
         yield y
         x = mpc.A @ x + mpc.B @ u + 0.01 * np.sin(k)
+
+
+def field_on_bound_system(seed=5):
+    """``(C, system)``: 200 non-negative outputs of 4 non-negative modes and
+    2 heaters, for a target on the lower bound of every output (a plate held
+    at ambient: p >> r, so most rows on the bound are dependent)."""
+    rng = np.random.default_rng(seed)
+    C = np.abs(rng.standard_normal((200, 4)))
+    system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
+                        np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
+    return C, system, rng

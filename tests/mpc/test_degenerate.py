@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
-from mpc_helpers import BOUNDED, controllers, cvxpy_tracking, random_system
+from mpc_helpers import (BOUNDED, controllers, cvxpy_tracking, field_on_bound_system,
+                         random_system)
 
 
 def test_duplicated_binding_rows_are_certified(reference):
@@ -35,10 +36,7 @@ def test_duplicated_binding_rows_are_certified(reference):
 def test_field_held_on_its_bound_stays_small():
     """Target on the lower bound of every output (p = 200 >> r = 4), as for
     a plate held at ambient: non-negative modes, heaters and dynamics."""
-    rng = np.random.default_rng(5)
-    C = np.abs(rng.standard_normal((200, 4)))
-    system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
-                        np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
+    C, system, rng = field_on_bound_system()
     mpc, = controllers(system, np.zeros(200), {}, horizon=8, u_min=0.0,
                        u_max=1.0, y_min=0.0, y_max=1.0)
     for k in range(5):

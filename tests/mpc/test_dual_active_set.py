@@ -8,6 +8,7 @@ import pytest
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
+                         field_on_bound_system,
                          drifting_closed_loop, random_system)
 
 DUAL = {"method": "dual_active_set"}
@@ -91,10 +92,7 @@ def test_duplicated_rows_never_enter_the_active_set_twice(reference):
 def test_field_held_on_its_bound():
     """Target on the lower bound of all 200 outputs (r = 4): 1600 rows
     touch their bound, the active set has at most N q = 16 constraints."""
-    rng = np.random.default_rng(5)
-    C = np.abs(rng.standard_normal((200, 4)))
-    system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
-                        np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
+    C, system, rng = field_on_bound_system()
     dual, = controllers(system, np.zeros(200), DUAL, horizon=8, u_min=0.0,
                         u_max=1.0, y_min=0.0, y_max=1.0)
     for k in range(5):
