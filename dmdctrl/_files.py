@@ -40,10 +40,14 @@ import tempfile
 MANIFEST_NAME = "manifest.json"
 
 
+def _host_tag():
+    """This host's name reduced to ``[A-Za-z0-9_]`` (no ``-``: it ends the tag)."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
+
+
 def _writer_tag():
-    """``HOST-PID`` of this process, the host reduced to ``[A-Za-z0-9_]``."""
-    host = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
-    return f"{host}-{os.getpid()}"
+    """``HOST-PID`` of this process, put into every temporary name."""
+    return f"{_host_tag()}-{os.getpid()}"
 
 
 def _process_is_gone(pid):
@@ -68,7 +72,7 @@ def remove_stale_siblings(directory, name):
     """
     if os.name == "nt":
         return []
-    host = _writer_tag().rsplit("-", 1)[0]
+    host = _host_tag()
     pattern = re.compile(
         rf"\.{re.escape(name)}\.(?:partial-|old-)?{re.escape(host)}-(\d+)[.-]")
     removed = []

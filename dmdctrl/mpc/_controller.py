@@ -537,14 +537,13 @@ class MPC:
             x0 = (None if self._offset_free is None
                   else self._offset_free.observe(self, y))
             self.last = self._step(y, start, x0)
+        u = self.last.inputs[:, 0].copy()
         if self._offset_free is not None:
             # The estimate behind this step, for diagnostics (flag_actuators).
             self.last = dataclasses.replace(
                 self.last, disturbance=self.estimator.disturbance,
                 output_residual=(None if self.estimator.output_residual is None
                                  else self.estimator.output_residual.copy()))
-        u = self.last.inputs[:, 0].copy()
-        if self._offset_free is not None:
             u = self._offset_free.command(u)
             self._offset_free.applied(u)
         return u

@@ -202,14 +202,17 @@ def constraint_margins(model, images, inputs, horizon=10, statistic="steady",
     predicted = np.linalg.pinv(C) @ Y[:, :m]                # starts t = 0..m-1
     if not isinstance(adapted, (bool, np.bool_)):
         raise TypeError(f"adapted must be True or False, got {adapted!r}")
-    start_residual = Y[:, :m] - C @ predicted if adapted else np.zeros((p, m))
+    # The residual of each start image, which an adapted MPC already adds.
+    start_residual = Y[:, :m] - C @ predicted if adapted else None
     upper, lower = np.zeros((horizon, p)), np.zeros((horizon, p))
     samples = np.zeros(horizon, dtype=int)
     for k in range(1, horizon + 1):
         count = m - k + 1                                   # starts 0..m-k
         predicted = (A @ predicted[:, :count] + B @ U[:, k - 1:k - 1 + count]
                      + parts.offset[:, None])            # an affine model's c
-        error = Y[:, k:k + count] - C @ predicted - start_residual[:, :count]
+        error = Y[:, k:k + count] - C @ predicted           # (p, count)
+        if adapted:
+            error -= start_residual[:, :count]
         if statistic == "steady":
             error = error[:, _steady_windows(U, settle, k, count)]
         samples[k - 1] = error.shape[1]

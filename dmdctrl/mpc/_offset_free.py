@@ -106,8 +106,8 @@ class OffsetFreeTracking:
         start = time.perf_counter()
         x_ref = mpc._output_pinv @ mpc.y_ref
         if self._gain_model:
-            mpc._u_bounds = (self.delivered_gain() * mpc.u_min,
-                             self.delivered_gain() * mpc.u_max)
+            gain = self.delivered_gain()
+            mpc._u_bounds = (gain * mpc.u_min, gain * mpc.u_max)
         if self._gain_model or self.estimator.output_residual is not None:
             self._adapt_bounds(mpc, x_ref)
         step = self._active_set.solve(x_ref, mpc._drift)
