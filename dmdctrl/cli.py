@@ -222,6 +222,11 @@ def _run_robustness(args, parser):
 
     out = _output_directory(parser, args.out)
     options = {} if args.steps is None else dict(steps=args.steps)
+    if args.all:
+        from .robustness import ALL_SCENARIOS
+        options["scenarios"] = ALL_SCENARIOS
+    if args.disturbance is not None:
+        options["disturbance"] = args.disturbance
     config = (RobustnessConfig.quick(**options) if args.quick
               else RobustnessConfig(**options))
     result = run_robustness_study(config, progress=not args.no_progress)
@@ -311,6 +316,13 @@ def build_parser():
                         help="closed-loop steps (default: 100, 30 with --quick)")
     robust.add_argument("--no-progress", action="store_true",
                         help="no line per run")
+    robust.add_argument("--all", action="store_true",
+                        help="every scenario of the issue 10 targets (also "
+                             "gains x1.2, conductivity 5 and 7, ambient +-0.1)")
+    robust.add_argument("--disturbance", default=None,
+                        choices=("input", "input_gain", "output", "combined"),
+                        help="disturbance model of the offset-free MPC's "
+                             "filter (default: the study's)")
     robust.set_defaults(run=_run_robustness)
     return parser
 

@@ -297,10 +297,10 @@ def _input_disturbance(controller, u):
     """The input-disturbance estimate of the controller's estimator behind
     input `u` (``theta * u`` for a gain model), or None."""
     estimator = getattr(controller, "estimator", None)
-    model = getattr(estimator, "disturbance_model", None)
-    if model == "input_gain":
-        return estimator.disturbance * u
-    return estimator.disturbance if model == "input" else None
+    offset = getattr(estimator, "input_disturbance", None)
+    if offset is None or getattr(estimator, "disturbance_model", None) is None:
+        return None
+    return offset(u)
 
 
 def _loop_result(plant, fields, inputs, applied, reference, bounds, times,

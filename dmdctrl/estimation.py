@@ -18,9 +18,25 @@ Rawlings, 2003):
   does not apply);
 - ``disturbance="output"``: a constant offset ``d`` of the field in the
   reduced coordinates, ``x+ = A x + B u``, ``y = C (x + d)``;
+- ``disturbance="combined"``: all three kinds of mismatch at once, ``d =
+  [theta; c; d_o]`` with ``x+ = A x + B ((1 + theta) u + c)``, ``y = C (x
+  + N d_o)``: relative heater gains ``theta`` (a gain error, exact when
+  the input changes), heater offsets ``c`` (a heat load, an ambient
+  change: additive, whatever the input) and output offsets ``d_o`` in the
+  ``r - rank G`` reduced directions ``N`` that no steady input reaches
+  (:func:`unreachable_directions`, ``G = (I - A)^-1 B``).  The offsets
+  ``[c; d_o]`` are ``r`` random walks, as many as the measured
+  coordinates, and the augmented model without ``theta`` is detectable
+  (checked).  The gains are constant parameters with the prior
+  ``initial_gain_std``, told apart from ``c`` only by changes of the input
+  (at a constant input only ``theta * u + c`` is seen: without a walk
+  of their own the gains' variance stays at most the prior, and with one
+  it is kept there).  A time-varying filter, as
+  ``'input_gain'``; the noise levels of the walks follow the camera noise
+  (:func:`default_disturbance_std`);
 - ``None``: no disturbance.
 
-The disturbance is a random walk driven by ``disturbance_std``.  In both
+The disturbance is a random walk driven by ``disturbance_std``.  In all
 cases the augmented state ``[x; d]`` is seen through ``y = C H [x; d]`` with
 a small ``H`` (``[I 0]`` or ``[I I]``), so every pixel-sized product is
 ``C' W C`` (``r x r``, ``W = R^-1``) or ``C' W y`` (``r``): the filter never
@@ -64,7 +80,11 @@ from .systems import dense_model
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
 
 #: Disturbance models accepted by :class:`KalmanFilter`.
-DISTURBANCE_MODELS = (None, "input", "input_gain", "output")
+DISTURBANCE_MODELS = (None, "input", "input_gain", "output", "combined")
+
+#: The models whose first ``q`` disturbances are relative heater gains
+#: ``theta`` (a time-varying filter; an MPC plans ``v = (1 + theta) u``).
+GAIN_MODELS = ("input_gain", "combined")
 
 #: Relative size of the smallest eigenvalue of ``C' W C`` below which the
 #: valid rows of a measurement no longer determine the state.
@@ -89,7 +109,9 @@ def _std_vector(value, size, name, allow_zero=False):
 def disturbance_matrices(A, B, disturbance):
     """``(B_d, C_d)`` of a disturbance model in the reduced coordinates.
 
-    ``x+ = A x + B u + B_d d`` and the measured reduced state ``x + C_d d``.
+    ``x+ = A x + B u + B_d d`` and the measured reduced state ``x + C_d d``
+    (for the gain models the first ``q`` columns of ``B_d`` are ``B``, the
+    value of ``B diag(u)`` at ``u = 1`` where detectability is checked).
     """
     r, q = B.shape
     if disturbance in ("input", "input_gain"):
@@ -97,16 +119,69 @@ def disturbance_matrices(A, B, disturbance):
         return B.copy(), np.zeros((r, q))
     if disturbance == "output":
         return np.zeros((r, r)), np.eye(r)
+    if disturbance == "combined":
+        # [theta; c; d_o]: gains (B diag(u)), heater offsets (B), output
+        # offsets in the directions no steady input reaches (N).
+        N = unreachable_directions(A, B)
+        return (np.hstack([B, B, np.zeros((r, N.shape[1]))]),
+                np.hstack([np.zeros((r, 2 * q)), N]))
     return np.zeros((r, 0)), np.zeros((r, 0))
 
 
-def check_detectable(A, B_d, C_d, n_outputs):
+def unreachable_directions(A, B, tol=1e-9):
+    """Orthonormal basis of the reduced states no steady input reaches.
+
+    The steady states of ``x+ = A x + B u`` are the range of ``G = (I -
+    A)^-1 B``; the returned ``N`` (``r x (r - rank G)``) spans its
+    orthogonal complement.  The ``'combined'`` disturbance model puts its
+    output offsets there: heater gains explain the part of a disturbance
+    inside the range of ``G``, the offsets the rest, and together they
+    are ``r`` disturbances, as many as the measured coordinates, so the
+    augmented model stays detectable (:func:`check_detectable`).
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (r, r)
+        State matrix without an eigenvalue 1.
+    B : numpy.ndarray, shape (r, q)
+    tol : float, optional
+        Singular values of ``G`` below ``tol`` times the largest count as
+        zero (default 1e-9).
+
+    Returns
+    -------
+    numpy.ndarray, shape (r, r - rank G)
+
+    Examples
+    --------
+    One input reaching the first of two decoupled states:
+
+    >>> import numpy as np
+    >>> N = unreachable_directions(np.diag([0.5, 0.8]), np.array([[1.0], [0.0]]))
+    >>> np.abs(N).round(12).tolist()
+    [[0.0], [1.0]]
+    """
+    r = A.shape[0]
+    try:
+        G = np.linalg.solve(np.eye(r) - A, B)
+    except np.linalg.LinAlgError:
+        raise ValueError("disturbance: the model has an eigenvalue 1 (I - A is "
+                         "singular), so its steady states are not defined; "
+                         "'combined' needs a model without integrators") from None
+    U, values, _ = np.linalg.svd(G, full_matrices=True)
+    rank = int(np.sum(values > tol * values.max(initial=0.0))) if values.size else 0
+    return U[:, rank:]
+
+
+def check_detectable(A, B_d, C_d, n_outputs, B=None):
     """Raise ``ValueError`` unless the disturbance model keeps ``[x; d]`` detectable.
 
     Pannocchia and Rawlings (2003): with ``(A, C)`` observable (here ``C``
     has full column rank), the augmented model is detectable iff ``n_d <= p``
     and ``rank [[I - A, -B_d], [I, C_d]] = r + n_d`` (in the reduced
-    coordinates, where the output matrix is ``I``).
+    coordinates, where the output matrix is ``I``).  With the model's `B`
+    given, the message says when the failure is ``B``'s rank (an input
+    disturbance needs ``rank B = q``).
     """
     r, n_d = B_d.shape
     if n_d == 0:
@@ -117,11 +192,19 @@ def check_detectable(A, B_d, C_d, n_outputs):
     test = np.block([[np.eye(r) - A, -B_d], [np.eye(r), C_d]])
     rank = np.linalg.matrix_rank(test)
     if rank < r + n_d:
+        why = ("for 'input' B must have full column rank, for 'output' A must "
+               "have no eigenvalue 1")
+        if B is not None and B.shape[1] and np.any(B_d):
+            rank_B = np.linalg.matrix_rank(B)
+            if rank_B < B.shape[1]:
+                why = (f"B has rank {rank_B} < q = {B.shape[1]} inputs: some "
+                       "heaters act on the reduced state in the same "
+                       "directions, so their offsets cannot be told apart; "
+                       "identify from more (or richer) data, lower r only "
+                       "if it keeps B's rank, or use disturbance='output'")
         raise ValueError(
             "disturbance: the augmented model is not detectable (rank "
-            f"[[I - A, -B_d], [C, C_d]] = {rank} < n + n_d = {r + n_d}); for "
-            "'input' B must have full column rank, for 'output' A must have no "
-            "eigenvalue 1")
+            f"[[I - A, -B_d], [C, C_d]] = {rank} < n + n_d = {r + n_d}); {why}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -300,6 +383,45 @@ def residual_walk_std(accuracy, measurement_std):
     return g * sigma / np.sqrt(1.0 - g)
 
 
+def default_disturbance_std(disturbance, process_std, measurement_std,
+                            n_inputs, n_disturbances):
+    """The disturbance random walk's std when ``disturbance_std`` is None.
+
+    ``'input'``, ``'input_gain'`` and ``'output'``: the mean
+    `process_std` ``w`` (one number for all).  ``'combined'``: its gains
+    ``theta`` do not walk (constant parameters with the prior
+    ``initial_gain_std``); its heater offsets walk with ``k_c w^2 / sigma``
+    and its output offsets with ``k_o w^2 / sigma`` (``sigma`` the rms
+    `measurement_std`, ``k_c = COMBINED_OFFSET_WALK``, ``k_o =
+    COMBINED_OUTPUT_WALK``).  The ``1 / sigma`` keeps what a walk passes
+    into the MPC fixed when the camera gets noisier (a random walk of step
+    ``v`` seen through noise ``sigma`` has the posterior std about
+    ``sqrt(v sigma)``): a noisy camera adapts more slowly instead of
+    following its noise, the ``'output'`` model's failure under camera
+    noise.  The constants were chosen on the reference plate's robustness
+    study (:ref:`constraint-adaptation`), not per scenario.
+
+    Returns
+    -------
+    float or numpy.ndarray
+    """
+    base = float(np.mean(process_std))
+    if disturbance != "combined":
+        return base
+    sigma = float(np.sqrt(np.mean(np.asarray(measurement_std) ** 2)))
+    ratio = base ** 2 / sigma
+    return np.concatenate([
+        np.zeros(n_inputs), np.full(n_inputs, COMBINED_OFFSET_WALK * ratio),
+        np.full(n_disturbances - 2 * n_inputs, COMBINED_OUTPUT_WALK * ratio)])
+
+
+#: ``k_c`` of the ``'combined'`` heater offsets' walk (:func:`default_disturbance_std`).
+COMBINED_OFFSET_WALK = 3.0
+
+#: ``k_o`` of the ``'combined'`` output offsets' walk (:func:`default_disturbance_std`).
+COMBINED_OUTPUT_WALK = 0.1
+
+
 class KalmanFilter:
     """Kalman filter on the reduced state of a model, with a disturbance model.
 
@@ -318,11 +440,13 @@ class KalmanFilter:
     process_std : float or array_like, optional
         Std of the process noise on each reduced coordinate (default 0.01;
         it also stands for the model error).
-    disturbance : {None, 'input', 'input_gain', 'output'}, optional
+    disturbance : {None, 'input', 'input_gain', 'output', 'combined'}, optional
         Disturbance model (default None; module docstring).
     disturbance_std : float or array_like, optional
-        Std of the disturbance's random walk per step (default
-        `process_std`'s mean); larger tracks offsets faster, noisier.
+        Std of the disturbance's random walk per step, scalar or one per
+        disturbance (default :func:`default_disturbance_std`: `process_std`'s
+        mean; for 'combined' no walk of the gains and offsets' walks from
+        the camera noise); larger tracks offsets faster, noisier.
     residual_std : float or array_like, optional
         Std per step of the random walk of the per-pixel output residual
         (module docstring); default None: no residual estimate.  Larger
@@ -338,6 +462,10 @@ class KalmanFilter:
     blas_threads : int or None, optional
         BLAS threads inside :meth:`update` (default 1; None keeps the
         caller's setting; why: the ``dmdctrl.mpc`` package docstring).
+    initial_gain_std : float, optional
+        Prior std of the relative heater gains of 'combined' (default 0.2:
+        heaters within some 20-40 % of the model's); also the bound of their
+        variance (module docstring).  Unused by the other models.
 
     Attributes
     ----------
@@ -378,6 +506,30 @@ class KalmanFilter:
     >>> round(float(kf.disturbance[0]), 3)
     0.3
 
+    ``'combined'`` on a 3-state model with 2 heaters: gains 0.8 and 1.15
+    and a load in all three states (no single model of the others holds
+    both); the filter finds the gains from changing inputs and the rest as
+    offsets, so its one-step prediction is exact:
+
+    >>> C3 = np.linalg.qr(np.random.default_rng(1).standard_normal((5, 3)))[0]
+    >>> A3 = [[0.8, 0.1, 0.0], [0.0, 0.7, 0.1], [0.0, 0.0, 0.6]]
+    >>> B3 = np.array([[1.0, 0.2], [0.3, 0.5], [0.1, 0.4]])
+    >>> plant = control.ss(A3, B3, C3, 0, 1.0)
+    >>> kf3 = dc.KalmanFilter(plant, measurement_std=1e-3, process_std=1e-5,
+    ...                       disturbance="combined",
+    ...                       disturbance_std=[0, 0, 1e-3, 1e-3, 1e-3])
+    >>> kf3.n_disturbances        # theta (2), c (2), d_o (3 - 2)
+    5
+    >>> rng, x3 = np.random.default_rng(2), np.zeros(3)
+    >>> load = np.array([0.05, -0.03, 0.04])
+    >>> _ = kf3.update(C3 @ x3)
+    >>> for _ in range(400):
+    ...     u3 = rng.uniform(0.5, 2.0, 2)
+    ...     x3 = plant.A @ x3 + B3 @ (np.array([0.8, 1.15]) * u3) + load
+    ...     _ = kf3.update(C3 @ x3, u3)
+    >>> np.round(1 + kf3.gain_error, 2).tolist()
+    [0.8, 1.15]
+
     A dead pixel (NaN) is skipped; two of three dead pixels leave too few
     rows for the 2 states:
 
@@ -392,15 +544,16 @@ class KalmanFilter:
 
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
                  disturbance=None, disturbance_std=None, residual_std=None,
-                 steady_state=None, x0=None, blas_threads=1):
+                 steady_state=None, x0=None, blas_threads=1,
+                 initial_gain_std=0.2):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
         p, r = C.shape
         self.n_states, self.n_inputs, self.n_outputs = r, B.shape[1], p
-        if disturbance not in DISTURBANCE_MODELS:
-            raise ValueError("disturbance must be None, 'input', 'input_gain' or "
-                             "'output', "
+        if not isinstance(disturbance, (str, type(None))) or (
+                disturbance not in DISTURBANCE_MODELS):
+            raise ValueError(f"disturbance must be one of {DISTURBANCE_MODELS}, "
                              f"got {disturbance!r}")
         self.disturbance_model = disturbance
         B_d, C_d = disturbance_matrices(A, B, disturbance)
@@ -408,25 +561,38 @@ class KalmanFilter:
         n_d = B_d.shape[1]
         self.n_disturbances = n_d
         self.blas_threads = blas_threads_argument(blas_threads)
-        self._gain_model = disturbance == "input_gain"
+        self._gain_model = disturbance in GAIN_MODELS
         if steady_state is None:
             steady_state = not self._gain_model
         elif steady_state and self._gain_model:
             raise ValueError("steady_state=True is not possible with disturbance="
-                             "'input_gain' (its B_d = B diag(u) changes with u)")
+                             f"{disturbance!r} (its B_d = B diag(u) changes with u)")
         self.steady_state = bool(steady_state)
         self._sigma = _std_vector(measurement_std, p, "measurement_std")
         process = _std_vector(process_std, r, "process_std")
         if disturbance_std is None:
-            disturbance_std = float(process.mean())
-        d_std = _std_vector(disturbance_std, n_d, "disturbance_std") if n_d else np.zeros(0)
+            disturbance_std = default_disturbance_std(
+                disturbance, process, self._sigma, self.n_inputs, n_d)
+        d_std = (_std_vector(disturbance_std, n_d, "disturbance_std", allow_zero=True)
+                 if n_d else np.zeros(0))
+        initial_gain_std = real_scalar(initial_gain_std, "initial_gain_std")
+        if not initial_gain_std > 0:
+            raise ValueError("initial_gain_std must be positive, got "
+                             f"{initial_gain_std!r}")
         self._weights = 1.0 / self._sigma ** 2
         self._information = self._full_information()
         if np.linalg.eigvalsh(self._information).min() <= _RANK_TOL * np.abs(
                 self._information).max():
             raise ValueError("model: C must have full column rank (the state "
                              "must be determined by one image)")
-        check_detectable(A, B_d, C_d, p)
+        # The gains of 'combined' are parameters told from its offsets only
+        # by input changes: detectability is the walking part's.
+        walking = self._walking_disturbances()
+        if np.any(d_std[walking] == 0):
+            raise ValueError("disturbance_std must be positive (zero is allowed "
+                             "only for the gains of 'combined'), got "
+                             f"{disturbance_std!r}")
+        check_detectable(A, B_d[:, walking], C_d[:, walking], p, B=B)
         # Augmented model [x; d]: d is a random walk; y = C H [x; d].
         self.A_aug = np.block([[A, B_d], [np.zeros((n_d, r)), np.eye(n_d)]])
         self.B_aug = np.vstack([B, np.zeros((n_d, B.shape[1]))])
@@ -434,9 +600,10 @@ class KalmanFilter:
         self.offset_aug = np.concatenate([parts.offset, np.zeros(n_d)])
         self.H = np.hstack([np.eye(r), C_d])
         self.process_covariance = np.diag(np.concatenate([process, d_std]) ** 2)
-        self.steady_covariance = scipy.linalg.solve_discrete_are(
-            self.A_aug.T, self.H.T, self.process_covariance,
-            np.linalg.inv(self._information))
+        self._initial_gain_std = initial_gain_std
+        self._bounded_gains = (r + np.arange(self.n_inputs)
+                               if disturbance == "combined" else None)
+        self.steady_covariance = self._start_covariance(walking, initial_gain_std)
         self._steady_gain = self._reduced_gain(self.steady_covariance,
                                                self._information)
         self.residual_gain = self.output_residual_std = None
@@ -450,6 +617,48 @@ class KalmanFilter:
         self.reset()
 
     # ----------------------------------------------------------- set-up
+    def _walking_disturbances(self):
+        """Indices of the disturbances that are random walks (all but the
+        gains ``theta`` of 'combined', which are constant parameters)."""
+        n_d, q = self.n_disturbances, self.n_inputs
+        if self.disturbance_model == "combined":
+            return np.arange(q, n_d)
+        return np.arange(n_d)
+
+    def _start_covariance(self, walking, initial_gain_std):
+        """The DARE covariance of ``[x; walking d]`` (the steady covariance
+        of a steady-state filter, the start of a time-varying one), with the
+        'combined' gains' prior ``initial_gain_std**2`` (uncorrelated)."""
+        r = self.n_states
+        keep = np.concatenate([np.arange(r), r + walking])
+        A, H = self.A_aug[np.ix_(keep, keep)], self.H[:, keep]
+        P = np.zeros((self.A_aug.shape[0],) * 2)
+        P[np.ix_(keep, keep)] = scipy.linalg.solve_discrete_are(
+            A.T, H.T, self.process_covariance[np.ix_(keep, keep)],
+            np.linalg.inv(self._information))
+        fixed = np.setdiff1d(np.arange(self.n_disturbances), walking)
+        P[r + fixed, r + fixed] = initial_gain_std ** 2
+        return P
+
+    def _bound_gain_covariance(self):
+        """Scale the 'combined' gains' rows and columns of the covariance
+        so that no gain variance exceeds its prior (a congruence, so the
+        covariance stays positive semi-definite).
+
+        At a constant input the split between a gain and its heater's
+        offset is not observed; gains without a walk (the default) never
+        exceed their prior variance, but a walk given to them in
+        `disturbance_std` would feed that direction without bound.  The
+        prior is what is known about the gains then.
+        """
+        index = self._bounded_gains
+        P = self.covariance
+        std = np.sqrt(np.maximum(P[index, index], 0.0))
+        scale = np.minimum(1.0, self._initial_gain_std / np.maximum(std, 1e-300))
+        if np.any(scale < 1.0):
+            P[index, :] *= scale[:, None]
+            P[:, index] *= scale[None, :]
+
     def _full_information(self):
         """``C' W C`` with all pixels: ``I / sigma^2`` for an orthonormal C."""
         C, w = self.C, self._weights
@@ -502,6 +711,31 @@ class KalmanFilter:
         """Disturbance estimate ``d`` (empty without a disturbance model)."""
         return (np.zeros(self.n_disturbances) if self.state is None
                 else self.state[self.n_states:].copy())
+
+    @property
+    def gain_error(self):
+        """Relative heater gain errors ``theta`` of a gain model ('input_gain',
+        'combined'), shape (q,); None for the other models."""
+        if not self._gain_model:
+            return None
+        return self.disturbance[:self.n_inputs]
+
+    def input_disturbance(self, u):
+        """The estimate as an input offset behind input `u`: ``d`` for
+        'input', ``theta * u`` for the gain models, else None.
+
+        Parameters
+        ----------
+        u : array_like, shape (q,)
+            The input sent.
+
+        Returns
+        -------
+        numpy.ndarray, shape (q,), or None
+        """
+        if self._gain_model:
+            return self.gain_error * np.asarray(u, dtype=float)
+        return self.disturbance if self.disturbance_model == "input" else None
 
     @property
     def measured_state(self):
@@ -574,11 +808,14 @@ class KalmanFilter:
             raise ValueError(f"u must be {self.n_inputs} finite inputs, got "
                              f"{u!r}")
         if self._gain_model:
-            self.A_aug[:self.n_states, self.n_states:] = self.B * u
+            r, q = self.n_states, self.n_inputs
+            self.A_aug[:r, r:r + q] = self.B * u
         self.state = self.A_aug @ self.state + self.B_aug @ u + self.offset_aug
         if not self.steady_state:
             self.covariance = (self.A_aug @ self.covariance @ self.A_aug.T
                                + self.process_covariance)
+            if self._bounded_gains is not None:
+                self._bound_gain_covariance()
 
     def correct(self, y, mask=None):
         """Measurement update with image `y` (missing pixels skipped).

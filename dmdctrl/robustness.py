@@ -134,6 +134,12 @@ def flag_actuators(input_disturbance, inputs, threshold=0.2, window=5,
 # ------------------------------------------------------------------ study
 SCENARIOS = ("nominal", "noise 0.01", "noise 0.03", "gain 0.8", "heat load",
              "dead pixels")
+#: Every scenario of issue 10's targets: ``SCENARIOS`` plus the other
+#: mismatches (heater gains x1.2, plate conductivity 5.0 and 7.0 against
+#: the fitted 5.95, the plate boundary 0.1 warmer or colder).
+ALL_SCENARIOS = SCENARIOS[:4] + ("gain 1.2", "alpha 5.0", "alpha 7.0",
+                                 "heat load", "ambient +0.1", "ambient -0.1",
+                                 "dead pixels")
 CONTROLLERS = ("paper MPC", "offset-free + tightened")
 
 
@@ -148,7 +154,8 @@ class RobustnessConfig:
     steps : int
         Closed-loop steps per run (default 100).
     scenarios : tuple of str
-        A subset of ``SCENARIOS`` (default all six).
+        A subset of ``ALL_SCENARIOS`` (default ``SCENARIOS``, the six of the
+        case study; ``ALL_SCENARIOS`` are the eleven of issue 10's targets).
     identification_steps, training_steps, hold : int
         Excitation length (default 4000), training pairs (default 3000; the
         rest is the validation data of the margins) and hold (default 50).
@@ -202,13 +209,16 @@ class RobustnessConfig:
     residual_accuracy: float = 2.5e-3
 
     def __post_init__(self):
-        if self.disturbance not in ("input", "input_gain", "output"):
-            raise ValueError("disturbance must be 'input', 'input_gain' or "
-                             f"'output', got {self.disturbance!r}")
-        unknown = sorted(set(self.scenarios) - set(SCENARIOS))
+        from .estimation import DISTURBANCE_MODELS
+
+        models = tuple(m for m in DISTURBANCE_MODELS if m is not None)
+        if not isinstance(self.disturbance, str) or self.disturbance not in models:
+            raise ValueError(f"disturbance must be one of {models}, got "
+                             f"{self.disturbance!r}")
+        unknown = sorted(set(self.scenarios) - set(ALL_SCENARIOS))
         if unknown or not self.scenarios:
             raise ValueError(f"scenarios must be a non-empty subset of "
-                             f"{SCENARIOS}, got {self.scenarios!r}")
+                             f"{ALL_SCENARIOS}, got {self.scenarios!r}")
         if not 0 < self.training_steps < self.identification_steps:
             raise ValueError("training_steps must be in (0, identification_steps)"
                              f", got {self.training_steps}")
@@ -350,8 +360,18 @@ class RobustnessResult:
 
 def _with_source(plant, source):
     """A copy of `plant` with the constant heat load `source` (interior)."""
+    return _changed(plant, source=source)
+
+
+def _changed(plant, **changes):
+    """A copy of `plant` with constructor arguments `changes` (alpha,
+    boundary, source)."""
     cls, args = plant.__reduce__()
-    return cls(*args[:-1], source)
+    names = ("grid_shape", "length", "alpha", "dt", "heater_rows",
+             "heater_cols", "heater_positions", "window", "boundary", "source")
+    options = dict(zip(names, args))
+    options.update(changes)
+    return cls(**options)
 
 
 def _heat_load(plant, peak):
@@ -369,8 +389,13 @@ def _scenario(name, plant, config):
     if name.startswith("noise"):
         return plant, dict(measurement_noise=float(name.split()[1]),
                            seed=config.seed), 1.0
-    if name == "gain 0.8":
-        return plant, dict(input_gain=0.8), 0.8
+    if name.startswith("gain"):
+        gain = float(name.split()[1])
+        return plant, dict(input_gain=gain), gain
+    if name.startswith("alpha"):
+        return _changed(plant, alpha=float(name.split()[1])), {}, 1.0
+    if name.startswith("ambient"):
+        return _changed(plant, boundary=float(name.split()[1])), {}, 1.0
     if name == "heat load":
         return _with_source(plant, _heat_load(plant, config.heat_load)), {}, 1.0
     # Two dead pixels, on the first heater of the window and next to it.

@@ -255,3 +255,117 @@ def test_update_runs_with_its_blas_threads(monkeypatch, blas_threads):
     expected = caller if blas_threads is None else {
         path: min(count, blas_threads) for path, count in caller.items()}
     assert seen == [expected]
+
+
+# ------------------------------------------------- the 'combined' model
+def _combined(sys, **options):
+    options = {"measurement_std": 0.02, "process_std": 0.01,
+               "disturbance_std": [0.0, 0.0, 0.004, 0.004, 0.002], **options}
+    return dc.KalmanFilter(sys, disturbance="combined", **options)
+
+
+def test_combined_start_covariance_matches_dlqe_of_its_offsets():
+    import scipy.linalg
+
+    sys = _system(seed=3)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    kf = _combined(sys, initial_gain_std=0.3)
+    N = kf.disturbance_output[:, 4:]
+    # N spans the states no steady input reaches (independently: SciPy).
+    reference = scipy.linalg.null_space(np.linalg.solve(np.eye(3) - A, B).T)
+    assert N.shape == (3, 1)
+    assert abs(float(N[:, 0] @ reference[:, 0])) == pytest.approx(1.0)
+    # The walking part [x; c; d_o], written out: its DARE is the start
+    # covariance; the gains are uncorrelated with their prior.
+    A_w = np.block([[A, B, np.zeros((3, 1))],
+                    [np.zeros((3, 3)), np.eye(3)]])
+    C_w = np.hstack([C, np.zeros((8, 2)), C @ N])
+    Qw = np.diag(np.array([0.01, 0.01, 0.01, 0.004, 0.004, 0.002]) ** 2)
+    _, P, _ = control.dlqe(A_w, np.eye(6), C_w, Qw, 0.02 ** 2 * np.eye(8))
+    keep = [0, 1, 2, 5, 6, 7]
+    np.testing.assert_allclose(kf.steady_covariance[np.ix_(keep, keep)], P,
+                               rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(kf.steady_covariance[3:5, 3:5], 0.09 * np.eye(2))
+    np.testing.assert_array_equal(kf.steady_covariance[3:5, keep], 0.0)
+
+
+def test_combined_time_varying_step_matches_the_dense_filter():
+    sys = _system(seed=4)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    kf = _combined(sys)
+    N = kf.disturbance_output[:, 4:]
+    rng = np.random.default_rng(5)
+    kf.update(C @ rng.standard_normal(3))
+    x, P = kf.state.copy(), kf.covariance.copy()
+    Q = np.diag(np.array([0.01] * 3 + [0.0, 0.0, 0.004, 0.004, 0.002]) ** 2)
+    for _ in range(5):
+        u, y = rng.uniform(0.5, 2.0, 2), C @ rng.standard_normal(3)
+        # x+ = A x + B u + B diag(u) theta + B c; y = C (x + N d_o).
+        A_u = np.block([[A, B * u, B, np.zeros((3, 1))],
+                        [np.zeros((5, 3)), np.eye(5)]])
+        C_aug = np.hstack([C, np.zeros((8, 4)), C @ N])
+        x = A_u @ x + np.concatenate([B @ u, np.zeros(5)])
+        P = A_u @ P @ A_u.T + Q
+        x, P = _dense_update(x, P, C_aug, np.full(8, 0.02 ** 2), y,
+                             np.ones(8, bool))
+        np.testing.assert_allclose(kf.update(y, u), x, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(kf.covariance, P, rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(kf.input_disturbance(u), kf.gain_error * u)
+
+
+def test_combined_gain_variance_stays_within_its_prior_at_constant_input():
+    sys = _system(seed=6)
+    u = np.array([1.0, 2.0])
+    variances = []
+    for bounded in (True, False):
+        # Walking gains (not the default): the walk feeds the split of theta
+        # u + c that a constant input does not show.
+        kf = _combined(sys, initial_gain_std=0.1,
+                       disturbance_std=[0.02, 0.02, 0.05, 0.05, 0.002])
+        if not bounded:
+            kf._bounded_gains = None
+        kf.update(np.zeros(8))
+        for _ in range(400):
+            kf.update(np.zeros(8), u)
+        assert np.all(np.linalg.eigvalsh(kf.covariance) > -1e-12)
+        variances.append(np.diag(kf.covariance)[3:5])
+    assert np.all(variances[0] <= 0.1 ** 2 * (1 + 1e-12))
+    # Unbounded: far above the prior.
+    assert np.all(variances[1] > 4 * 0.1 ** 2)
+
+
+def test_combined_detectability_and_argument_errors():
+    # B of rank 1 for 2 heaters: the message says so and what to do.
+    twin = control.ss(np.diag([0.5, 0.6, 0.7]), [[1.0, 1.0], [0.5, 0.5], [0.0, 0.0]],
+                      np.linalg.qr(np.eye(4)[:, :3])[0], 0, 1.0)
+    for model in ("input", "combined"):
+        with pytest.raises(ValueError, match=r"B has rank 1 < q = 2"):
+            dc.KalmanFilter(twin, disturbance=model)
+    integrator = control.ss(np.diag([1.0, 0.5]), [[1.0], [1.0]], np.eye(2), 0, 1.0)
+    with pytest.raises(ValueError, match="eigenvalue 1"):
+        dc.KalmanFilter(integrator, disturbance="combined")
+    sys = _system()
+    with pytest.raises(ValueError, match="disturbance_std must be positive"):
+        _combined(sys, disturbance_std=[0.0, 0.0, 0.0, 0.004, 0.002])
+    with pytest.raises(ValueError, match="initial_gain_std"):
+        _combined(sys, initial_gain_std=0.0)
+    with pytest.raises(ValueError, match="steady_state"):
+        _combined(sys, steady_state=True)
+    with pytest.raises(ValueError, match="disturbance must be one of"):
+        dc.KalmanFilter(sys, disturbance=["input"])
+
+
+def test_combined_default_walks_follow_the_camera_noise():
+    from dmdctrl import estimation
+
+    sys = _system()
+    stds = [_combined(sys, disturbance_std=None, measurement_std=sigma)
+            .process_covariance.diagonal()[3:] ** 0.5 for sigma in (0.01, 0.03)]
+    for std, sigma in zip(stds, (0.01, 0.03)):
+        np.testing.assert_array_equal(std[:2], 0.0)
+        np.testing.assert_allclose(std[2:4], estimation.COMBINED_OFFSET_WALK
+                                   * 0.01 ** 2 / sigma)
+        np.testing.assert_allclose(std[4:], estimation.COMBINED_OUTPUT_WALK
+                                   * 0.01 ** 2 / sigma)
+    # A three times noisier camera: walks three times slower.
+    np.testing.assert_allclose(stds[0][2:], 3 * stds[1][2:])

@@ -29,6 +29,11 @@ nominal model, which is exact for ``x+ = A x + B v``: the input box becomes
 move, vectors only again -- and :meth:`MPC.control <dmdctrl.MPC.control>`
 returns ``u = v / (1 + theta)`` (``mpc.last`` and the target hold ``v``).
 
+The ``'combined'`` model adds output offsets ``C_d d`` (in the reduced
+directions no steady input reaches) to the heater gains: they drift the
+model by ``(I - A) C_d d`` as an ``'output'`` model's do, while the gains
+scale the input box.
+
 With an estimator that tracks the per-pixel output residual ``rho``
 (``KalmanFilter(residual_std=...)``), steps 2-3 also move the output
 bounds of the target and tracking QPs to ``y_min - rho <= C xt <= y_max -
@@ -82,12 +87,13 @@ class OffsetFreeTracking:
     def __init__(self, mpc, estimator):
         self.estimator = estimator
         A = mpc.A
-        self._gain_model = estimator.disturbance_model == "input_gain"
-        # An input-gain model has no drift: its QPs plan v = (1 + theta) u.
-        self._drift_matrix = (np.zeros_like(estimator.disturbance_input)
-                              if self._gain_model else
-                              estimator.disturbance_input
-                              + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output)
+        self._gain_model = estimator.gain_error is not None
+        # The heater gains enter no drift (the QPs plan v = (1 + theta) u);
+        # an output offset (C_d d) drifts by (I - A) C_d d.
+        B_d = estimator.disturbance_input.copy()
+        if self._gain_model:
+            B_d[:, :estimator.n_inputs] = 0.0
+        self._drift_matrix = B_d + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output
         self.last_input = None
         self._active_set = _TargetActiveSet(mpc)
         # The bounds before adaptation (tightened by any output margin).
@@ -127,7 +133,7 @@ class OffsetFreeTracking:
     def delivered_gain(self):
         """``1 + theta`` of an input-gain model (kept >= ``_MIN_GAIN``: a
         heater estimated dead still gets a finite command)."""
-        return np.maximum(1.0 + self.estimator.disturbance, _MIN_GAIN)
+        return np.maximum(1.0 + self.estimator.gain_error, _MIN_GAIN)
 
     def command(self, v):
         """The input to send for the planned (delivered) input `v`."""

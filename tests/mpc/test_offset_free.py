@@ -179,3 +179,45 @@ def test_estimator_argument_checks():
     mpc = dc.MPC(model, disturbance="output")
     with pytest.raises(RuntimeError, match="set_target"):
         mpc.control(np.zeros(model.noutputs))
+
+
+def _gain_and_load_case():
+    """3 states, 2 heaters with gains 0.8 and 1.15, and a constant load in
+    all three states (partly where no steady input reaches); the reference
+    is the true plant's steady output at u = (1, 1.5): reachable."""
+    import control
+
+    rng = np.random.default_rng(0)
+    C = np.linalg.qr(rng.standard_normal((5, 3)))[0]
+    A = np.array([[0.8, 0.1, 0.0], [0.0, 0.7, 0.1], [0.0, 0.0, 0.6]])
+    B = np.array([[1.0, 0.2], [0.3, 0.5], [0.1, 0.4]])
+    gains, load = np.array([0.8, 1.15]), np.array([0.05, -0.03, 0.04])
+    x_s = np.linalg.solve(np.eye(3) - A, B @ (gains * [1.0, 1.5]) + load)
+    return control.ss(A, B, C, 0, 1.0), gains, load, C @ x_s
+
+
+@pytest.mark.parametrize("disturbance", ["combined", "input", "input_gain"])
+def test_combined_model_is_offset_free_under_a_gain_error_and_a_load(disturbance):
+    sys, gains, load, y_ref = _gain_and_load_case()
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    stds = {"combined": [0.0, 0.0, 1e-2, 1e-2, 1e-2], "input": 1e-2,
+            "input_gain": 1e-2}
+    estimator = dc.KalmanFilter(sys, measurement_std=1e-3, process_std=1e-5,
+                                disturbance=disturbance,
+                                disturbance_std=stds[disturbance])
+    mpc = dc.MPC(sys, horizon=5, u_max=3.0, y_min=-np.inf, y_max=np.inf,
+                 estimator=estimator)
+    mpc.set_target(y_ref)
+    x = np.zeros(3)
+    for _ in range(300):
+        u = mpc.control(C @ x)
+        x = A @ x + B @ (gains * u) + load
+    error = np.linalg.norm(C @ x - y_ref) / np.linalg.norm(y_ref)
+    if disturbance == "combined":
+        # Zero offset: the true plant's steady input, and the gains found.
+        assert error < 1e-6
+        np.testing.assert_allclose(u, [1.0, 1.5], atol=1e-5)
+        np.testing.assert_allclose(1.0 + estimator.gain_error, gains, atol=0.05)
+    else:
+        # q = 2 disturbances cannot explain a load in 3 states: an offset.
+        assert error > 1e-3
