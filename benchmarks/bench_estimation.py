@@ -14,8 +14,13 @@
    the plain MPC, the plain MPC with steady margins, the offset-free MPC
    (``disturbance='input'``) and both together.  The steady-state limit of
    the true plant is the nominal limit with ``u_max`` scaled by the gain.
+3. Each disturbance model (``'input'``, ``'input_gain'``, ``'output'``,
+   ``'combined'``, with constraint adaptation and the adapted margins): one
+   filter update and the median / worst MPC step on the nominal plate,
+   each as a ratio to the plain MPC's median step in the same run, and the
+   peak RSS.
 
-Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100]``
+Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100] [--only-models]``
 """
 
 import argparse
@@ -110,17 +115,67 @@ def scenarios(model, images, inputs, steps):
               f"{medians['offset-free'] / medians['plain']:.2f}x")
 
 
+def bench_models(model, images, inputs, steps, repeats):
+    """Each disturbance model: one filter update (its time-varying
+    covariance included) and the median / worst MPC step on the nominal
+    plate, as ratios to the plain MPC's step of the same run."""
+    import resource
+
+    target = dc.gaussian_field()
+    margins = dc.constraint_margins(model, images[3000:], inputs[:, 3000:],
+                                    adapted=True)
+    nominal = dc.HeatPlant2D()
+    y, y_next = images[3099].ravel(), images[3100].ravel()
+    plain = dc.MPC(model)
+    plain.set_target(target)
+    base = dc.closed_loop(nominal, plain, steps=steps)
+    base_median = np.median(base.solve_times)
+    print(f"  {'model':11s} {'states':>6s} {'update':>9s} {'median step':>12s} "
+          f"{'/ plain':>8s} {'worst':>8s}")
+    print(f"  {'(plain)':11s} {model.A.shape[0]:6d} {'':>9s} "
+          f"{1e3 * base_median:9.2f} ms {1.0:7.2f}x {1e3 * base.solve_times.max():6.1f}ms")
+    for name in ("input", "input_gain", "output", "combined"):
+        kf = dc.KalmanFilter(model, disturbance=name,
+                             residual_std=dc.estimation.residual_walk_std(2.5e-3, 0.01))
+        kf.update(y)
+        start = (kf.state.copy(), kf.covariance.copy())
+
+        def one_update():
+            kf.state, kf.covariance = start[0].copy(), start[1].copy()
+            return kf.update(y_next, inputs[:, 3099])
+
+        _, update_time, _ = timed(one_update, repeats)
+        kf.reset()
+        mpc = dc.MPC(model, estimator=kf, output_margin=margins)
+        mpc.set_target(target)
+        run = dc.closed_loop(nominal, mpc, steps=steps)
+        median = np.median(run.solve_times)
+        print(f"  {name:11s} {kf.A_aug.shape[0]:6d} {1e3 * update_time:6.3f} ms "
+              f"{1e3 * median:9.2f} ms {median / base_median:7.2f}x "
+              f"{1e3 * run.solve_times.max():6.1f}ms")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"  peak RSS {peak:.0f} MB")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--only-models", action="store_true",
+                        help="only section 3 (the disturbance models)")
     args = parser.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}")
     model, images, inputs = reference_data()
+    if args.only_models:
+        print(f"Disturbance models, adapted margins, nominal plate ({args.steps} steps):")
+        bench_models(model, images, inputs, args.steps, args.repeats)
+        return
     print("Kalman update (r = 40, q = 36 input disturbances, p = 2500):")
     bench_update(model, images, args.repeats)
     print(f"Gain mismatch on the reference plate ({args.steps} steps, Gaussian):")
     scenarios(model, images, inputs, args.steps)
+    print(f"Disturbance models, adapted margins, nominal plate ({args.steps} steps):")
+    bench_models(model, images, inputs, args.steps, args.repeats)
 
 
 if __name__ == "__main__":

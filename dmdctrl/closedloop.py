@@ -61,7 +61,8 @@ class ClosedLoopResult:
         The controller's estimated input disturbance ``d`` after each step
         (in input units) when it has an input-disturbance estimator
         (``MPC(..., disturbance='input')``; for ``'input_gain'`` the
-        equivalent ``theta * u`` of the input applied), else None; a heater whose ``d``
+        equivalent ``theta * u`` of the input applied, for ``'combined'``
+        ``theta * u + c``), else None; a heater whose ``d``
         is far from zero acts unlike the model's
         (:func:`~dmdctrl.robustness.flag_actuators`).
 

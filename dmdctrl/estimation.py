@@ -28,7 +28,7 @@ Rawlings, 2003):
   ``[c; d_o]`` are ``r`` random walks, as many as the measured
   coordinates, and the augmented model without ``theta`` is detectable
   (checked).  The gains are constant parameters with the prior
-  ``initial_gain_std``, told apart from ``c`` only by changes of the input
+  ``initial_disturbance_std``, told apart from ``c`` only by changes of the input
   (at a constant input only ``theta * u + c`` is seen: without a walk
   of their own the gains' variance stays at most the prior, and with one
   it is kept there).  A time-varying filter, as
@@ -389,8 +389,8 @@ def default_disturbance_std(disturbance, process_std, measurement_std,
 
     ``'input'``, ``'input_gain'`` and ``'output'``: the mean
     `process_std` ``w`` (one number for all).  ``'combined'``: its gains
-    ``theta`` do not walk (constant parameters with the prior
-    ``initial_gain_std``); its heater offsets walk with ``k_c w^2 / sigma``
+    ``theta`` do not walk (constant parameters with a prior,
+    ``initial_disturbance_std``); its heater offsets walk with ``k_c w^2 / sigma``
     and its output offsets with ``k_o w^2 / sigma`` (``sigma`` the rms
     `measurement_std`, ``k_c = COMBINED_OFFSET_WALK``, ``k_o =
     COMBINED_OUTPUT_WALK``).  The ``1 / sigma`` keeps what a walk passes
@@ -415,8 +415,15 @@ def default_disturbance_std(disturbance, process_std, measurement_std,
         np.full(n_disturbances - 2 * n_inputs, COMBINED_OUTPUT_WALK * ratio)])
 
 
+#: Default prior std of the ``'combined'`` relative heater gains (heaters
+#: within some 20-40 % of the model's).
+INITIAL_GAIN_STD = 0.2
+
+#: Default prior std of the ``'combined'`` heater offsets, in input units.
+INITIAL_OFFSET_STD = 0.3
+
 #: ``k_c`` of the ``'combined'`` heater offsets' walk (:func:`default_disturbance_std`).
-COMBINED_OFFSET_WALK = 3.0
+COMBINED_OFFSET_WALK = 1.0
 
 #: ``k_o`` of the ``'combined'`` output offsets' walk (:func:`default_disturbance_std`).
 COMBINED_OUTPUT_WALK = 0.1
@@ -462,10 +469,14 @@ class KalmanFilter:
     blas_threads : int or None, optional
         BLAS threads inside :meth:`update` (default 1; None keeps the
         caller's setting; why: the ``dmdctrl.mpc`` package docstring).
-    initial_gain_std : float, optional
-        Prior std of the relative heater gains of 'combined' (default 0.2:
-        heaters within some 20-40 % of the model's); also the bound of their
-        variance (module docstring).  Unused by the other models.
+    initial_disturbance_std : float or array_like, optional
+        Prior std of the disturbance at the start of a time-varying filter,
+        added to the walk's steady covariance: disturbances present from the
+        start are then found fast while a slow walk keeps the camera noise
+        out later.  Default None: none, except for 'combined':
+        ``INITIAL_GAIN_STD`` (0.2) for its gains -- also the bound of their
+        variance (module docstring) -- and ``INITIAL_OFFSET_STD`` (0.3, in
+        input units) for its heater offsets.
 
     Attributes
     ----------
@@ -479,7 +490,11 @@ class KalmanFilter:
     covariance : numpy.ndarray, shape (r + n_d, r + n_d)
         Its error covariance.
     steady_covariance : numpy.ndarray
-        A-priori steady-state covariance (the DARE solution).
+        A-priori steady-state covariance (the DARE solution; for
+        'combined', of ``[x; c; d_o]``, zero for the gains).
+    initial_covariance : numpy.ndarray
+        The covariance after :meth:`reset`: `steady_covariance` plus the
+        prior of `initial_disturbance_std`.
     valid_pixels : int or None
         Valid pixels of the last image.
     output_residual : numpy.ndarray, shape (p,) or None
@@ -545,7 +560,7 @@ class KalmanFilter:
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
                  disturbance=None, disturbance_std=None, residual_std=None,
                  steady_state=None, x0=None, blas_threads=1,
-                 initial_gain_std=0.2):
+                 initial_disturbance_std=None):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
@@ -575,10 +590,6 @@ class KalmanFilter:
                 disturbance, process, self._sigma, self.n_inputs, n_d)
         d_std = (_std_vector(disturbance_std, n_d, "disturbance_std", allow_zero=True)
                  if n_d else np.zeros(0))
-        initial_gain_std = real_scalar(initial_gain_std, "initial_gain_std")
-        if not initial_gain_std > 0:
-            raise ValueError("initial_gain_std must be positive, got "
-                             f"{initial_gain_std!r}")
         self._weights = 1.0 / self._sigma ** 2
         self._information = self._full_information()
         if np.linalg.eigvalsh(self._information).min() <= _RANK_TOL * np.abs(
@@ -600,10 +611,15 @@ class KalmanFilter:
         self.offset_aug = np.concatenate([parts.offset, np.zeros(n_d)])
         self.H = np.hstack([np.eye(r), C_d])
         self.process_covariance = np.diag(np.concatenate([process, d_std]) ** 2)
-        self._initial_gain_std = initial_gain_std
-        self._bounded_gains = (r + np.arange(self.n_inputs)
-                               if disturbance == "combined" else None)
-        self.steady_covariance = self._start_covariance(walking, initial_gain_std)
+        self.steady_covariance = self._walk_covariance(walking)
+        prior = self._initial_disturbance_std(initial_disturbance_std)
+        self.initial_covariance = self.steady_covariance.copy()
+        self.initial_covariance[r + np.arange(n_d), r + np.arange(n_d)] += prior ** 2
+        # The gains of 'combined' never get more uncertain than their prior.
+        self._bounded_gains = self._gain_prior = None
+        if disturbance == "combined":
+            self._bounded_gains = r + np.arange(self.n_inputs)
+            self._gain_prior = prior[:self.n_inputs]
         self._steady_gain = self._reduced_gain(self.steady_covariance,
                                                self._information)
         self.residual_gain = self.output_residual_std = None
@@ -625,10 +641,29 @@ class KalmanFilter:
             return np.arange(q, n_d)
         return np.arange(n_d)
 
-    def _start_covariance(self, walking, initial_gain_std):
+    def _initial_disturbance_std(self, value):
+        """The checked prior stds of ``d`` at the start (zeros: none)."""
+        n_d, q = self.n_disturbances, self.n_inputs
+        if value is None:
+            if self.disturbance_model != "combined":
+                return np.zeros(n_d)
+            return np.concatenate([np.full(q, INITIAL_GAIN_STD),
+                                   np.full(q, INITIAL_OFFSET_STD),
+                                   np.zeros(n_d - 2 * q)])
+        prior = (_std_vector(value, n_d, "initial_disturbance_std", allow_zero=True)
+                 if n_d else np.zeros(0))
+        if self.steady_state and np.any(prior > 0):
+            raise ValueError("initial_disturbance_std needs a time-varying filter "
+                             "(steady_state=False): a steady-state filter has one "
+                             "covariance")
+        if self.disturbance_model == "combined" and np.any(prior[:q] == 0):
+            raise ValueError("initial_disturbance_std: the gains of 'combined' "
+                             "need a positive prior std (they do not walk)")
+        return prior
+
+    def _walk_covariance(self, walking):
         """The DARE covariance of ``[x; walking d]`` (the steady covariance
-        of a steady-state filter, the start of a time-varying one), with the
-        'combined' gains' prior ``initial_gain_std**2`` (uncorrelated)."""
+        of a steady-state filter), zero for the non-walking gains."""
         r = self.n_states
         keep = np.concatenate([np.arange(r), r + walking])
         A, H = self.A_aug[np.ix_(keep, keep)], self.H[:, keep]
@@ -636,8 +671,6 @@ class KalmanFilter:
         P[np.ix_(keep, keep)] = scipy.linalg.solve_discrete_are(
             A.T, H.T, self.process_covariance[np.ix_(keep, keep)],
             np.linalg.inv(self._information))
-        fixed = np.setdiff1d(np.arange(self.n_disturbances), walking)
-        P[r + fixed, r + fixed] = initial_gain_std ** 2
         return P
 
     def _bound_gain_covariance(self):
@@ -654,7 +687,7 @@ class KalmanFilter:
         index = self._bounded_gains
         P = self.covariance
         std = np.sqrt(np.maximum(P[index, index], 0.0))
-        scale = np.minimum(1.0, self._initial_gain_std / np.maximum(std, 1e-300))
+        scale = np.minimum(1.0, self._gain_prior / np.maximum(std, 1e-300))
         if np.any(scale < 1.0):
             P[index, :] *= scale[:, None]
             P[:, index] *= scale[None, :]
@@ -695,7 +728,7 @@ class KalmanFilter:
         """
         start = self._x0 if x0 is None else self._initial_state(x0)
         self.state = None if start is None else start.copy()
-        self.covariance = self.steady_covariance.copy()
+        self.covariance = self.initial_covariance.copy()
         self.valid_pixels = None
         self.output_residual = (None if self.residual_gain is None
                                 else np.zeros(self.n_outputs))
@@ -721,8 +754,10 @@ class KalmanFilter:
         return self.disturbance[:self.n_inputs]
 
     def input_disturbance(self, u):
-        """The estimate as an input offset behind input `u`: ``d`` for
-        'input', ``theta * u`` for the gain models, else None.
+        """The estimate as an input offset behind input `u` (the plate acts
+        as if heater ``i`` delivered ``u_i`` plus it): ``d`` for 'input',
+        ``theta * u`` for 'input_gain', ``theta * u + c`` for 'combined',
+        else None.
 
         Parameters
         ----------
@@ -734,7 +769,10 @@ class KalmanFilter:
         numpy.ndarray, shape (q,), or None
         """
         if self._gain_model:
-            return self.gain_error * np.asarray(u, dtype=float)
+            offset = self.gain_error * np.asarray(u, dtype=float)
+            if self.disturbance_model == "combined":
+                offset = offset + self.disturbance[self.n_inputs:2 * self.n_inputs]
+            return offset
         return self.disturbance if self.disturbance_model == "input" else None
 
     @property
@@ -969,8 +1007,8 @@ class KalmanFilter:
                  None if self.output_residual is None else self.output_residual.copy())
         try:
             self.state = x[1:1 + n].copy() if x[0] > 0.5 else None
-            self.covariance = (self.steady_covariance.copy()
-                               if self.steady_state or x[0] <= 0.5
+            self.covariance = (self.steady_covariance.copy() if self.steady_state
+                               else self.initial_covariance.copy() if x[0] <= 0.5
                                else x[1 + n:].reshape(n, n).copy())
             with limited_blas(self.blas_threads):
                 posterior = self._update(w[:self.n_outputs])

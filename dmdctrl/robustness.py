@@ -10,9 +10,12 @@ about 0 for a failed one).
 :func:`run_robustness_study` runs the real-camera scenarios of issue 10
 (nominal, camera noise, a heater gain error, a heat load, dead pixels), each
 with the paper's MPC and with the offset-free, tightened MPC
-(``MPC(model, estimator=KalmanFilter(model, disturbance='input',
+(``MPC(model, estimator=KalmanFilter(model, disturbance='combined',
 residual_std=...), output_margin=constraint_margins(..., adapted=True))``:
 constraint adaptation, :ref:`constraint-adaptation`), and measures every run against the *true* plant's steady-state limit.
+``ALL_SCENARIOS`` adds the other mismatches of the issue's targets (heater
+gains x1.2, plate conductivity 5.0 and 7.0, the boundary 0.1 warmer or
+colder), each a plate of its own (``HeatPlant2D(alpha=..., boundary=...)``).
 """
 
 import dataclasses
@@ -171,11 +174,14 @@ class RobustnessConfig:
         plant ``source``; default 0.05 per step, centred on the plate).
     seed : int
         Seed of the excitation and of the camera noise (default 0).
-    disturbance : {'input', 'input_gain', 'output'}
+    disturbance : {'combined', 'input', 'input_gain', 'output'}
         Disturbance model of the offset-free MPC's Kalman filter (default
-        'input': heater offsets; 'input_gain': relative heater gains;
-        'output' also follows loads the heaters cannot reproduce, see
-        :ref:`actuator-diagnostics`).
+        'combined': heater gains, heater offsets and output offsets where no
+        steady input reaches, the one model that meets the targets in every
+        scenario, :ref:`constraint-adaptation`; 'input': heater offsets;
+        'input_gain': relative heater gains; 'output' also follows loads the
+        heaters cannot reproduce, see :ref:`actuator-diagnostics`).  Any
+        name of ``estimation.DISTURBANCE_MODELS`` but None.
     residual_accuracy : float or None
         Posterior std of the filter's per-pixel residual estimate (default
         2.5e-3; its ``residual_std`` is
@@ -205,7 +211,7 @@ class RobustnessConfig:
     reference_peak: float = 1.0
     heat_load: float = 0.05
     seed: int = 0
-    disturbance: str = "input"
+    disturbance: str = "combined"
     residual_accuracy: float = 2.5e-3
 
     def __post_init__(self):

@@ -269,7 +269,7 @@ def test_combined_start_covariance_matches_dlqe_of_its_offsets():
 
     sys = _system(seed=3)
     A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
-    kf = _combined(sys, initial_gain_std=0.3)
+    kf = _combined(sys, initial_disturbance_std=[0.3, 0.3, 0.5, 0.5, 0.0])
     N = kf.disturbance_output[:, 4:]
     # N spans the states no steady input reaches (independently: SciPy).
     reference = scipy.linalg.null_space(np.linalg.solve(np.eye(3) - A, B).T)
@@ -285,8 +285,12 @@ def test_combined_start_covariance_matches_dlqe_of_its_offsets():
     keep = [0, 1, 2, 5, 6, 7]
     np.testing.assert_allclose(kf.steady_covariance[np.ix_(keep, keep)], P,
                                rtol=1e-7, atol=1e-12)
-    np.testing.assert_allclose(kf.steady_covariance[3:5, 3:5], 0.09 * np.eye(2))
-    np.testing.assert_array_equal(kf.steady_covariance[3:5, keep], 0.0)
+    np.testing.assert_array_equal(kf.steady_covariance[3:5], 0.0)
+    # The start adds the prior: the gains' (uncorrelated) and the offsets'.
+    np.testing.assert_allclose(
+        kf.initial_covariance - kf.steady_covariance,
+        np.diag([0, 0, 0, 0.09, 0.09, 0.25, 0.25, 0.0]), atol=1e-15)
+    np.testing.assert_array_equal(kf.covariance, kf.initial_covariance)
 
 
 def test_combined_time_varying_step_matches_the_dense_filter():
@@ -310,7 +314,8 @@ def test_combined_time_varying_step_matches_the_dense_filter():
                              np.ones(8, bool))
         np.testing.assert_allclose(kf.update(y, u), x, rtol=1e-8, atol=1e-10)
         np.testing.assert_allclose(kf.covariance, P, rtol=1e-7, atol=1e-12)
-    np.testing.assert_allclose(kf.input_disturbance(u), kf.gain_error * u)
+    np.testing.assert_allclose(kf.input_disturbance(u),
+                               kf.disturbance[:2] * u + kf.disturbance[2:4])
 
 
 def test_combined_gain_variance_stays_within_its_prior_at_constant_input():
@@ -320,7 +325,7 @@ def test_combined_gain_variance_stays_within_its_prior_at_constant_input():
     for bounded in (True, False):
         # Walking gains (not the default): the walk feeds the split of theta
         # u + c that a constant input does not show.
-        kf = _combined(sys, initial_gain_std=0.1,
+        kf = _combined(sys, initial_disturbance_std=[0.1, 0.1, 0.0, 0.0, 0.0],
                        disturbance_std=[0.02, 0.02, 0.05, 0.05, 0.002])
         if not bounded:
             kf._bounded_gains = None
@@ -347,8 +352,12 @@ def test_combined_detectability_and_argument_errors():
     sys = _system()
     with pytest.raises(ValueError, match="disturbance_std must be positive"):
         _combined(sys, disturbance_std=[0.0, 0.0, 0.0, 0.004, 0.002])
-    with pytest.raises(ValueError, match="initial_gain_std"):
-        _combined(sys, initial_gain_std=0.0)
+    with pytest.raises(ValueError, match="gains of 'combined' need a positive"):
+        _combined(sys, initial_disturbance_std=[0.0, 0.1, 0.1, 0.1, 0.1])
+    with pytest.raises(ValueError, match="time-varying filter"):
+        dc.KalmanFilter(sys, disturbance="input", initial_disturbance_std=0.1)
+    with pytest.raises(ValueError, match="initial_disturbance_std"):
+        _combined(sys, initial_disturbance_std=[0.1, 0.1])
     with pytest.raises(ValueError, match="steady_state"):
         _combined(sys, steady_state=True)
     with pytest.raises(ValueError, match="disturbance must be one of"):

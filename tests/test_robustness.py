@@ -176,3 +176,40 @@ def test_output_disturbance_study_follows_the_heat_load():
             dc.run_robustness_study(config).rows}
     assert (abs(rows["offset-free + tightened"]["ratio"] - 1)
             < abs(rows["paper MPC"]["ratio"] - 1))
+
+
+def test_issue_scenarios_are_true_plants_with_their_own_limits():
+    # The new scenarios change the plate itself (its constructor arguments),
+    # so their limits are those plates' limits, computed here independently.
+    plant = _plate()
+    config = _small_config()
+    reference = dc.gaussian_field(shape=plant.image_shape, decay=2e-2, peak=0.6)
+    for name, expected in (("alpha 7.0", dict(alpha=7.0)),
+                           ("ambient -0.1", dict(boundary=-0.1)),
+                           ("ambient +0.1", dict(boundary=0.1))):
+        true_plant, keywords, gain = robustness._scenario(name, plant, config)
+        assert keywords == {} and gain == 1.0
+        twin = dc.HeatPlant2D(grid_shape=21, length=12.0,
+                              heater_positions=plant.heater_positions,
+                              window=((3, 18), (3, 18)),
+                              **{"alpha": 1.0, **expected})
+        mine = dc.steady_state_limit(true_plant, reference, 0.0, 10.0, 0.0, 1.0)
+        theirs = dc.steady_state_limit(twin, reference, 0.0, 10.0, 0.0, 1.0)
+        assert mine.error == pytest.approx(theirs.error, rel=1e-9)
+    assert robustness._scenario("gain 1.2", plant, config)[1:] == (
+        {"input_gain": 1.2}, 1.2)
+    assert set(robustness.SCENARIOS) < set(robustness.ALL_SCENARIOS)
+    assert len(robustness.ALL_SCENARIOS) == 11
+
+
+def test_combined_study_on_the_new_scenarios():
+    config = _small_config(scenarios=("gain 1.2", "ambient +0.1"),
+                           disturbance="combined")
+    rows = {(row["scenario"], row["controller"]): row
+            for row in dc.run_robustness_study(config).rows}
+    for scenario in ("gain 1.2", "ambient +0.1"):
+        paper = rows[scenario, "paper MPC"]["ratio"]
+        offset_free = rows[scenario, "offset-free + tightened"]["ratio"]
+        assert abs(offset_free - 1) < abs(paper - 1)
+    with pytest.raises(ValueError, match="disturbance must be one of"):
+        dc.RobustnessConfig(disturbance=None)

@@ -121,7 +121,7 @@ class MPC:
         None: the projection ``C^+ y``, no disturbance).  :meth:`reset`
         keeps the estimate (``mpc.estimator.reset()`` restarts it);
         :meth:`to_qp` exports the QP from the projection.
-    disturbance : {None, 'input', 'output'}, optional
+    disturbance : {None, 'input', 'input_gain', 'output', 'combined'}, optional
         Build a :class:`~dmdctrl.estimation.KalmanFilter` with this
         disturbance model and its default noise levels as `estimator`.
     output_margin : ConstraintMargins or float or array_like, optional
