@@ -227,8 +227,11 @@ def _run_robustness(args, parser):
         options["scenarios"] = ALL_SCENARIOS
     if args.disturbance is not None:
         options["disturbance"] = args.disturbance
-    config = (RobustnessConfig.quick(**options) if args.quick
-              else RobustnessConfig(**options))
+    try:
+        config = (RobustnessConfig.quick(**options) if args.quick
+                  else RobustnessConfig(**options))
+    except ValueError as error:
+        parser.error(str(error))
     result = run_robustness_study(config, progress=not args.no_progress)
     print(result.format_table())
     figure, _ = plot_robustness(result)
@@ -320,9 +323,10 @@ def build_parser():
                         help="every scenario of the issue 10 targets (also "
                              "gains x1.2, conductivity 5 and 7, ambient +-0.1)")
     robust.add_argument("--disturbance", default=None,
-                        choices=("input", "input_gain", "output", "combined"),
                         help="disturbance model of the offset-free MPC's "
-                             "filter (default: the study's)")
+                             "filter: combined (the default), input, "
+                             "input_gain or output (checked by RobustnessConfig "
+                             "against estimation.DISTURBANCE_MODELS)")
     robust.set_defaults(run=_run_robustness)
     return parser
 

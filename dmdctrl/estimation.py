@@ -401,9 +401,29 @@ def default_disturbance_std(disturbance, process_std, measurement_std,
     noise.  The constants were chosen on the reference plate's robustness
     study (:ref:`constraint-adaptation`), not per scenario.
 
+    Parameters
+    ----------
+    disturbance : str or None
+        The disturbance model.
+    process_std, measurement_std : array_like
+        The filter's stds (``(r,)`` and ``(p,)``).
+    n_inputs, n_disturbances : int
+        ``q`` and ``n_d``.
+
     Returns
     -------
     float or numpy.ndarray
+        One std for all disturbances, or ``(n_d,)`` stds for 'combined'.
+
+    Examples
+    --------
+    Two heaters, 3 states: gains, offsets, one output offset; a camera three
+    times noisier makes the offsets walk three times slower:
+
+    >>> default_disturbance_std("combined", [0.01] * 3, [0.01] * 5, 2, 5).tolist()
+    [0.0, 0.0, 0.01, 0.01, 0.001]
+    >>> default_disturbance_std("combined", [0.01] * 3, [0.03] * 5, 2, 5)[2:].round(5).tolist()
+    [0.00333, 0.00333, 0.00033]
     """
     base = float(np.mean(process_std))
     if disturbance != "combined":

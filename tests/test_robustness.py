@@ -213,3 +213,12 @@ def test_combined_study_on_the_new_scenarios():
         assert abs(offset_free - 1) < abs(paper - 1)
     with pytest.raises(ValueError, match="disturbance must be one of"):
         dc.RobustnessConfig(disturbance=None)
+
+
+def test_cli_robustness_refuses_an_unknown_disturbance_model(tmp_path, capsys):
+    from dmdctrl import cli
+
+    with pytest.raises(SystemExit):
+        cli.main(["robustness", "--quick", "--all", "--disturbance", "state",
+                  "--out", str(tmp_path)])
+    assert "disturbance must be one of" in capsys.readouterr().err
