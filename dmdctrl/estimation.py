@@ -190,16 +190,29 @@ def check_detectable(A, B_d, C_d, n_outputs, B=None):
         raise ValueError(f"disturbance: {n_d} disturbances cannot be detected "
                          f"from {n_outputs} outputs (n_d <= p is required)")
     test = np.block([[np.eye(r) - A, -B_d], [np.eye(r), C_d]])
-    rank = np.linalg.matrix_rank(test)
+    values = np.linalg.svd(test, compute_uv=False)
+    # Relative to the largest singular value: directions 1e10 times weaker
+    # than the rest are not detectable in floating point (the Riccati
+    # equation would fail on them).
+    tol = max(values.max(initial=0.0) * max(test.shape) * np.finfo(float).eps,
+              _RANK_TOL * values.max(initial=0.0))
+    rank = int(np.sum(values > tol))
     if rank < r + n_d:
         why = ("for 'input' B must have full column rank, for 'output' A must "
                "have no eigenvalue 1")
         if B is not None and B.shape[1] and np.any(B_d):
-            rank_B = np.linalg.matrix_rank(B)
+            # B's numerical rank on its own scale (and at least the test's).
+            b_values = np.linalg.svd(B, compute_uv=False)
+            b_tol = max(tol, _RANK_TOL * b_values.max(initial=0.0))
+            rank_B = int(np.sum(b_values > b_tol))
             if rank_B < B.shape[1]:
-                why = (f"B has rank {rank_B} < q = {B.shape[1]} inputs: some "
-                       "heaters act on the reduced state in the same "
-                       "directions, so their offsets cannot be told apart; "
+                why = (f"B has numerical rank {rank_B} < q = {B.shape[1]} inputs "
+                       f"(singular values {b_values.max():.1e} down to "
+                       f"{b_values.min():.1e}): some "
+                       "heaters act on the reduced state in nearly the same "
+                       "directions, so their offsets cannot be told apart "
+                       "(data with fewer input changes than heaters give such "
+                       "a B); "
                        "identify from more (or richer) data, lower r only "
                        "if it keeps B's rank, or use disturbance='output'")
         raise ValueError(
@@ -630,7 +643,8 @@ class KalmanFilter:
         # An affine model's constant term (x+ = A x + B u + c) is known drift.
         self.offset_aug = np.concatenate([parts.offset, np.zeros(n_d)])
         self.H = np.hstack([np.eye(r), C_d])
-        self.process_covariance = np.diag(np.concatenate([process, d_std]) ** 2)
+        self._process_variance = np.concatenate([process, d_std]) ** 2
+        self.process_covariance = np.diag(self._process_variance)
         self.steady_covariance = self._walk_covariance(walking)
         prior = self._initial_disturbance_std(initial_disturbance_std)
         self.initial_covariance = self.steady_covariance.copy()
@@ -688,10 +702,30 @@ class KalmanFilter:
         keep = np.concatenate([np.arange(r), r + walking])
         A, H = self.A_aug[np.ix_(keep, keep)], self.H[:, keep]
         P = np.zeros((self.A_aug.shape[0],) * 2)
-        P[np.ix_(keep, keep)] = scipy.linalg.solve_discrete_are(
-            A.T, H.T, self.process_covariance[np.ix_(keep, keep)],
-            np.linalg.inv(self._information))
+        try:
+            P[np.ix_(keep, keep)] = scipy.linalg.solve_discrete_are(
+                A.T, H.T, self.process_covariance[np.ix_(keep, keep)],
+                np.linalg.inv(self._information))
+        except (ValueError, np.linalg.LinAlgError) as error:
+            raise ValueError(
+                "disturbance: the Riccati equation of the augmented model has no "
+                f"stabilising solution ({error}); the model with disturbance="
+                f"{self.disturbance_model!r} is numerically not detectable") from None
         return P
+
+    def _propagated(self, P):
+        """``A_aug P A_aug' + Q`` by blocks: the disturbance rows of
+        ``A_aug`` are ``[0 I]``, so only the ``r`` state rows are multiplied
+        (``r n^2`` instead of ``2 n^3`` flops for ``n = r + n_d`` states)."""
+        r = self.n_states
+        T = self.A_aug[:r]
+        TP = T @ P
+        out = P.copy()
+        out[:r] = TP
+        out[r:, :r] = TP[:, r:].T
+        out[:r, :r] = TP @ T.T
+        out[np.diag_indices_from(out)] += self._process_variance
+        return out
 
     def _bound_gain_covariance(self):
         """Scale the 'combined' gains' rows and columns of the covariance
@@ -723,9 +757,14 @@ class KalmanFilter:
     def _reduced_gain(self, prior, information):
         """``G`` with ``x = x_bar + G (C'Wy - C'WC H x_bar)`` (push-through form
         of ``(P^-1 + H' M H)^-1 H'``, no inverse of P or M needed)."""
+        return self._gain_and_product(prior, information)[0]
+
+    def _gain_and_product(self, prior, information):
+        """:meth:`_reduced_gain` and the ``H P`` it used (the covariance
+        update ``P - G M H P`` reuses it)."""
         HP = self.H @ prior                                  # (r, n_a)
         inner = np.eye(self.n_states) + information @ (HP @ self.H.T)
-        return np.linalg.solve(inner.T, HP).T
+        return np.linalg.solve(inner.T, HP).T, HP
 
     def _initial_state(self, x0):
         x0 = np.asarray(x0, dtype=float).ravel()
@@ -870,8 +909,7 @@ class KalmanFilter:
             self.A_aug[:r, r:r + q] = self.B * u
         self.state = self.A_aug @ self.state + self.B_aug @ u + self.offset_aug
         if not self.steady_state:
-            self.covariance = (self.A_aug @ self.covariance @ self.A_aug.T
-                               + self.process_covariance)
+            self.covariance = self._propagated(self.covariance)
             if self._bounded_gains is not None:
                 self._bound_gain_covariance()
 
@@ -907,10 +945,10 @@ class KalmanFilter:
         if self.steady_state and M is self._information:
             G = self._steady_gain
         else:
-            G = self._reduced_gain(prior, M)
+            G, HP = self._gain_and_product(prior, M)
         self.state = self.state + G @ (b - M @ (self.H @ self.state))
         if not self.steady_state:
-            P = prior - G @ (M @ (self.H @ prior))
+            P = prior - G @ (M @ HP)
             self.covariance = 0.5 * (P + P.T)
         return self.state.copy()
 

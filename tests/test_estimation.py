@@ -344,7 +344,7 @@ def test_combined_detectability_and_argument_errors():
     twin = control.ss(np.diag([0.5, 0.6, 0.7]), [[1.0, 1.0], [0.5, 0.5], [0.0, 0.0]],
                       np.linalg.qr(np.eye(4)[:, :3])[0], 0, 1.0)
     for model in ("input", "combined"):
-        with pytest.raises(ValueError, match=r"B has rank 1 < q = 2"):
+        with pytest.raises(ValueError, match=r"B has numerical rank 1 < q = 2"):
             dc.KalmanFilter(twin, disturbance=model)
     integrator = control.ss(np.diag([1.0, 0.5]), [[1.0], [1.0]], np.eye(2), 0, 1.0)
     with pytest.raises(ValueError, match="eigenvalue 1"):
@@ -378,3 +378,17 @@ def test_combined_default_walks_follow_the_camera_noise():
                                    * 0.01 ** 2 / sigma)
     # A three times noisier camera: walks three times slower.
     np.testing.assert_allclose(stds[0][2:], 3 * stds[1][2:])
+
+
+def test_detectability_error_names_a_rank_deficient_identified_b():
+    # Two input changes for four heaters: the fitted B has rank <= 3.
+    plant = dc.HeatPlant2D(grid_shape=13, length=6.0, alpha=0.5,
+                           heater_positions=[[3, 3], [3, 9], [9, 3], [9, 9]],
+                           window=((1, 12), (1, 12)))
+    u = dc.random_steps(q=4, steps=300, hold=100, seed=0)
+    model = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, r=8, s=10)
+    rank = np.linalg.matrix_rank(model.B, tol=1e-10 * np.abs(model.B).max())
+    assert rank < 4
+    with pytest.raises(ValueError, match=rf"B has numerical rank {rank} < q = 4 "
+                                         r".*fewer input changes than heaters"):
+        dc.KalmanFilter(model, disturbance="input")
