@@ -643,6 +643,8 @@ class KalmanFilter:
         # An affine model's constant term (x+ = A x + B u + c) is known drift.
         self.offset_aug = np.concatenate([parts.offset, np.zeros(n_d)])
         self.H = np.hstack([np.eye(r), C_d])
+        self._output_columns = np.flatnonzero(np.any(C_d != 0, axis=0))
+        self._output_block = C_d[:, self._output_columns]
         self._process_variance = np.concatenate([process, d_std]) ** 2
         self.process_covariance = np.diag(self._process_variance)
         self.steady_covariance = self._walk_covariance(walking)
@@ -762,8 +764,12 @@ class KalmanFilter:
     def _gain_and_product(self, prior, information):
         """:meth:`_reduced_gain` and the ``H P`` it used (the covariance
         update ``P - G M H P`` reuses it)."""
-        HP = self.H @ prior                                  # (r, n_a)
-        inner = np.eye(self.n_states) + information @ (HP @ self.H.T)
+        # H = [I C_d] with C_d zero outside the output offsets' columns:
+        # H P and (H P) H' from row slices, not (r x n_a)(n_a x n_a) products.
+        r, columns, C_d = self.n_states, self._output_columns, self._output_block
+        HP = prior[:r] + C_d @ prior[r + columns] if columns.size else prior[:r]
+        HPH = HP[:, :r] + HP[:, r + columns] @ C_d.T if columns.size else HP[:, :r]
+        inner = np.eye(self.n_states) + information @ HPH
         return np.linalg.solve(inner.T, HP).T, HP
 
     def _initial_state(self, x0):
