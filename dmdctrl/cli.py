@@ -234,6 +234,9 @@ def _run_robustness(args, parser):
         parser.error(str(error))
     result = run_robustness_study(config, progress=not args.no_progress)
     print(result.format_table())
+    misses = result.missed_targets()
+    print("issue 10 targets (offset-free MPC): "
+          + ("all met" if not misses else "missed: " + "; ".join(misses)))
     figure, _ = plot_robustness(result)
     figure_path = write_file_atomically(out / "robustness.png", functools.partial(
         figure.savefig, format="png", dpi=110))

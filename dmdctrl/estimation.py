@@ -38,7 +38,7 @@ Rawlings, 2003):
 
 The disturbance is a random walk driven by ``disturbance_std``.  In all
 cases the augmented state ``[x; d]`` is seen through ``y = C H [x; d]`` with
-a small ``H`` (``[I 0]`` or ``[I I]``), so every pixel-sized product is
+a small ``H`` (``[I 0]``, ``[I I]`` or ``[I 0 0 N]``), so every pixel-sized product is
 ``C' W C`` (``r x r``, ``W = R^-1``) or ``C' W y`` (``r``): the filter never
 forms a ``p x p`` matrix.  With a scalar ``measurement_std`` ``sigma`` and an
 orthonormal ``C``, ``C' W C = I / sigma^2``; per-pixel stds give
@@ -832,6 +832,16 @@ class KalmanFilter:
         Returns
         -------
         numpy.ndarray, shape (q,), or None
+
+        Examples
+        --------
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> sys = control.ss([[0.5]], [[1.0]], [[1.0], [0.0]], 0, 1.0)
+        >>> kf = dc.KalmanFilter(sys, disturbance="input_gain",
+        ...                      x0=[0.0, -0.5])       # theta = -0.5
+        >>> kf.input_disturbance([4.0]).tolist()
+        [-2.0]
         """
         if self._gain_model:
             offset = self.gain_error * np.asarray(u, dtype=float)

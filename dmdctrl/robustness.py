@@ -329,6 +329,54 @@ class RobustnessResult:
                 f"{row['failed_steps']} |")
         return "\n".join(lines)
 
+    def missed_targets(self, controller=CONTROLLERS[1], ratio=1.01,
+                       violation=0.002, median_ms=10.0, worst_ms=100.0):
+        """The rows of `controller` that miss issue 10's targets, and how.
+
+        The targets: final error at most `ratio` times the true plant's
+        limit, a largest violation of ``y_max`` at most `violation` under
+        camera noise and none (below ``1e-9``) without it, median and worst
+        step at most `median_ms` and `worst_ms`.  Dead pixels are held to
+        the same targets (no noise).
+
+        Parameters
+        ----------
+        controller : str, optional
+            Default the offset-free MPC (``CONTROLLERS[1]``).
+        ratio, violation, median_ms, worst_ms : float, optional
+            The thresholds (defaults: the issue's).
+
+        Returns
+        -------
+        list of str
+            One ``"scenario: what"`` line per miss (empty: all met).
+
+        Examples
+        --------
+        >>> import dmdctrl as dc
+        >>> row = dict(scenario="gain 0.8", controller="offset-free + tightened",
+        ...            ratio=1.004, max_violation=0.0116, median_ms=2.0,
+        ...            worst_ms=40.0)
+        >>> dc.RobustnessResult(None, (row,), {}, {}).missed_targets()
+        ['gain 0.8: violation 0.0116 > 0 (noise-free)']
+        """
+        misses = []
+        for row in self.rows:
+            if row["controller"] != controller:
+                continue
+            name = row["scenario"]
+            allowed = violation if name.startswith("noise") else 1e-9
+            checks = ((row["ratio"] > ratio, f"ratio {row['ratio']:.4f} > {ratio}"),
+                      (row["max_violation"] > allowed,
+                       f"violation {row['max_violation']:.4f} > "
+                       + (f"{violation}" if allowed == violation else "0 (noise-free)")),
+                      (row["median_ms"] > median_ms,
+                       f"median step {row['median_ms']:.1f} ms > {median_ms} ms"),
+                      (row["worst_ms"] > worst_ms,
+                       f"worst step {row['worst_ms']:.1f} ms > {worst_ms} ms"))
+            misses.extend(f"{name}: {what}" for missed, what in checks if missed)
+        return misses
+
     def to_dict(self):
         """JSON-ready numbers (rows, error curves, timings).
 

@@ -222,3 +222,27 @@ def test_cli_robustness_refuses_an_unknown_disturbance_model(tmp_path, capsys):
         cli.main(["robustness", "--quick", "--all", "--disturbance", "state",
                   "--out", str(tmp_path)])
     assert "disturbance must be one of" in capsys.readouterr().err
+
+
+def test_missed_targets_reads_each_threshold(small_study):
+    rows = [dict(row) for row in small_study.rows]
+    offset_free = [row for row in rows if row["controller"] == robustness.CONTROLLERS[1]]
+    for row in offset_free:
+        row.update(ratio=1.0, max_violation=0.0, median_ms=1.0, worst_ms=2.0)
+    nominal, noisy = offset_free[0], next(r for r in offset_free
+                                          if r["scenario"] == "noise 0.03")
+    result = dc.RobustnessResult(None, tuple(rows), {}, {})
+    assert result.missed_targets() == []
+    nominal.update(ratio=1.02, max_violation=1e-4, worst_ms=150.0)
+    noisy.update(max_violation=1e-3, median_ms=12.0)
+    assert result.missed_targets() == [
+        "nominal: ratio 1.0200 > 1.01", "nominal: violation 0.0001 > 0 (noise-free)",
+        "nominal: worst step 150.0 ms > 100.0 ms",
+        "noise 0.03: median step 12.0 ms > 10.0 ms"]
+    # The paper's MPC is judged only when asked for.
+    paper = next(r for r in rows if r["controller"] == robustness.CONTROLLERS[0]
+                 and r["scenario"] == "heat load")
+    paper.update(ratio=2.0, max_violation=0.0, median_ms=1.0, worst_ms=2.0)
+    assert len(result.missed_targets()) == 4
+    assert "heat load: ratio 2.0000 > 1.01" in result.missed_targets(
+        controller=robustness.CONTROLLERS[0])
