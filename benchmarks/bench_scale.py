@@ -12,9 +12,11 @@ Each case runs in its own subprocess, which reports its wall time and peak
 RSS (``resource.getrusage``; the in-memory cases include the data):
 
 * ``memory``: ``fit_dmdc(images, u, r=40, s=50)`` on the float32 stack
-  loaded from the store; ``'auto'`` fits tall float32 data by the Gram
-  engine (float32 kept; the target: <= 10 s at 65,536 px x 4,000 frames,
-  peak RSS <= 2x the data); ``gram`` asks for it (``svd_method='gram'``);
+  loaded from the store; ``'auto'`` fits tall float32 data by the Krylov
+  SVD on the float32 data (single-precision passes; the target: <= 10 s
+  at 65,536 px x 4,000 frames, peak RSS <= 2x the data);
+* ``gram``: the peer in memory, ``svd_method='gram'`` (the Gram engine,
+  float32 kept; what ``'auto'`` did before);
 * ``float64``: the route before, a float64 copy of the stack and
   ``'auto'`` on it (the Krylov SVD, the exact one as fallback);
 * ``dask``: ``fit_dmdc(read_images(store), u, r=40, s=50)``, out of core on
@@ -24,7 +26,11 @@ RSS (``resource.getrusage``; the in-memory cases include the data):
   svd_rank_omega=50)`` on the same data in memory (its SVD is LAPACK's).
 
 Models are compared by their Markov parameters ``U_r A^k B`` (k < 10) on
-2,000 fixed pixels (all of them would be 10 x n x 36 values).
+2,000 fixed pixels (all of them would be 10 x n x 36 values), against the
+``gram`` case when it ran, and by the relative open-loop prediction error
+on those pixels over a second, 1,000-step experiment (another input seed,
+upsampled the same way; written next to the store).  ``--blas-threads N``
+limits BLAS in every case (threadpoolctl).
 
 Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
 [--cases memory,gram,float64,dask,pydmd] [--store DIR] [--mpc [SIDE ...]]``.  The defaults are the issue's
@@ -42,6 +48,13 @@ in memory ('auto') 12.6-54 s / 1.79 GB, zarr on Dask 14.5-20 s / 1.3 GB
 and 42.6 s against 39.3 and 46.7 s at 2.3-3.7); the dsyrk of the
 65,536 x 4,000 block columns (1e12 flops) is most of it.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
+
+Float32 Krylov route ('auto' now; load average 2.7-4.6, other jobs on
+both cores): 7.0 s (one BLAS thread) / 15.3 s (default two threads), peak
+1.84 / 1.90 GB (1.9x the data), against 'gram' 29.0 s / 41.5 s and
+1.73 GB in the same runs (4.1x / 2.7x); Markov parameters 2.7e-7 from
+the Gram fit's, validation error 0.01416 for both; Dask 42.6 s at that
+load, 1.44 GB, 5.5e-13.
 
 ``--mpc [SIDE ...]`` (default 256 1024) instead reports the MPC step at
 those sizes: ``dc.MPC(model, horizon=10)`` (default method) and
@@ -130,6 +143,45 @@ def write_store(path, side, frames):
     return u
 
 
+def validation_path(store):
+    return os.path.splitext(os.path.abspath(store).rstrip(os.sep))[0] + ".validation.npz"
+
+
+def write_validation(store, side, pixels, steps=1000):
+    """A second experiment (another input seed) upsampled as the store:
+    its first frame whole and every frame on `pixels`, with its inputs."""
+    import dmdctrl as dc
+
+    plant = dc.HeatPlant2D()
+    u = dc.random_steps(36, steps, hold=50, seed=1)
+    coarse = plant.observe(plant.simulate(u))                # (steps + 1, 50, 50)
+    R = interpolation_matrix(side, coarse.shape[1])
+    first = (R @ coarse[0] @ R.T).ravel()
+    rows, cols = np.divmod(pixels, side)
+    on_pixels = np.einsum("ka,tab,kb->tk", R[rows], coarse, R[cols])
+    np.savez(validation_path(store), u=u, first=first, frames=on_pixels)
+
+
+def validation_error(model, store, pixels):
+    """Relative open-loop prediction error of `model` on the validation run."""
+    run = np.load(validation_path(store))
+    z = model.basis.T @ run["first"]
+    C = model.basis[pixels]
+    predicted = np.empty_like(run["frames"])
+    for k in range(predicted.shape[0]):
+        predicted[k] = C @ z
+        if k < run["u"].shape[1]:
+            z = model.A @ z + model.B @ run["u"][:, k]
+    return float(np.linalg.norm(predicted - run["frames"])
+                 / np.linalg.norm(run["frames"]))
+
+
+def markov_pixels(side):
+    return np.random.default_rng(0).choice(side * side,
+                                           min(MARKOV_PIXELS, side * side),
+                                           replace=False)
+
+
 def markov_on_pixels(basis, A, B, pixels):
     out, block = [], B
     for _ in range(MARKOV_STEPS):
@@ -138,7 +190,7 @@ def markov_on_pixels(basis, A, B, pixels):
     return np.array(out)
 
 
-def child(case, store, out):
+def child(case, store, out, threads=None):
     """One case in this process: time, peak RSS, Markov parameters to `out`."""
     import dmdctrl as dc
 
@@ -146,23 +198,25 @@ def child(case, store, out):
     stack = dc.read_images(store)
     m, side, _ = stack.shape
     baseline = peak_rss_gb()
-    pixels = np.random.default_rng(0).choice(side * side,
-                                             min(MARKOV_PIXELS, side * side),
-                                             replace=False)
+    pixels = markov_pixels(side)
     chunks = (-1, band_rows(side, m), -1)
+    if threads:
+        from threadpoolctl import threadpool_limits
+        threadpool_limits(threads, user_api="blas")
     if case == "dask":
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         model = dc.fit_dmdc(stack.to_dask(chunks=chunks), u, r=40, s=50)
         elapsed = time.perf_counter() - start
         markov = markov_on_pixels(model.basis, model.A, model.B, pixels)
         methods = model.svd_methods
     else:
         images = stack[:]                                   # float32
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         if case in ("memory", "gram", "float64"):
-            # 'auto' fits this tall float32 stack by the Gram engine, as
-            # 'gram' does; 'float64' is the route before: a float64 copy
-            # (made by fit_dmdc until then) and 'auto' on it (Krylov SVD)
+            # 'auto' fits this tall float32 stack by the Krylov SVD on the
+            # float32 data ('randomized'); 'gram' asks for the Gram engine
+            # (float32 kept; 'auto' until this change); 'float64' is the
+            # route before both: a float64 copy and 'auto' on it
             if case == "float64":
                 images = images.astype(np.float64)
             model = dc.fit_dmdc(images, u, r=40, s=50,
@@ -181,19 +235,26 @@ def child(case, store, out):
             markov = markov_on_pixels(basis, peer.operator.as_numpy_array,
                                       basis.T @ peer.B, pixels)
         elapsed = time.perf_counter() - start
+    cpu = time.process_time() - cpu
+    peak = peak_rss_gb()
     np.save(out, markov)
-    print(json.dumps({"time": elapsed, "peak": peak_rss_gb(),
-                      "baseline": baseline, "methods": list(methods)}))
+    error = (validation_error(model, store, pixels)
+             if case != "pydmd" and os.path.exists(validation_path(store))
+             else float("nan"))
+    print(json.dumps({"time": elapsed, "peak": peak, "cpu": cpu,
+                      "baseline": baseline, "methods": list(methods),
+                      "validation": error}))
 
 
-def run_case(case, store):
+def run_case(case, store, threads=None):
     with tempfile.NamedTemporaryFile(suffix=".npy", delete=False) as handle:
         out = handle.name
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [os.path.dirname(HERE), os.environ.get("PYTHONPATH", "")]))
     done = subprocess.run([sys.executable, __file__, "--child", case,
-                           "--store", store, "--out", out], env=env,
-                          capture_output=True, text=True)
+                           "--store", store, "--out", out]
+                          + (["--blas-threads", str(threads)] if threads else []),
+                          env=env, capture_output=True, text=True)
     if done.returncode:
         raise RuntimeError(f"case {case} failed:\n{done.stderr}")
     result = json.loads(done.stdout.strip().splitlines()[-1])
@@ -301,11 +362,12 @@ def mpc_cases(sides, steps):
                   f"{row['model_peak']:>11.2f} {row['error']:>12.1e}")
 
 
-def main(side, frames, cases, store=None):
+def main(side, frames, cases, store=None, threads=None):
     data_gb = side * side * frames * 4 / 2 ** 30
     print(f"bench_scale: {side} x {side} = {side * side:,} pixels x {frames:,} "
           f"frames, float32 data {data_gb:.2f} GB; r = 40, s = 50; load "
-          f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+          f"average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; BLAS "
+          f"threads {threads or 'default'}")
     folder = None
     if store is None or not os.path.exists(store):
         if store is None:
@@ -315,30 +377,38 @@ def main(side, frames, cases, store=None):
         write_store(store, side, frames)
         print(f"store written band by band in {time.perf_counter() - start:.1f}"
               f" s ({band_rows(side, frames)} rows per chunk): {store}")
+    if not os.path.exists(validation_path(store)):
+        write_validation(store, side, markov_pixels(side))
     results = {}
     try:
         for case in cases:
             try:
-                results[case] = run_case(case, store)
+                results[case] = run_case(case, store, threads)
             except RuntimeError as error:       # report the others anyway
                 print(f"{case}: FAILED ({str(error).splitlines()[-1][:200]})")
     finally:
         if folder is not None:
             shutil.rmtree(folder, ignore_errors=True)
-    reference = results.get("memory")
-    print(f"{'case':<28}{'time s':>9}{'peak RSS GB':>13}{'peak/data':>11}"
-          f"{'Markov vs memory':>18}  SVDs")
+    reference = results.get("gram", results.get("memory"))
+    name = "gram" if "gram" in results else "memory"
+    print(f"{'case':<30}{'time s':>8}{'CPU s':>8}{'peak RSS GB':>12}{'peak/data':>10}"
+          f"{'Markov vs ' + name:>16}{'validation':>11}  SVDs")
     for case, result in results.items():
-        label = {"memory": "fit_dmdc in memory",
+        label = {"memory": "fit_dmdc in memory ('auto')",
                  "dask": "fit_dmdc zarr on Dask",
-                 "gram": "fit_dmdc in memory, gram",
-                 "float64": "in memory, float64 (before)",
+                 "gram": "in memory, 'gram' (peer)",
+                 "float64": "in memory, float64 copy",
                  "pydmd": "PyDMD DMDc (peer)"}[case]
-        versus = ("" if reference is None or case == "memory"
+        versus = ("" if reference is None or result is reference
                   else f"{relative(result['markov'], reference['markov']):.1e}")
-        print(f"{label:<28}{result['time']:>9.2f}{result['peak']:>13.2f}"
-              f"{result['peak'] / data_gb:>11.2f}{versus:>18}  "
+        print(f"{label:<30}{result['time']:>8.2f}{result['cpu']:>8.2f}"
+              f"{result['peak']:>12.2f}{result['peak'] / data_gb:>10.2f}"
+              f"{versus:>16}{result['validation']:>11.5f}  "
               f"{'/'.join(result['methods'])}")
+    if "memory" in results and "gram" in results:
+        print(f"time gram / auto: {results['gram']['time'] / results['memory']['time']:.1f}x"
+              f" (CPU {results['gram']['cpu'] / results['memory']['cpu']:.1f}x), "
+              f"peak gram / auto: {results['gram']['peak'] / results['memory']['peak']:.2f}x")
     if "pydmd" in results:
         for case in ("memory", "gram", "float64", "dask"):
             if case in results:
@@ -362,19 +432,21 @@ if __name__ == "__main__":
                         help="64 x 64 pixels x 300 frames (under a minute)")
     parser.add_argument("--side", type=int, default=256)
     parser.add_argument("--frames", type=int, default=4000)
-    parser.add_argument("--cases", default="memory,float64,dask,pydmd")
+    parser.add_argument("--cases", default="memory,gram,dask")
     parser.add_argument("--store", help="zarr store to use (written if missing)")
     parser.add_argument("--mpc", type=int, nargs="*", default=None, metavar="SIDE",
                         help="instead: the MPC step at these image sides "
                         "(default 256 1024) on the upsampled reference model")
     parser.add_argument("--mpc-steps", type=int, default=10)
+    parser.add_argument("--blas-threads", type=int, default=None,
+                        help="BLAS threads in each case (default: the library's)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.mpc is not None:
         mpc_cases(args.mpc or [256, 1024], args.mpc_steps)
     elif args.child:
-        child(args.child, args.store, args.out)
+        child(args.child, args.store, args.out, args.blas_threads)
     else:
         side, frames = (64, 300) if args.quick else (args.side, args.frames)
-        main(side, frames, args.cases.split(","), args.store)
+        main(side, frames, args.cases.split(","), args.store, args.blas_threads)

@@ -62,13 +62,19 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         ('exact'), a checked block Krylov approximation ('randomized'), or
         the latter on large problems with the former as fallback ('auto',
         default); see Notes.  'gram': the out-of-core engine on data in
-        memory (the default for lazy `X`, and 'auto' picks it for float32
-        snapshots with more pixels than snapshots; 'auto' on its small
-        factor):
+        memory (the default for lazy `X`; 'auto' on its small factor):
         float32 data stay float32, peak memory is the data plus ``O(m^2 +
         n (2 s + r))``, accurate while the retained singular values stay
         above about ``sqrt(eps / svd_tolerance)`` times the largest (see
-        Notes).
+        Notes).  Float32 snapshots with more pixels than snapshots stay
+        float32 under 'auto' and 'randomized' too: the Krylov SVD then runs
+        its products with the data in single precision (the small factors
+        in float64), an approximation accepted at the float32 data's own
+        precision (see Notes); 'auto' takes it when the snapshots are at
+        least ten times the Krylov block (``max(r, s) + oversampling``)
+        and the ranks are explicit, and else, or when it is not accepted
+        within `max_iterations` steps, the Gram engine.  Float64 data are
+        not affected.
     svd_tolerance : float
         Accuracy required by the acceptance check of the randomized SVD
         (default 1e-6; see Notes).
@@ -144,6 +150,24 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     in-memory float32 stack in ``dask.array.from_array`` is also the
     lean way to fit it in memory.
 
+    Tall float32 `X` in memory under 'auto' (or 'randomized') is never
+    copied to float64: each Krylov pass is a single-precision product
+    ``D W`` or ``D' Q`` with a thin float64 factor cast to float32, about
+    ``2 n m (max(r, s) + oversampling)`` flops per step instead of the
+    Gram product's ``n m^2``.  Single precision limits the residuals
+    ``R = M V - U S`` of the Ritz triplets to about the float32 rounding
+    of the data, ``u ||M||_F`` (``u = 2^-24``), so besides the usual tests
+    the triplets are accepted once ``||R||_2 <= u ||M||_F /
+    svd_noise_tolerance``: they are then exact singular triplets of a
+    matrix within ten times (by default) the data's own rounding of ``M``.
+    The knobs are `svd_noise_tolerance` (None turns this test off, and
+    'auto' then uses the Gram engine) and `max_iterations` (the Krylov
+    steps, each two passes over the data).  On the benchmark plate
+    (65,536 px x 4,000 frames) the model's Markov parameters differ from
+    the Gram engine's by 3e-7 (relative) and its validation error is the
+    same to five digits
+    (:ref:`float32 snapshots <theory-float32-krylov>`).
+
     Examples
     --------
     >>> import numpy as np
@@ -177,25 +201,36 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         raise ValueError(f"dt must be a positive finite number, got {dt!r}")
     if not isinstance(affine, (bool, np.bool_)):
         raise TypeError(f"affine must be True or False, got {affine!r}")
-    data = _trajectory_snapshots(X, U, keep_float32=svd_method in ("auto",
-                                                                 "gram"))
-    data, gram = _float32_route(data, svd_method)
-    if affine:
-        data = _with_constant_input(data)
-    omega_shape, y_shape = data.shapes
     if isinstance(r, str) and r != "auto":
         raise ValueError(f"r must be an int, a float in (0, 1], 'auto' or "
                          f"None, got {r!r}")
-    lazy = gram or _blocked.is_lazy(data.D)
+    data = _trajectory_snapshots(X, U, keep_float32=svd_method in (
+        "auto", "gram", "randomized"))
+    if affine:
+        data = _with_constant_input(data)
+    omega_shape, y_shape = data.shapes
+    requests = None if isinstance(r, str) else (
+        _rank_request(s, "s", min(omega_shape)),
+        _rank_request(r, "r", min(y_shape)))
+    data, route = _float32_route(data, requests, options)
+    svds = None
+    if route == "krylov32":
+        # float32 kept: the Krylov SVD in single-precision products; 'auto'
+        # falls back on the Gram engine (float32 too), not the exact SVDs
+        svds = truncated_svds(data, requests, options,
+                              fallback=svd_method != "auto")
+        route = "gram" if svds is None else route
+    lazy = route == "gram" or _blocked.is_lazy(data.D)
     if lazy:
         data = _blocked.GramSnapshots.from_snapshots(data)
-    if isinstance(r, str):
+    if requests is None:
         r = (data.hard_threshold_rank() if lazy
              else optimal_hard_threshold_rank(data.Y))
-    requests = (_rank_request(s, "s", min(omega_shape)),
-                _rank_request(r, "r", min(y_shape)))
-    svds = (_blocked.blocked_svds if lazy else truncated_svds)(
-        data, requests, options)
+        requests = (_rank_request(s, "s", min(omega_shape)),
+                    _rank_request(r, "r", min(y_shape)))
+    if svds is None:
+        svds = (_blocked.blocked_svds if lazy else truncated_svds)(
+            data, requests, options)
     model = _model_from_svds(data, svds, dt, full_spectrum, bool(affine))
     if warn_unstable and model.spectral_radius > 1.0:
         warnings.warn(f"identified model is unstable: spectral radius "
@@ -210,21 +245,55 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     return model
 
 
-def _float32_route(data, svd_method):
-    """``(data, gram)``: whether in-memory `data` go to the Gram engine.
+def _float32_route(data, requests, options):
+    """``(data, route)``: how in-memory float32 `data` are fitted.
 
-    'gram' asks for it.  'auto' picks it for tall float32 snapshots (more
-    pixels than snapshots): their own precision (``6e-8`` relative) resolves no singular value below about
-    ``1e-7 sigma_1``, which the Gram route still resolves (down to
-    ``sqrt(eps) sigma_1 = 1.5e-8 sigma_1``); it keeps them float32 and
-    peaks at the data plus the small factors, where the Krylov and exact
-    engines need a float64 copy and more.  Other float32 data are cast.
+    'float64' (float64 or lazy data, as before, and 'exact': a float64
+    copy), 'gram' (the Gram engine, float32 kept; ``svd_method='gram'``)
+    or 'krylov32' (the Krylov SVD on the float32 snapshots, float32 kept,
+    its products in single precision).  'randomized' takes 'krylov32';
+    'auto' takes it for tall float32 snapshots (more pixels than
+    snapshots) when :func:`_krylov_pays` and the ranks are explicit (an
+    energy threshold in the plain convention or ``r='auto'`` needs every
+    singular value: the Gram engine's small factor has them), and the Gram
+    engine for other tall ones.  Their own precision (``6e-8`` relative)
+    resolves no singular value below about ``1e-7 sigma_1``; both routes
+    keep them float32 and peak near the data, where the exact engine needs
+    a float64 copy and more.  Other float32 data are cast.
     """
+    method = options.method
     if _blocked.is_lazy(data.D) or data.D.dtype != np.float32:
-        return data, svd_method == "gram"
-    if svd_method == "gram" or data.n_states > data.n_pairs:
-        return data, True
-    return dataclasses.replace(data, D=data.D.astype(float)), False
+        return data, "gram" if method == "gram" else "float64"
+    if method in ("gram", "randomized"):
+        return data, "krylov32" if method == "randomized" else "gram"
+    if method == "auto" and data.n_states > data.n_pairs:
+        plain = options.energy == "plain" and requests is not None and any(
+            kind == "energy" for kind, _ in requests)
+        if requests is None or plain or not _krylov_pays(data, requests,
+                                                         options):
+            return data, "gram"
+        return data, "krylov32"
+    return dataclasses.replace(data, D=data.D.astype(float)), "float64"
+
+
+#: 'auto' prefers the float32 Krylov SVD to the Gram engine above this many
+#: snapshots per Krylov column (measured on the benchmark plate: see
+#: :func:`_krylov_pays`).
+_KRYLOV_MIN_PAIRS_PER_COLUMN = 10
+
+
+def _krylov_pays(data, requests, options):
+    """Whether the Krylov SVD beats the Gram product on tall float32 data.
+
+    The Gram engine costs ``n m^2`` flops; a Krylov step two products of
+    ``n m b`` (``b`` the block: the larger rank plus the oversampling),
+    in single precision; a few steps are needed.  The Krylov SVD wins
+    when ``m`` is many times ``b``.
+    """
+    wanted = max(value if kind == "rank" else options.initial_rank
+                 for kind, value in requests) + options.oversampling
+    return (min(data.n_states, data.n_pairs) >= options.auto_min_size
+            and data.n_pairs >= _KRYLOV_MIN_PAIRS_PER_COLUMN * wanted)
 
 
 def _model_from_svds(data, svds, dt, full_spectrum, affine=False):

@@ -14,6 +14,7 @@ import numpy as np
 
 from .._validation import check_real
 from . import _blocked
+from ._svd import squared_norm
 
 
 def _real_finite_array(value, name, keep_float32=False):
@@ -164,9 +165,21 @@ class Snapshots:
     def squared_norms(self):
         """``(||Omega||_F^2, ||Y||_F^2)``: the squared-energy denominators."""
         X, Y, inputs = self.X, self.Y, self.inputs
-        return (float(np.einsum("ij,ij->", X, X)
-                      + np.einsum("ij,ij->", inputs, inputs)),
-                float(np.einsum("ij,ij->", Y, Y)))
+        if self.D.dtype != np.float32:
+            return (squared_norm(X) + squared_norm(inputs), squared_norm(Y))
+        # float32 (kept large): one pass over the pixels, X and Y are D
+        # without the trajectories' last / first columns
+        every = np.arange(self.D.shape[1])
+        ends = [np.setdiff1d(every, every[columns])
+                for columns in (self.x_columns, self.y_columns)]
+        x_norm, y_norm = (self.squared_norm - squared_norm(self.D[:, columns])
+                          for columns in ends)
+        return x_norm + squared_norm(inputs), y_norm
+
+    @functools.cached_property
+    def squared_norm(self):
+        """``||D||_F^2``."""
+        return squared_norm(self.D)
 
 
 def _trajectories(X, U):

@@ -182,12 +182,14 @@ def _select_rank(request, values, complete, shape, convention, total_squared,
 
 
 # ---------------------------------------------------------- entry point
-def truncated_svds(data, requests, options):
+def truncated_svds(data, requests, options, fallback=True):
     """Truncated SVDs of Omega and Y of `data` (a :class:`Snapshots`).
 
     `requests` are the ``(kind, value)`` of :func:`_rank_request` for ``s``
     and ``r``; `options` an :class:`SVDOptions`.  Returns an
-    :class:`SVDResult`.
+    :class:`SVDResult`; None instead of the exact SVDs when 'auto's Krylov
+    SVD is not accepted and `fallback` is False (float32 data fall back
+    on the Gram engine instead).
     """
     rng = np.random.default_rng(options.seed)
     plain_threshold = any(kind == "energy" and options.energy == "plain"
@@ -200,7 +202,7 @@ def truncated_svds(data, requests, options):
         if not plain_threshold and (options.method == "randomized" or min(
                 data.n_states, data.n_pairs) >= options.auto_min_size):
             result = _krylov_svds(data, requests, options, rng)
-            if result is not None:
+            if result is not None or not fallback:
                 return result
             if options.method == "randomized":
                 raise ValueError("the randomized SVD did not pass its accuracy "
@@ -237,6 +239,45 @@ def _orthonormal_columns(W, drop_below):
     return Uw[:, sw > drop_below]
 
 
+def _orthonormal_columns_by_gram(W, drop_below):
+    """:func:`_orthonormal_columns` for the float32 route, from ``W' W``.
+
+    Twice (as CholeskyQR2): ``W = U S V'`` with ``S^2, V`` from the small
+    Gram matrix, ``U = W V S^-1``, then the same on ``U``, which restores
+    orthonormality to round-off.  The Gram matrix cannot resolve directions
+    below ``sqrt(eps)`` times the largest, which are dropped too: far below
+    the float32 data's precision.  Tens of times faster than LAPACK's SVD
+    or QR of a tall ``W`` (those are bound by level-2 panel work).
+    """
+    for first in (True, False):
+        values, vectors = np.linalg.eigh(W.T @ W)
+        norms = np.sqrt(np.clip(values, 0.0, None))
+        keep = norms > (max(drop_below, np.sqrt(np.finfo(float).eps)
+                            * norms[-1]) if first else 0.0)
+        W = (W @ vectors[:, keep]) / norms[keep]
+    return W
+
+
+def _product(A, M):
+    """``A @ M`` in float64; a float32 `A` in float32 arithmetic (``sgemm``).
+
+    A float32 snapshot matrix (or a view of it) is never copied to float64:
+    the thin factor `M` is cast instead and the thin product cast back, so
+    the small factors are float64 while each pass over the pixels costs one
+    single-precision product (theory page, "Float32 snapshots").
+    """
+    if A.dtype == np.float32:
+        return (A @ M.astype(np.float32)).astype(np.float64)
+    return A @ M
+
+
+def squared_norm(M):
+    """``||M||_F^2`` as a float; float32 `M` summed in float64, without a copy
+    (float32 sums of 1e8 terms lose four digits)."""
+    exact = {"dtype": np.float64} if M.dtype == np.float32 else {}
+    return float(np.einsum("ij,ij->", M, M, **exact))
+
+
 def _krylov_bases(D, block, rng):
     """Grow an orthonormal basis of the block Krylov space of ``D D'``.
 
@@ -249,8 +290,11 @@ def _krylov_bases(D, block, rng):
     the transpose of the ``D' P`` products that build the next block.
     """
     tiny = 1e3 * np.finfo(float).eps
-    Q = _orthonormal_columns(D @ rng.standard_normal((D.shape[1], block)), 0.0)
-    P, PD = Q, (D.T @ Q).T
+    tall_columns = (_orthonormal_columns_by_gram if D.dtype == np.float32
+                    else _orthonormal_columns)
+    Q = tall_columns(_product(D, rng.standard_normal((D.shape[1], block))),
+                     0.0)
+    P, PD = Q, _product(D.T, Q).T
     scale = np.linalg.norm(PD, 2)
     right = np.empty((D.shape[1], 0))
     while True:
@@ -262,14 +306,14 @@ def _krylov_bases(D, block, rng):
         if V.shape[1] == 0:
             return
         right = np.hstack([right, V])
-        W = D @ V
+        W = _product(D, V)
         for _ in range(2):
             W -= P @ (P.T @ W)
-        Q = _orthonormal_columns(W, tiny * scale)
+        Q = tall_columns(W, tiny * scale)
         if Q.shape[1] == 0:
             return
         P = np.hstack([P, Q])
-        PD = np.vstack([PD, (D.T @ Q).T])
+        PD = np.vstack([PD, _product(D.T, Q).T])
 
 
 def _ritz_from_gram(gram):
@@ -309,7 +353,7 @@ def _krylov_svds(data, requests, options, rng):
     inputs_gram = inputs @ inputs.T
     gram = np.empty((0, 0))
     previous = pending = None
-    floor = _NoiseFloor(D, options.noise_tolerance)
+    floor = _NoiseFloor(D, options.noise_tolerance, data.squared_norm)
     for step, (P, PD) in enumerate(_krylov_bases(D, block, rng)):
         if P.shape[1] > limit or step > options.max_iterations:
             return None
@@ -334,7 +378,8 @@ def _krylov_svds(data, requests, options, rng):
         candidate = None
         if converged:
             candidate, residuals = _ritz_triplets(data, *pending, options)
-            if _accepted(residuals, options.tolerance):
+            if (_accepted(residuals, options.tolerance)
+                    or floor.at_precision(residuals, data.squared_norms)):
                 return candidate
             pending = None
         if floor.is_white(P.shape[1]) and None not in ranks:
@@ -390,8 +435,9 @@ def _ritz_triplets(data, P, PD, ritz, ranks, options):
     p = P.shape[1]
     omega_U = np.vstack([P @ Uo[:p, :s_rank], Uo[p:, :s_rank]])
     y_U = P @ Uy[:, :r_rank]
-    YV = Y @ np.hstack([Vs, Vr])
-    residual_omega = np.vstack([X @ Vs, inputs @ Vs]) - omega_U * so[:s_rank]
+    YV = _product(Y, np.hstack([Vs, Vr]))
+    residual_omega = (np.vstack([_product(X, Vs), inputs @ Vs])
+                      - omega_U * so[:s_rank])
     residual_y = YV[:, s_rank:] - y_U * sy[:r_rank]
     candidate = SVDResult(
         _TruncatedSVD(omega_U, so, Vto[:s_rank], "randomized", False),
@@ -414,10 +460,14 @@ class _NoiseFloor:
     ``noise_tolerance * nu_p`` over the last step.
     """
 
-    def __init__(self, D, noise_tolerance):
+    def __init__(self, D, noise_tolerance, total):
         self.n, self.m = D.shape
         self.tolerance = noise_tolerance
-        self.total = float(np.einsum("ij,ij->", D, D))
+        self.total = total          # ||D||_F^2
+        # float32 data: their rounding (and that of single-precision
+        # products) is a floor no basis gets below
+        self.unit_roundoff = (np.finfo(np.float32).eps / 2
+                              if D.dtype == np.float32 else None)
         self.captured = 0.0
         self.sigmas = []
         self.norms = None
@@ -436,16 +486,33 @@ class _NoiseFloor:
     def forget_residuals(self):
         self.norms = None
 
+    def at_precision(self, residuals, squared_norms):
+        """Float32 data: every ``||R||_2 <= u ||M||_F / noise_tolerance``.
+
+        ``u = 2^-24``: rounding the data to float32 moves ``M`` by up to
+        ``u ||M||_F``, and the Ritz triplets are exact for ``M - R V'``, so
+        the accepted backward error is at most ``1 / noise_tolerance``
+        times the data's own rounding.
+        """
+        if self.unit_roundoff is None or self.tolerance is None:
+            return False
+        return bool(np.all(_spectral_norms(residuals) <= self.unit_roundoff
+                           * np.sqrt(squared_norms) / self.tolerance))
+
     def accepts(self, residuals):
-        # ||R||_2 from the small k x k Gram matrix, not an SVD of R
-        norms = np.array([np.sqrt(max(np.linalg.eigvalsh(R.T @ R)[-1], 0.0))
-                          for R, _, _ in residuals])
+        norms = _spectral_norms(residuals)
         previous, self.norms = self.norms, norms
         if previous is None:
             return False
         noise_norm = self.sigmas[-1] * (np.sqrt(self.n) + np.sqrt(self.m))
         return bool(np.max(np.abs(norms - previous))
                     <= self.tolerance * noise_norm)
+
+
+def _spectral_norms(residuals):
+    # ||R||_2 from the small k x k Gram matrix, not an SVD of R
+    return np.array([np.sqrt(max(np.linalg.eigvalsh(R.T @ R)[-1], 0.0))
+                     for R, _, _ in residuals])
 
 
 def _residual_estimate(R, values, k):
