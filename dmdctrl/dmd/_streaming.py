@@ -19,6 +19,7 @@ import warnings
 import numpy as np
 import scipy.linalg
 import scipy.linalg.blas
+import scipy.linalg.lapack
 
 from .._validation import integer_argument
 from ._fit import _projected_operators
@@ -170,32 +171,36 @@ def _state_from_file(data, name):
 
 
 # --------------------------------------------------------- Brand's update
-#: Rows per block of the tall-skinny QR (a 2048 x 50 block fits in cache).
-_QR_BLOCK_ROWS = 2048
+#: Up to this many rows the residual's QR is NumPy's (LAPACK geqrf/orgqr).
+_QR_SMALL_ROWS = 4096
+#: Panel width of the blocked (compact-WY) Householder QR of tall residuals.
+_QR_PANEL = 32
 
 
 def _thin_qr(W):
-    """``Q, R`` of the tall ``W`` (``N x k``) by a one-level TSQR.
+    """``Q, R`` of the tall ``W`` (``N x k``, ``N >= k``) by Householder QR.
 
-    Householder QR of blocks of rows, then of their stacked ``R`` factors;
-    ``Q`` is each block's ``Q`` times its slice of the second one.  As
-    stable as LAPACK's Householder QR of the whole (it is one, reordered),
-    but each block works in cache: on the skinny residuals of an update at
-    65,536 pixels about twice as fast (LAPACK's panel factorisation sweeps
-    the whole tall matrix once per column).
+    Tall ``W``: LAPACK's ``geqrt`` (Householder reflectors in blocks of
+    ``_QR_PANEL`` columns, compact WY form, each block applied as level-3
+    products), and ``Q`` from ``gemqrt`` applied to ``[I; 0]``.  As stable
+    as the classic ``geqrf``/``orgqr`` pair (the same reflectors), which on
+    the skinny residuals of an update at 65,536 pixels is level-2 bound
+    and about 1.6 times slower (a one-level TSQR of 2,048-row blocks,
+    used before, about 1.5 times).  ``Q`` is Fortran-ordered.
     """
-    rows = W.shape[0]
-    if rows <= 2 * _QR_BLOCK_ROWS:
+    rows, k = W.shape
+    if rows <= _QR_SMALL_ROWS or k == 0:
         return np.linalg.qr(W)
-    starts = range(0, rows, _QR_BLOCK_ROWS)
-    blocks = [np.linalg.qr(W[start:start + _QR_BLOCK_ROWS]) for start in starts]
-    top, R = np.linalg.qr(np.vstack([r for _, r in blocks]))
-    Q = np.empty((rows, top.shape[1]))
-    offset = 0
-    for start, (q, _) in zip(starts, blocks):
-        np.matmul(q, top[offset:offset + q.shape[1]],
-                  out=Q[start:start + q.shape[0]])
-        offset += q.shape[1]
+    reflectors, factor, info = scipy.linalg.lapack.dgeqrt(
+        min(_QR_PANEL, k), np.asfortranarray(W))
+    if info:
+        raise ValueError(f"dgeqrt: illegal argument {-info}")
+    R = np.triu(reflectors[:k])
+    Q = np.zeros((rows, k), order="F")
+    Q[np.arange(k), np.arange(k)] = 1.0
+    Q, info = scipy.linalg.lapack.dgemqrt(reflectors, factor, Q, overwrite_c=1)
+    if info:
+        raise ValueError(f"dgemqrt: illegal argument {-info}")
     return Q, R
 
 
@@ -209,12 +214,14 @@ def _add_columns(basis, values, columns, keep, products=()):
     """
     t = values.shape[0]
     P = basis.T @ columns
-    residual = basis @ P
+    # Fortran-ordered, as the QR takes it (no copy there) and as the
+    # frames' columns are (a view of the (m, H, W) stack)
+    residual = np.matmul(P.T, basis.T).T
     np.subtract(columns, residual, out=residual)
     # A second Gram-Schmidt pass: the residual of nearly dependent columns
     # is mostly round-off, which one pass leaves far from orthogonal.
     again = basis.T @ residual
-    residual -= basis @ again
+    residual -= np.matmul(again.T, basis.T).T
     P += again
     Q, R = _thin_qr(residual)
     del residual
@@ -239,8 +246,13 @@ def _rotated(old, new, rotation, t):
     """
     out = old @ rotation[:t]
     if new.shape[1]:
-        total = scipy.linalg.blas.dgemm(1.0, rotation[t:].T, np.asarray(new).T,
-                                        beta=1.0, c=out.T, overwrite_c=True)
+        new = np.asarray(new)
+        # a Fortran-ordered `new` (the QR's Q) enters transposed, uncopied
+        fortran = new.flags.f_contiguous and not new.flags.c_contiguous
+        total = scipy.linalg.blas.dgemm(1.0, rotation[t:].T,
+                                        new if fortran else new.T,
+                                        trans_b=int(fortran), beta=1.0,
+                                        c=out.T, overwrite_c=True)
         out = total.T          # out itself, unless the wrapper had to copy
     return out
 
@@ -282,8 +294,14 @@ def _folded(state, D, U):
     weights = state.forgetting ** np.arange(k - 1, -1, -1.0)
     aged = state.forgetting ** k             # every old column ages k pairs
     X, Y = D[:, :-1], D[:, 1:]
-    rows = [X, U] + ([np.ones((1, k))] if state.affine else [])
-    omega_new = np.vstack(rows)
+    # [X; U (; 1)] in the frames' (Fortran) order: one copy of X, made
+    # where the residual's layout wants it
+    omega_new = np.empty((X.shape[0] + U.shape[0] + int(state.affine), k),
+                         order="F")
+    omega_new[:X.shape[0]] = X
+    omega_new[X.shape[0]:X.shape[0] + U.shape[0]] = U
+    if state.affine:
+        omega_new[-1] = 1.0
     if state.forgetting < 1.0:
         omega_new *= weights
         Y = Y * weights
