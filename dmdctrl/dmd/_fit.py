@@ -118,6 +118,18 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     -------
     DMDcModel
 
+    Warns
+    -----
+    UnstableModelWarning
+        The spectral radius exceeds 1 (with `warn_unstable`).
+    UserWarning
+        ``B`` (with ``r >= q``) has numerical rank below ``q``: singular
+        values under ``sqrt(eps)`` times the largest.  The data do not
+        separate every input's effect (too few pairs, inputs that move
+        together or not at all, or an ``r`` too large for the data), and
+        ``KalmanFilter(disturbance='input')`` would later refuse the
+        model as not detectable.
+
     Raises
     ------
     ValueError
@@ -237,12 +249,43 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
                       f"{model.spectral_radius:.6g} > 1 (the DMD error bound "
                       "assumes a stable plant)", UnstableModelWarning,
                       stacklevel=2)
+    _warn_if_input_rank_deficient(model.B)
     if inputs is not None or outputs is not None or name is not None:
         # The model's own checks name the argument (and run after the fit:
         # the counts are the data's).
         model = dataclasses.replace(model, inputs=inputs, outputs=outputs,
                                     name=name)
     return model
+
+
+#: Singular values of B below this fraction of the largest count as lost.
+INPUT_RANK_TOLERANCE = float(np.sqrt(np.finfo(float).eps))
+
+
+def _warn_if_input_rank_deficient(B):
+    """UserWarning when ``B`` (``r x q``, ``r >= q``) loses numerical rank.
+
+    The data then do not separate the inputs' effects, and an input
+    disturbance model (``KalmanFilter(disturbance='input')``) is later
+    refused as not detectable.  Models with fewer states than inputs
+    (``r < q``) cannot have full column rank by construction and are not
+    warned about.  One SVD of the small ``B``.
+    """
+    r, q = B.shape
+    if q == 0 or r < q:
+        return
+    values = np.linalg.svd(B, compute_uv=False)
+    rank = int(np.count_nonzero(values > INPUT_RANK_TOLERANCE * values[0]))
+    if rank < q:
+        warnings.warn(
+            f"the identified B ({r} x {q}) has numerical rank {rank} < q = "
+            f"{q} inputs (singular values from {values[0]:.3g} down to "
+            f"{values[-1]:.3g}): the data do not separate the effect of "
+            f"every input, and an input disturbance model "
+            f"(KalmanFilter(disturbance='input')) will not be detectable; "
+            f"record more pairs, excite the inputs more richly (independent "
+            f"steps per input), or choose a smaller r", UserWarning,
+            stacklevel=3)
 
 
 def _float32_route(data, requests, options):
