@@ -33,7 +33,8 @@ upsampled the same way; written next to the store).  ``--blas-threads N``
 limits BLAS in every case (threadpoolctl).
 
 Run: ``python benchmarks/bench_scale.py [--quick] [--side N] [--frames M]
-[--cases memory,gram,float64,dask,pydmd] [--store DIR] [--mpc [SIDE ...]]``.  The defaults are the issue's
+[--cases memory,gram,float64,dask,pydmd] [--store DIR] [--blas-threads N]
+[--chunking] [--mpc [SIDE ...]]``.  The defaults are the issue's
 65,536-pixel row (about 1 GB of data; the peer needs several GB and
 minutes); ``--side 1024 --frames 2000 --cases dask`` is the megapixel row
 (an 8 GB store).  ``--quick``: 64 x 64 pixels x 300 frames, under a minute.
@@ -55,6 +56,12 @@ both cores): 7.0 s (one BLAS thread) / 15.3 s (default two threads), peak
 1.73 GB in the same runs (4.1x / 2.7x); Markov parameters 2.7e-7 from
 the Gram fit's, validation error 0.01416 for both; Dask 42.6 s at that
 load, 1.44 GB, 5.5e-13.
+
+``--chunking`` instead writes one stack with ``write_images(...,
+chunks='rows')`` (the default) and ``chunks='frames'`` (whole frames, the
+layout before) and fits each store out of core.  Measured (65,536 px x
+2,000 frames, load average 3.3): rows (488, 16, 256) 22.3 s / 0.73 GB,
+frames (30, 256, 256) 40.4 s / 0.88 GB (1.8x), identical models.
 
 ``--mpc [SIDE ...]`` (default 256 1024) instead reports the MPC step at
 those sizes: ``dc.MPC(model, horizon=10)`` (default method) and
@@ -362,6 +369,42 @@ def mpc_cases(sides, steps):
                   f"{row['model_peak']:>11.2f} {row['error']:>12.1e}")
 
 
+def chunking_cases(side, frames, threads=None):
+    """The out-of-core fit of one stack written by ``write_images`` both ways."""
+    import dmdctrl as dc
+
+    print(f"write_images chunking: {side} x {side} pixels x {frames:,} frames "
+          f"(float32, {side * side * frames * 4 / 2 ** 30:.2f} GB), fit from "
+          f"the store on Dask (r = 40, s = 50); load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    folder = tempfile.mkdtemp(prefix="bench_chunks-")
+    try:
+        source = os.path.join(folder, "plate.zarr")
+        u = write_store(source, side, frames)
+        images = dc.read_images(source)[:]
+        results = {}
+        for chunks in ("rows", "frames"):
+            store = os.path.join(folder, f"{chunks}.zarr")
+            start = time.perf_counter()
+            dc.write_images(store, images, chunks=chunks)
+            written = time.perf_counter() - start
+            np.save(inputs_path(store), u)
+            import zarr
+
+            layout = zarr.open_group(store, mode="r")["images"].chunks
+            results[chunks] = run_case("dask", store, threads)
+            row = results[chunks]
+            print(f"chunks={chunks!r:<9} {str(tuple(layout)):<18} written "
+                  f"{written:6.2f} s; fit {row['time']:7.2f} s (CPU "
+                  f"{row['cpu']:.2f}), peak {row['peak']:.2f} GB")
+        print(f"fit time frames / rows: "
+              f"{results['frames']['time'] / results['rows']['time']:.2f}x; "
+              f"Markov parameters equal to "
+              f"{relative(results['frames']['markov'], results['rows']['markov']):.1e}")
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
 def main(side, frames, cases, store=None, threads=None):
     data_gb = side * side * frames * 4 / 2 ** 30
     print(f"bench_scale: {side} x {side} = {side * side:,} pixels x {frames:,} "
@@ -438,6 +481,9 @@ if __name__ == "__main__":
                         help="instead: the MPC step at these image sides "
                         "(default 256 1024) on the upsampled reference model")
     parser.add_argument("--mpc-steps", type=int, default=10)
+    parser.add_argument("--chunking", action="store_true",
+                        help="instead: the out-of-core fit of a store written by "
+                        "write_images with chunks='rows' and chunks='frames'")
     parser.add_argument("--blas-threads", type=int, default=None,
                         help="BLAS threads in each case (default: the library's)")
     parser.add_argument("--child", help=argparse.SUPPRESS)
@@ -445,6 +491,9 @@ if __name__ == "__main__":
     args = parser.parse_args()
     if args.mpc is not None:
         mpc_cases(args.mpc or [256, 1024], args.mpc_steps)
+    elif args.chunking:
+        chunking_cases(*((64, 300) if args.quick else (args.side, args.frames)),
+                       args.blas_threads)
     elif args.child:
         child(args.child, args.store, args.out, args.blas_threads)
     else:

@@ -17,6 +17,7 @@ tifffile, h5py, zarr, imageio) and are imported only when a file needs them.
 import dataclasses
 import glob
 import io
+import numbers
 import os
 import pathlib
 import shutil
@@ -556,10 +557,11 @@ def _frame_files(paths, where):
 
 
 # ------------------------------------------------------------------ writing
-def write_images(path, images, *, dataset="images"):
+def write_images(path, images, *, dataset="images", chunks="rows"):
     """Write an image stack ``(m, H, W)`` to a file chosen by its extension.
 
-    ``.zarr`` (a zarr store, chunked by frames), ``.h5``/``.hdf5``,
+    ``.zarr`` (a zarr store), ``.h5``/``.hdf5`` (both chunked as `chunks`
+    says),
     ``.tif``/``.tiff`` (one multi-page, uncompressed TIFF, so
     :func:`read_images` maps it lazily) or ``.npy``.  Files are written
     under a temporary name and renamed over `path` in one step
@@ -575,11 +577,29 @@ def write_images(path, images, *, dataset="images"):
         The stack (an :class:`ImageStack` too); written in its own dtype.
     dataset : str, optional
         Name of the array in a zarr or HDF5 file (default ``'images'``).
+    chunks : {'rows', 'frames'} or tuple of 3 ints, optional
+        Chunks of a zarr or HDF5 file.  'rows' (default, for stores meant
+        for fitting): bands of whole image rows, the bands of
+        :meth:`ImageStack.to_dask`'s default blocks (which an out-of-core
+        :func:`~dmdctrl.fit_dmdc` reads), so each pass of the fit reads
+        each chunk once; along time about 8 MB per chunk.  'frames':
+        whole frames, about 8 MB per chunk in zarr and one frame per chunk
+        in HDF5 (the layout before this option; cheapest for reading a few
+        frames, but an out-of-core fit then reads every chunk once per band
+        of rows).  A tuple ``(frames, rows, columns)`` is used as given
+        (clipped to the shape).  TIFF and ``.npy`` files are contiguous:
+        only the default is accepted there.
 
     Returns
     -------
     pathlib.Path
         `path`.
+
+    Raises
+    ------
+    ValueError
+        Not a non-empty ``(m, H, W)`` stack, a bad `dataset` or `chunks`,
+        or an unknown extension.
 
     Examples
     --------
@@ -601,14 +621,20 @@ def write_images(path, images, *, dataset="images"):
     text = os.fspath(path)
     lower = text.lower().rstrip("/")
     if lower.endswith(".zarr"):
-        return _write_zarr(text, images, dataset)
+        return _write_zarr(text, images, dataset,
+                           _chunk_shape(images.shape, images.dtype, chunks))
     if lower.endswith(_HDF5):
         h5py = _optional("h5py")
+        shape = _chunk_shape(images.shape, images.dtype, chunks, hdf5=True)
 
         def write(handle):
             with h5py.File(handle, "w") as h5:
-                h5.create_dataset(dataset, data=images,
-                                  chunks=(1,) + images.shape[1:])
+                h5.create_dataset(dataset, data=images, chunks=shape)
+    elif (lower.endswith(_TIFF) or lower.endswith(".npy")) and not (
+            isinstance(chunks, str) and chunks == "rows"):
+        raise ValueError(f"chunks: {text!r} is written contiguously (TIFF and "
+                         f".npy files have no chunks); leave chunks='rows', "
+                         f"got {chunks!r}")
     elif lower.endswith(_TIFF):
         tifffile = _optional("tifffile")
 
@@ -627,13 +653,43 @@ def write_images(path, images, *, dataset="images"):
     return write_file_atomically(text, write)
 
 
-def _write_zarr(path, images, dataset):
+#: Bytes per chunk along time of a written zarr/HDF5 store (about 8 MB).
+_CHUNK_BYTES = 8_000_000
+
+
+def _chunk_shape(shape, dtype, chunks, hdf5=False):
+    """The chunk shape of a written ``(m, H, W)`` stack (:func:`write_images`)."""
+    m, height, width = shape
+    itemsize = np.dtype(dtype).itemsize
+    if isinstance(chunks, str) and chunks == "frames":
+        if hdf5:
+            return (1, height, width)
+        frames = max(1, min(m, _CHUNK_BYTES // max(1, height * width * itemsize)))
+        return (frames, height, width)
+    if isinstance(chunks, str) and chunks == "rows":
+        # to_dask's default band: every frame, ~64 MiB of float64 per block
+        rows = min(height, max(1, _BLOCK_BYTES // (m * width * 8)))
+        frames = max(1, min(m, _CHUNK_BYTES // (rows * width * itemsize)))
+        return (frames, rows, width)
+    if (isinstance(chunks, tuple) and len(chunks) == 3 and all(
+            isinstance(c, numbers.Integral) and not isinstance(c, bool)
+            and c >= 1 for c in chunks)):
+        return tuple(int(min(c, size)) for c, size in zip(chunks, shape))
+    raise ValueError(f"chunks must be 'rows', 'frames' or a tuple of 3 "
+                     f"positive ints (frames, rows, columns), got {chunks!r}")
+
+
+def _write_zarr(path, images, dataset, chunks):
     return _zarr_store(path, images.shape, images.dtype, dataset,
-                       lambda array: array.__setitem__(Ellipsis, images))
+                       lambda array: array.__setitem__(Ellipsis, images),
+                       chunks)
 
 
-def _zarr_store(path, shape, dtype, dataset, fill):
-    """A new zarr store at `path` with one array, written by ``fill(array)``."""
+def _zarr_store(path, shape, dtype, dataset, fill, chunks=None):
+    """A new zarr store at `path` with one array, written by ``fill(array)``.
+
+    `chunks`: the chunk shape (default: whole frames, about 8 MB a chunk).
+    """
     zarr = _optional("zarr")
     target = pathlib.Path(os.path.abspath(path))
     if os.path.lexists(target):
@@ -643,13 +699,12 @@ def _zarr_store(path, shape, dtype, dataset, fill):
     staging = tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.partial-")
     try:
         group = zarr.open_group(staging, mode="w")
-        # About 8 MB per chunk, whole frames: a frame range reads few chunks.
-        frame_bytes = int(np.prod(shape[1:])) * np.dtype(dtype).itemsize
-        frames = max(1, min(shape[0], 8_000_000 // max(1, frame_bytes)))
+        if chunks is None:
+            # whole frames: the frame ranges write_simulation writes
+            chunks = _chunk_shape(shape, dtype, "frames")
         # create_array is zarr 3's name, create_dataset zarr 2's.
         create = getattr(group, "create_array", None) or group.create_dataset
-        fill(create(dataset, shape=shape, dtype=dtype,
-                    chunks=(frames,) + tuple(shape[1:])))
+        fill(create(dataset, shape=shape, dtype=dtype, chunks=chunks))
         os.rename(staging, target)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)

@@ -220,3 +220,69 @@ def test_write_simulation_streams_the_window(tmp_path, suffix):
     if suffix == ".zarr":
         with pytest.raises(FileExistsError):
             dc.write_simulation(path, plant, u)
+
+
+def _stored_chunks(path):
+    import h5py
+    import zarr
+
+    if str(path).endswith(".zarr"):
+        return tuple(zarr.open_group(str(path), mode="r")["images"].chunks)
+    with h5py.File(path, "r") as h5:
+        return h5["images"].chunks
+
+
+@pytest.mark.parametrize("name", ["run.zarr", "run.h5"])
+@pytest.mark.parametrize("chunks", ["rows", "frames", (3, 2, 5)])
+def test_chunking_round_trip_and_layout(tmp_path, images, name, chunks):
+    path = dc.write_images(tmp_path / name, images, chunks=chunks)
+    np.testing.assert_array_equal(np.asarray(dc.read_images(path)), images)
+    stored = _stored_chunks(path)
+    if chunks == "rows":
+        # bands of whole rows over all frames that this small stack allows,
+        # the bands of ImageStack.to_dask's default blocks
+        default = dc.read_images(path).to_dask().chunks
+        assert stored == (7, default[1][0], 5)
+    elif chunks == "frames":
+        assert stored == ((7, 6, 5) if name.endswith(".zarr") else (1, 6, 5))
+    else:
+        assert stored == chunks
+
+
+def test_row_chunks_align_with_the_fit_blocks(tmp_path):
+    # a stack whose default dask blocks are several bands of rows
+    m, height, width = 2100, 40, 400
+    rows = dc.io._BLOCK_BYTES // (m * width * 8)
+    assert 1 <= rows < height
+    frames, band, columns = dc.io._chunk_shape((m, height, width), np.float32,
+                                               "rows")
+    assert (band, columns) == (rows, width)
+    assert frames * band * width * 4 <= dc.io._CHUNK_BYTES
+    # every chunk lies inside one block of the fit: read once per pass
+    blocks = np.cumsum((0,) + tuple([rows] * (height // rows)
+                                    + ([height % rows] if height % rows else [])))
+    assert set(range(0, height, band)) <= set(blocks.tolist())
+
+
+def test_bad_chunks_name_themselves(tmp_path, images):
+    for bad in ("bands", (2, 2), (0, 2, 2), (2.0, 2, 2), [2, 2, 2]):
+        with pytest.raises(ValueError, match="chunks must be"):
+            dc.write_images(tmp_path / "bad.zarr", images, chunks=bad)
+    for name in ("run.tif", "run.npy"):
+        with pytest.raises(ValueError, match="chunks: .* no chunks"):
+            dc.write_images(tmp_path / name, images, chunks="frames")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("chunks", ["rows", "frames"])
+def test_fit_of_a_store_written_either_way_is_the_same(tmp_path, chunks):
+    pytest.importorskip("dask")
+    plant = dc.HeatPlant2D(grid_shape=14, heater_positions=[[4, 4], [9, 9]],
+                           window=((1, 13), (1, 13)))
+    u = dc.random_steps(2, 300, hold=10, seed=2)
+    images = plant.observe(plant.simulate(u)).astype(np.float32)
+    path = dc.write_images(tmp_path / "run.zarr", images, chunks=chunks)
+    lazy = dc.fit_dmdc(dc.read_images(path), u, r=6, s=8)
+    memory = dc.fit_dmdc(images, u, r=6, s=8, svd_method="gram")
+    a, b = lazy.markov_parameters(6), memory.markov_parameters(6)
+    assert np.abs(a - b).max() <= 1e-8 * np.abs(b).max()
