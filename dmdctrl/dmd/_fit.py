@@ -71,7 +71,7 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
         its products with the data in single precision (the small factors
         in float64), an approximation accepted at the float32 data's own
         precision (see Notes); 'auto' takes it when the snapshots are at
-        least ten times the Krylov block (``max(r, s) + oversampling``)
+        least 16 times the Krylov block (``max(r, s) + oversampling``)
         and the ranks are explicit, and else, or when it is not accepted
         within `max_iterations` steps, the Gram engine.  Float64 data are
         not affected.
@@ -312,17 +312,18 @@ def _float32_route(data, requests, options):
     if method == "auto" and data.n_states > data.n_pairs:
         plain = options.energy == "plain" and requests is not None and any(
             kind == "energy" for kind, _ in requests)
-        if requests is None or plain or not _krylov_pays(data, requests,
-                                                         options):
+        # without the noise-floor tests nothing accepts single-precision
+        # residuals: straight to the Gram engine
+        if (requests is None or plain or options.noise_tolerance is None
+                or not _krylov_pays(data, requests, options)):
             return data, "gram"
         return data, "krylov32"
     return dataclasses.replace(data, D=data.D.astype(float)), "float64"
 
 
-#: 'auto' prefers the float32 Krylov SVD to the Gram engine above this many
-#: snapshots per Krylov column (measured on the benchmark plate: see
-#: :func:`_krylov_pays`).
-_KRYLOV_MIN_PAIRS_PER_COLUMN = 10
+#: 'auto' prefers the float32 Krylov SVD to the Gram engine from this many
+#: pairs per Krylov column on (measured: see :func:`_krylov_pays`).
+_KRYLOV_MIN_PAIRS_PER_COLUMN = 16
 
 
 def _krylov_pays(data, requests, options):
@@ -331,7 +332,10 @@ def _krylov_pays(data, requests, options):
     The Gram engine costs ``n m^2`` flops; a Krylov step two products of
     ``n m b`` (``b`` the block: the larger rank plus the oversampling),
     in single precision; a few steps are needed.  The Krylov SVD wins
-    when ``m`` is many times ``b``.
+    when ``m`` is many times ``b``: on a 16,384-pixel crop of the benchmark
+    plate (``b = 70``, one BLAS thread) it takes 1.4 and 1.2 times the Gram
+    engine's time at ``m = 10 b`` and ``14 b``, 0.65 times at ``20 b`` and
+    0.29 times at ``57 b`` (the 4,000-frame benchmark).
     """
     wanted = max(value if kind == "rank" else options.initial_rank
                  for kind, value in requests) + options.oversampling

@@ -8,8 +8,10 @@ from dmdctrl.dmd import _svd
 from dmdctrl.dmd._snapshots import _trajectory_snapshots
 
 #: 400 pixels x 300 frames (299 pairs): tall, and 'auto' takes the Krylov
-#: route at r = 6, s = 8 (block 28, 299 >= 10 x 28 pairs).
+#: route at r = 6, s = 8 with 10 columns of oversampling (block 18, 299 >=
+#: 16 x 18 pairs).
 FRAMES, R, S = 300, 6, 8
+KRYLOV = {"oversampling": 10}
 
 
 def relative(a, b):
@@ -36,7 +38,7 @@ def test_auto_takes_float32_krylov_and_matches_exact_fit(tall, exact32,
     product = _svd._product
     monkeypatch.setattr(_svd, "_product", lambda A, M: big.append(A.dtype)
                         or product(A, M))
-    model = dc.fit_dmdc(images, u, r=R, s=S)
+    model = dc.fit_dmdc(images, u, r=R, s=S, **KRYLOV)
     assert model.svd_methods == ("randomized", "randomized")
     # every product with the snapshots ran on float32 (never a float64 copy)
     assert big and set(big) == {np.dtype(np.float32)}
@@ -51,8 +53,8 @@ def test_auto_takes_float32_krylov_and_matches_exact_fit(tall, exact32,
     assert relative(gram.markov_parameters(10),
                     exact32.markov_parameters(10)) < 1e-8
     # 'randomized' on float32 keeps float32 too
-    assert relative(dc.fit_dmdc(images, u, r=R, s=S, svd_method="randomized")
-                    .markov_parameters(10), model.markov_parameters(10)) < 1e-12
+    assert relative(dc.fit_dmdc(images, u, r=R, s=S, svd_method="randomized",
+                                **KRYLOV).markov_parameters(10), model.markov_parameters(10)) < 1e-12
 
 
 def test_accepted_triplets_are_at_the_float32_precision(tall):
@@ -60,7 +62,7 @@ def test_accepted_triplets_are_at_the_float32_precision(tall):
     images, u = tall
     data = _trajectory_snapshots(images, u, keep_float32=True)
     requests = (("rank", S), ("rank", R))
-    result = _svd._krylov_svds(data, requests, _svd.SVDOptions(),
+    result = _svd._krylov_svds(data, requests, _svd.SVDOptions(**KRYLOV),
                                np.random.default_rng(0))
     assert result is not None
     X, Y = data.X.astype(float), data.Y.astype(float)
@@ -92,18 +94,20 @@ def test_too_small_basis_is_rejected_and_auto_falls_back(tall, exact32):
     assert relative(auto.markov_parameters(10),
                     exact32.markov_parameters(10)) < 1e-8
     # without the noise-floor tests nothing accepts float32 products either
-    off = dc.fit_dmdc(images, u, r=R, s=S, svd_noise_tolerance=None)
+    off = dc.fit_dmdc(images, u, r=R, s=S, svd_noise_tolerance=None, **KRYLOV)
     assert off.svd_methods[0].startswith("gram-")
 
 
 def test_auto_keeps_the_gram_route_where_it_is_cheaper(tall):
     images, u = tall
     # r = 'auto' and plain-energy thresholds need every singular value
-    assert dc.fit_dmdc(images, u, r="auto", s=S).svd_methods[0].startswith("gram-")
-    assert dc.fit_dmdc(images, u, r=0.99, s=S, energy="plain"
+    assert dc.fit_dmdc(images, u, r="auto", s=S, **KRYLOV
                        ).svd_methods[0].startswith("gram-")
-    # too few pairs per Krylov column (block 12 + 20 > 299 / 10)
+    assert dc.fit_dmdc(images, u, r=0.99, s=S, energy="plain", **KRYLOV
+                       ).svd_methods[0].startswith("gram-")
+    # too few pairs per Krylov column (block 12 + 20 > 299 / 16)
     assert dc.fit_dmdc(images, u, r=8, s=12).svd_methods[0].startswith("gram-")
     # float64 data: untouched by the float32 route
-    assert dc.fit_dmdc(images.astype(float), u, r=R, s=S).svd_methods == (
+    assert dc.fit_dmdc(images.astype(float), u, r=R, s=S,
+                       **KRYLOV).svd_methods == (
         "randomized", "randomized")
