@@ -17,6 +17,7 @@ from . import _blocked
 from ._model import DMDcModel, UnstableModelWarning
 from ._snapshots import _trajectory_snapshots, _with_constant_input
 from ._svd import (SVDOptions, _check_numerical_rank, _exact_svd,
+                   float32_threading,
                    _rank_request, optimal_hard_threshold_rank, truncated_svds)
 
 
@@ -229,8 +230,9 @@ def fit_dmdc(X, U=None, r=None, s=None, *, dt=1.0, energy="squared",
     if route == "krylov32":
         # float32 kept: the Krylov SVD in single-precision products; 'auto'
         # falls back on the Gram engine (float32 too), not the exact SVDs
-        svds = truncated_svds(data, requests, options,
-                              fallback=svd_method != "auto")
+        with float32_threading():
+            svds = truncated_svds(data, requests, options,
+                                  fallback=svd_method != "auto")
         route = "gram" if svds is None else route
     lazy = route == "gram" or _blocked.is_lazy(data.D)
     if lazy:

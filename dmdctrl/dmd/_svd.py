@@ -8,11 +8,13 @@ documentation ("The two truncated SVDs"); the functions here say how.
 and returns an :class:`SVDResult`.
 """
 
+import contextlib
 import dataclasses
 import numbers
 
 import numpy as np
 import scipy.linalg
+from threadpoolctl import ThreadpoolController
 
 from .._validation import integer_argument
 
@@ -258,16 +260,49 @@ def _orthonormal_columns_by_gram(W, drop_below):
     return W
 
 
+#: ``(controller, threads)`` while :func:`float32_threading` is active.
+_PRODUCT_THREADS = None
+
+
+@contextlib.contextmanager
+def float32_threading():
+    """The float32 Krylov SVD's BLAS threading: one thread, but the passes.
+
+    Only the passes over the pixels (:func:`_product`) are large enough to
+    gain from threads; the thin orthonormalisations, Gram matrices and
+    small SVDs run on one.  On a loaded machine OpenBLAS's threads on
+    those small calls spin against other processes (measured 3x slower
+    for the whole fit at load 2.4); the passes keep the caller's count.
+    """
+    global _PRODUCT_THREADS
+    controller = ThreadpoolController()
+    threads = max([info["num_threads"] for info in controller.info()
+                   if info["user_api"] == "blas"], default=None)
+    with controller.limit(limits=1, user_api="blas"):
+        _PRODUCT_THREADS = (controller, threads)
+        try:
+            yield
+        finally:
+            _PRODUCT_THREADS = None
+
+
 def _product(A, M):
     """``A @ M`` in float64; a float32 `A` in float32 arithmetic (``sgemm``).
 
     A float32 snapshot matrix (or a view of it) is never copied to float64:
     the thin factor `M` is cast instead and the thin product cast back, so
     the small factors are float64 while each pass over the pixels costs one
-    single-precision product (theory page, "Float32 snapshots").
+    single-precision product (theory page, "Float32 snapshots"), on the
+    caller's BLAS threads (:func:`float32_threading`).
     """
     if A.dtype == np.float32:
-        return (A @ M.astype(np.float32)).astype(np.float64)
+        M = M.astype(np.float32)
+        if _PRODUCT_THREADS is None or _PRODUCT_THREADS[1] in (None, 1):
+            return (A @ M).astype(np.float64)
+        controller, threads = _PRODUCT_THREADS
+        with controller.limit(limits=threads, user_api="blas"):
+            product = A @ M
+        return product.astype(np.float64)
     return A @ M
 
 
@@ -432,12 +467,17 @@ def _ritz_triplets(data, P, PD, ritz, ranks, options):
     (Uo, so, Vto), (Uy, sy, Vty) = svds
     s_rank, r_rank = ranks
     Vs, Vr = Vto[:s_rank].T, Vty[:r_rank].T
-    p = P.shape[1]
-    omega_U = np.vstack([P @ Uo[:p, :s_rank], Uo[p:, :s_rank]])
+    n, p = P.shape
+    # filled in place, not stacked: no n x s temporaries beyond one
+    omega_U = np.empty((n + inputs.shape[0], s_rank))
+    np.matmul(P, Uo[:p, :s_rank], out=omega_U[:n])
+    omega_U[n:] = Uo[p:, :s_rank]
     y_U = P @ Uy[:, :r_rank]
     YV = _product(Y, np.hstack([Vs, Vr]))
-    residual_omega = (np.vstack([_product(X, Vs), inputs @ Vs])
-                      - omega_U * so[:s_rank])
+    residual_omega = np.empty_like(omega_U)
+    residual_omega[:n] = _product(X, Vs)
+    np.matmul(inputs, Vs, out=residual_omega[n:])
+    residual_omega -= omega_U * so[:s_rank]
     residual_y = YV[:, s_rank:] - y_U * sy[:r_rank]
     candidate = SVDResult(
         _TruncatedSVD(omega_U, so, Vto[:s_rank], "randomized", False),
