@@ -50,12 +50,12 @@ and 42.6 s against 39.3 and 46.7 s at 2.3-3.7); the dsyrk of the
 65,536 x 4,000 block columns (1e12 flops) is most of it.  1,048,576 px x 2,000 frames (7.8 GB store,
 written in 55 s): Dask 137 s, peak 2.61 GB.
 
-Float32 Krylov route ('auto' now; load average 2.7-4.6, other jobs on
-both cores): 7.0 s (one BLAS thread) / 15.3 s (default two threads), peak
-1.84 / 1.90 GB (1.9x the data), against 'gram' 29.0 s / 41.5 s and
-1.73 GB in the same runs (4.1x / 2.7x); Markov parameters 2.7e-7 from
-the Gram fit's, validation error 0.01416 for both; Dask 42.6 s at that
-load, 1.44 GB, 5.5e-13.
+Float32 Krylov route ('auto' now; load average 2.4-5.1, other jobs on
+both cores): 6.6-10.7 s wall, 6.1-8.3 s CPU over five runs (one BLAS
+thread or the default two), peak 1.84-1.91 GB (1.89-1.95x the data),
+against 'gram' 23-55 s and 1.73 GB in the same runs (2.7-5.3x); Markov
+parameters 2.7e-7 from the Gram fit's, validation error 0.01416 for both;
+Dask 42.6-50 s at that load, 1.44-1.47 GB, 5.5e-13.
 
 ``--chunking`` instead writes one stack with ``write_images(...,
 chunks='rows')`` (the default) and ``chunks='frames'`` (whole frames, the
