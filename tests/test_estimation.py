@@ -386,7 +386,9 @@ def test_detectability_error_names_a_rank_deficient_identified_b():
                            heater_positions=[[3, 3], [3, 9], [9, 3], [9, 9]],
                            window=((1, 12), (1, 12)))
     u = dc.random_steps(q=4, steps=300, hold=100, seed=0)
-    model = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, r=8, s=10)
+    # The fit itself already warns that B lost rank.
+    with pytest.warns(UserWarning, match="numerical rank 3 < q = 4"):
+        model = dc.fit_dmdc(plant.observe(plant.simulate(u)), u, r=8, s=10)
     rank = np.linalg.matrix_rank(model.B, tol=1e-10 * np.abs(model.B).max())
     assert rank < 4
     with pytest.raises(ValueError, match=rf"B has numerical rank {rank} < q = 4 "
