@@ -354,6 +354,8 @@ class KalmanFilter:
                  if n_d else np.zeros(0))
         self._weights = 1.0 / self._sigma ** 2
         self._information = self._full_information()
+        self._root = (float(np.sqrt(self._information[0, 0]))
+                      if self._scalar_information else None)
         if np.linalg.eigvalsh(self._information).min() <= _RANK_TOL * np.abs(
                 self._information).max():
             raise ValueError("model: C must have full column rank (the state "
@@ -455,7 +457,9 @@ class KalmanFilter:
         out[:r] = TP
         out[r:, :r] = TP[:, r:].T
         out[:r, :r] = TP @ T.T
-        out[np.diag_indices_from(out)] += self._process_variance
+        # The diagonal as a strided view (an index array per step cost more
+        # than the products).
+        out.reshape(-1)[::out.shape[0] + 1] += self._process_variance
         return out
 
     def _bound_gain_covariance(self):
@@ -477,29 +481,46 @@ class KalmanFilter:
             P[index, :] *= scale[:, None]
             P[:, index] *= scale[None, :]
 
+    def _information_root(self, M):
+        """``R`` with ``M = R' R``: the scalar ``1 / sigma`` for the full
+        information of a uniform camera noise and an orthonormal ``C``
+        (``M = I / sigma^2``), else the upper Cholesky factor."""
+        if M is self._information and self._root is not None:
+            return self._root
+        factor, info = scipy.linalg.lapack.dpotrf(M, lower=0, clean=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("C' W C is not positive definite")
+        return factor
+
     def _full_information(self):
         """``C' W C`` with all pixels: ``I / sigma^2`` for an orthonormal C."""
         C, w = self.C, self._weights
-        if np.all(w == w[0]) and np.allclose(C.T @ C, np.eye(C.shape[1]),
-                                             rtol=0, atol=1e-10):
+        self._scalar_information = bool(
+            np.all(w == w[0]) and np.allclose(C.T @ C, np.eye(C.shape[1]),
+                                              rtol=0, atol=1e-10))
+        if self._scalar_information:
             return w[0] * np.eye(C.shape[1])
         return (C * w[:, None]).T @ C
 
     def _reduced_gain(self, prior, information):
         """``G`` with ``x = x_bar + G (C'Wy - C'WC H x_bar)`` (push-through form
         of ``(P^-1 + H' M H)^-1 H'``, no inverse of P or M needed)."""
-        return self._gain_and_product(prior, information)[0]
+        HP, HPH = self._row_products(prior)
+        inner = np.eye(self.n_states) + information @ HPH
+        return np.linalg.solve(inner.T, HP).T
 
-    def _gain_and_product(self, prior, information):
-        """:meth:`_reduced_gain` and the ``H P`` it used (the covariance
-        update ``P - G M H P`` reuses it)."""
+    def _row_products(self, prior):
+        """``H P`` and ``H P H'``."""
         # H = [I C_d] with C_d zero outside the output offsets' columns:
         # H P and (H P) H' from row slices, not (r x n_a)(n_a x n_a) products.
         r, columns, C_d = self.n_states, self._output_columns, self._output_block
         HP = prior[:r] + C_d @ prior[r + columns] if columns.size else prior[:r]
-        HPH = HP[:, :r] + HP[:, r + columns] @ C_d.T if columns.size else HP[:, :r]
-        inner = np.eye(self.n_states) + information @ HPH
-        return np.linalg.solve(inner.T, HP).T, HP
+        return HP, self._times_H(HP)
+
+    def _times_H(self, X):
+        """``X H'`` for ``X`` with ``r + n_d`` columns."""
+        r, columns, C_d = self.n_states, self._output_columns, self._output_block
+        return X[:, :r] + X[:, r + columns] @ C_d.T if columns.size else X[:, :r]
 
     def _initial_state(self, x0):
         x0 = np.asarray(x0, dtype=float).ravel()
@@ -677,9 +698,10 @@ class KalmanFilter:
         return self._correct(y, valid, self._information_of(valid))
 
     def _correct(self, y, valid, M):
-        weighted = np.where(valid, y, 0.0) * self._weights
+        self.valid_pixels = int(np.count_nonzero(valid))
+        every = self.valid_pixels == self.n_outputs
+        weighted = (y if every else np.where(valid, y, 0.0)) * self._weights
         b = self.C.T @ weighted                                # C'W y, valid rows
-        self.valid_pixels = int(valid.sum())
         if self.state is None:
             # First image without a prior: the weighted least-squares state,
             # disturbance 0.
@@ -687,15 +709,51 @@ class KalmanFilter:
                                          np.zeros(self.n_disturbances)])
             return self.state.copy()
         prior = self.covariance if not self.steady_state else self.steady_covariance
-        if self.steady_state and M is self._information:
+        innovation = b - M @ (self.H @ self.state)
+        if not self.steady_state:
+            self.state, P = self._square_root_update(prior, M, innovation)
+            self.covariance = 0.5 * (P + P.T)
+            return self.state.copy()
+        if M is self._information:
             G = self._steady_gain
         else:
-            G, HP = self._gain_and_product(prior, M)
-        self.state = self.state + G @ (b - M @ (self.H @ self.state))
-        if not self.steady_state:
-            P = prior - G @ (M @ HP)
-            self.covariance = 0.5 * (P + P.T)
+            G = self._reduced_gain(prior, M)
+        self.state = self.state + G @ innovation
         return self.state.copy()
+
+    def _square_root_update(self, prior, M, innovation):
+        """Posterior ``[x; d]`` and covariance of the time-varying filter.
+
+        With ``M = R' R`` (:meth:`_information_root`), ``V = R H P`` and the
+        Cholesky factor ``L`` of ``K = I + R (H P H') R'`` (``r x r``, at
+        least ``I``): ``Z = L^-1 V``, the covariance is ``P - Z' Z`` (one
+        symmetric rank-``r`` product) and the state moves by ``Z' L^-1
+        R^-T nu`` (``nu = C'W y - M H x``, the reduced innovation).  The
+        same update as the push-through gain of :meth:`_reduced_gain`
+        (``P H' (H P H' + M^-1)^-1`` with ``M^-1 nu``), with an ``r x r``
+        Cholesky factor instead of an LU solve with ``n`` right-hand sides
+        and an ``n x r x n`` product.
+        """
+        r = self.n_states
+        HP, HPH = self._row_products(prior)
+        R = self._information_root(M)
+        lapack = scipy.linalg.lapack
+        if np.ndim(R) == 0:
+            V, K, t = R * HP, (R * R) * HPH, innovation / R
+        else:
+            V = R @ HP
+            K = self._times_H(V) @ R.T
+            t, _ = lapack.dtrtrs(R, innovation, lower=0, trans=1)
+        K.reshape(-1)[::r + 1] += 1.0
+        L, info = lapack.dpotrf(K, lower=1, clean=1)
+        if info == 0:
+            # L^-1 once (K >= I is well conditioned): two products are
+            # cheaper than triangular solves with n right-hand sides.
+            L, info = lapack.dtrtri(L, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("I + R H P H' R' is not positive definite")
+        Z = L @ V
+        return self.state + Z.T @ (L @ t), prior - Z.T @ Z
 
     def update(self, y, u=None, mask=None):
         """Predict with `u` (the input applied since the last image), then correct.
@@ -734,8 +792,11 @@ class KalmanFilter:
         posterior = self._correct(y, valid, M)
         if self.residual_gain is not None:
             rho = self.output_residual
-            innovation = (y - self.C @ (self.H @ posterior) - rho)[valid]
-            rho[valid] += self.residual_gain[valid] * innovation
+            innovation = y - self.C @ (self.H @ posterior) - rho
+            if self.valid_pixels == self.n_outputs:
+                rho += self.residual_gain * innovation
+            else:
+                rho[valid] += self.residual_gain[valid] * innovation[valid]
         return posterior
 
     # --------------------------------------------------- python-control

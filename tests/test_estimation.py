@@ -318,6 +318,37 @@ def test_combined_time_varying_step_matches_the_dense_filter():
                                kf.disturbance[:2] * u + kf.disturbance[2:4])
 
 
+@pytest.mark.parametrize("per_pixel", [False, True])
+def test_combined_step_with_dead_pixels_matches_the_dense_filter(per_pixel):
+    # The time-varying update in square-root form on each information path:
+    # C'WC = I / sigma^2 (a scalar root), per-pixel weights (a Cholesky
+    # root) and, at every other step, dead pixels (a root of the downdate).
+    sys = _system(seed=8)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    sigma = np.linspace(0.01, 0.04, 8) if per_pixel else 0.02
+    kf = _combined(sys, measurement_std=sigma)
+    N = kf.disturbance_output[:, 4:]
+    rng = np.random.default_rng(9)
+    kf.update(C @ rng.standard_normal(3))
+    x, P = kf.state.copy(), kf.covariance.copy()
+    Q = np.diag(np.array([0.01] * 3 + [0.0, 0.0, 0.004, 0.004, 0.002]) ** 2)
+    R_diag = np.broadcast_to(np.asarray(sigma) ** 2, (8,))
+    for step in range(6):
+        u, y = rng.uniform(0.5, 2.0, 2), C @ rng.standard_normal(3)
+        valid = np.ones(8, dtype=bool)
+        if step % 2:
+            valid[rng.choice(8, size=2, replace=False)] = False
+        A_u = np.block([[A, B * u, B, np.zeros((3, 1))],
+                        [np.zeros((5, 3)), np.eye(5)]])
+        C_aug = np.hstack([C, np.zeros((8, 4)), C @ N])
+        x = A_u @ x + np.concatenate([B @ u, np.zeros(5)])
+        x, P = _dense_update(x, A_u @ P @ A_u.T + Q, C_aug, R_diag, y, valid)
+        estimate = kf.update(np.where(valid, y, np.nan), u)
+        np.testing.assert_allclose(estimate, x, rtol=1e-8, atol=1e-10)
+        np.testing.assert_allclose(kf.covariance, P, rtol=1e-7, atol=1e-12)
+        np.testing.assert_array_equal(kf.covariance, kf.covariance.T)
+
+
 def test_combined_gain_variance_stays_within_its_prior_at_constant_input():
     sys = _system(seed=6)
     u = np.array([1.0, 2.0])

@@ -424,8 +424,10 @@ class MPC:
         # x_s = A x_s + B u_s holds to solver accuracy only; the deviation
         # dynamics carry the residual so the model is not perturbed.
         self._residual = self.A @ x_s + self.B @ u_s - x_s + self._drift
-        self._reach = self._first_stage_reach(self._u_bounds[0] - u_s,
-                                              self._u_bounds[1] - u_s)
+        # The reach is read only before a PIQP solve (_first_stage_infeasible):
+        # computed there, for these bounds (an offset-free MPC re-centres
+        # every step and most steps are certified without PIQP).
+        self._reach = None
 
     # ----------------------------------------------------------- control
     def _initial(self, y, x0=None):
@@ -473,6 +475,10 @@ class MPC:
         """True when some output of ``x_1`` misses its bound (by 1e3
         tolerances) whatever ``u_0`` is: the hard QP has no solution."""
         free = self.C @ (self.A @ dx0 + self._residual)
+        if self._reach is None:
+            u_s = self.target.u
+            self._reach = self._first_stage_reach(self._u_bounds[0] - u_s,
+                                                  self._u_bounds[1] - u_s)
         margin = 1e3 * self.tolerance
         y_s = self.target.y
         y_low, y_high = self._y_bounds

@@ -47,6 +47,7 @@ import time
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg import lapack
 
 from ..estimation import KalmanFilter
 from ._results import StepResult
@@ -95,6 +96,7 @@ class OffsetFreeTracking:
             B_d[:, :estimator.n_inputs] = 0.0
         self._drift_matrix = B_d + (np.eye(A.shape[0]) - A) @ estimator.disturbance_output
         self.last_input = None
+        self._references = None
         self._active_set = _TargetActiveSet(mpc)
         # The bounds before adaptation (tightened by any output margin).
         self._fixed_bounds = mpc._y_bounds
@@ -110,25 +112,38 @@ class OffsetFreeTracking:
         self.estimator._update(y, self.last_input)
         mpc._drift = mpc._model_offset + self.drift()
         start = time.perf_counter()
-        x_ref = mpc._output_pinv @ mpc.y_ref
+        x_ref, y_ref = self._reference(mpc)
         if self._gain_model:
             gain = self.delivered_gain()
             mpc._u_bounds = (gain * mpc.u_min, gain * mpc.u_max)
-        if self._gain_model or self.estimator.output_residual is not None:
-            self._adapt_bounds(mpc, x_ref)
-        step = self._active_set.solve(x_ref, mpc._drift)
-        if step is None:
+        rho = self.estimator.output_residual
+        if rho is not None:
+            low, high = self._fixed_bounds
+            mpc._y_bounds = (low - rho, high - rho)
+        found = self._active_set.solve(x_ref, mpc._drift)
+        if found is None:
+            if self._gain_model or rho is not None:
+                self._adapt_bounds(mpc, y_ref)
             target = mpc._solve_target(mpc._target_qp, x_ref, mpc.y_ref, start)
             self._active_set.predict_from(target, x_ref)
         else:
+            step, y_s = found
             info = mpc._record(step, None, x_ref, 0.0, np.nan, start)
             x_s, u_s = info.states[:, 0], info.inputs[:, 0]
             target = dataclasses.replace(
-                mpc.target, x=x_s, u=u_s, y=mpc.C @ x_s,
-                error=float(np.linalg.norm(mpc.C @ x_s - mpc.y_ref)), info=info)
+                mpc.target, x=x_s, u=u_s, y=y_s,
+                error=float(np.linalg.norm(y_s - mpc.y_ref)), info=info)
         mpc.target = target
         recenter(mpc)
         return self.estimator.measured_state
+
+    def _reference(self, mpc):
+        """``x_ref = C^+ y_ref`` and ``C x_ref`` of the current reference
+        (two pixel-sized products, once per :meth:`MPC.set_target`)."""
+        if self._references is None or self._references[0] is not mpc.y_ref:
+            x_ref = mpc._output_pinv @ mpc.y_ref
+            self._references = (mpc.y_ref, x_ref, mpc.C @ x_ref)
+        return self._references[1:]
 
     def delivered_gain(self):
         """``1 + theta`` of an input-gain model (kept >= ``_MIN_GAIN``: a
@@ -139,15 +154,12 @@ class OffsetFreeTracking:
         """The input to send for the planned (delivered) input `v`."""
         return v / self.delivered_gain() if self._gain_model else v
 
-    def _adapt_bounds(self, mpc, x_ref):
-        """Move the target QP's bounds to the MPC's current ones: the output
-        bounds by the estimated residual, the input box by the gains."""
-        rho = self.estimator.output_residual
-        if rho is not None:
-            low, high = self._fixed_bounds
-            mpc._y_bounds = (low - rho, high - rho)
-        # The target QP's variables are deviations from x_ref.
-        y_ref = mpc.C @ x_ref
+    def _adapt_bounds(self, mpc, y_ref):
+        """Move the target QP's bounds to the MPC's current ones (the output
+        bounds moved by the estimated residual, the input box by the gains)
+        before PIQP solves it: the active-set solve reads the MPC's bounds,
+        so most steps never touch the PIQP problem."""
+        # The target QP's variables are deviations from x_ref (y_ref = C x_ref).
         for engine in mpc._target_qp.engines():
             engine.move_bounds(*mpc._u_bounds, mpc._y_bounds[0] - y_ref,
                                mpc._y_bounds[1] - y_ref)
@@ -163,11 +175,10 @@ def recenter(mpc):
     Equal to the QP :meth:`MPC._prepare_tracking` would build around the
     target, without a new PIQP set-up or predictor: only vectors change.
     """
-    x_s, u_s = mpc.target.x, mpc.target.u
+    u_s, y_s = mpc.target.u, mpc.target.y
     mpc._target_terms()
     low, high = mpc._y_bounds
     u_low, u_high = mpc._u_bounds
-    y_s = mpc.C @ x_s
     for engine in mpc._tracking.engines():
         engine.move_bounds(u_low - u_s, u_high - u_s, low - y_s, high - y_s)
     if mpc._predictor is not None:
@@ -261,7 +272,8 @@ class _TargetActiveSet:
         return self._factors[key]
 
     def solve(self, x_ref, e):
-        """A :class:`StepResult` of the target (deviations from `x_ref`), or None."""
+        """``(StepResult, y_s)`` of the target (deviations from `x_ref`; the
+        outputs ``y_s = C x_s``), or None."""
         if self.active is None:
             return None
         side, upper, lower = self.active
@@ -270,27 +282,31 @@ class _TargetActiveSet:
             return None
         free, E, chol, W, chol_S, (E_free, E_fixed, H_free_fixed, H_fixed) = factor
         fixed = ~free
-        h = scipy.linalg.lu_solve(self.lu, e, check_finite=False)
+        # LAPACK directly (the checks of scipy's wrappers cost more than the
+        # r x r and q x q solves themselves).
+        h = lapack.dgetrs(*self.lu, e)[0]
         base = h - x_ref                                  # deviation at u = 0
         f = 2 * self.G.T @ (self.weight * base)
-        Ch = self.C @ h
         u_min, u_max = self._mpc._u_bounds
         u = np.where(side > 0, u_max, np.where(side < 0, u_min, 0.0))
         low, high = self._bounds()
-        rhs = np.concatenate([high[upper] - Ch[upper], Ch[lower] - low[lower]])
+        # C h on the active rows only: the outputs come from x_s below.
+        rhs = np.concatenate([high[upper] - self.C[upper] @ h,
+                              self.C[lower] @ h - low[lower]])
         f_free = f[free]
         if H_fixed.shape[0]:
             rhs = rhs - E_fixed @ u[fixed]
             f_free = f_free + H_free_fixed @ u[fixed]
-        u_free = -scipy.linalg.cho_solve(chol, f_free, check_finite=False)
+        u_free = -lapack.dpotrs(chol[0], f_free, lower=chol[1])[0]
         lam = np.zeros(0)
         if E.shape[0]:
-            lam = scipy.linalg.cho_solve(chol_S, E_free @ u_free - rhs,
-                                         check_finite=False)
+            lam = lapack.dpotrs(chol_S[0], E_free @ u_free - rhs, lower=chol_S[1])[0]
             u_free = u_free - W @ lam
         u[free] = u_free
         mu = -side[fixed] * (H_fixed @ u + f[fixed] + E_fixed.T @ lam)
-        y = self.CG @ u + Ch
+        z = self.G @ u + base
+        # The outputs of x_s = z + x_ref (the target's y, one product).
+        y = self.C @ (z + x_ref)
         tol = self.tolerance
         scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
         excess = np.maximum(y - high, low - y)
@@ -298,10 +314,9 @@ class _TargetActiveSet:
                 or np.any(u > u_max + tol) or np.any(lam < -tol * scale)
                 or np.any(mu < -tol * scale)):
             return None
-        z = self.G @ u + base
         return StepResult(
             status="ACTIVE_SET_VERIFIED", iterations=0,
             objective=float(z @ (self.weight * z)), solves=0, setups=0,
             rows=int(E.shape[0]), max_violation=float(max(excess.max(), 0.0)),
             slack=0.0, relaxed=False, polished=False, states=z[None, :],
-            inputs=u[None, :])
+            inputs=u[None, :]), y
