@@ -17,8 +17,9 @@
 3. Each disturbance model (``'input'``, ``'input_gain'``, ``'output'``,
    ``'combined'``, with constraint adaptation and the adapted margins): one
    filter update and the median / worst MPC step on the nominal plate,
-   each as a ratio to the plain MPC's median step in the same run, and the
-   peak RSS.
+   each as a ratio to the plain MPC's median step in the same run
+   (``--rounds`` interleaved rounds: the ratio's range over them shows the
+   load's noise), and the peak RSS.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100] [--only-models]``
 """
@@ -115,10 +116,13 @@ def scenarios(model, images, inputs, steps):
               f"{medians['offset-free'] / medians['plain']:.2f}x")
 
 
-def bench_models(model, images, inputs, steps, repeats):
+def bench_models(model, images, inputs, steps, repeats, rounds=3):
     """Each disturbance model: one filter update (its time-varying
     covariance included) and the median / worst MPC step on the nominal
-    plate, as ratios to the plain MPC's step of the same run."""
+    plate, as ratios to the plain MPC's step.  `rounds` rounds, each
+    running the plain MPC and then every model, so that a change of the
+    machine's load reaches all of them alike; the medians are over the
+    steps of all rounds, the ratio's range over the rounds' own ratios."""
     import resource
 
     target = dc.gaussian_field()
@@ -126,15 +130,9 @@ def bench_models(model, images, inputs, steps, repeats):
                                     adapted=True)
     nominal = dc.HeatPlant2D()
     y, y_next = images[3099].ravel(), images[3100].ravel()
-    plain = dc.MPC(model)
-    plain.set_target(target)
-    base = dc.closed_loop(nominal, plain, steps=steps)
-    base_median = np.median(base.solve_times)
-    print(f"  {'model':11s} {'states':>6s} {'update':>9s} {'median step':>12s} "
-          f"{'/ plain':>8s} {'worst':>8s}")
-    print(f"  {'(plain)':11s} {model.A.shape[0]:6d} {'':>9s} "
-          f"{1e3 * base_median:9.2f} ms {1.0:7.2f}x {1e3 * base.solve_times.max():6.1f}ms")
-    for name in ("input", "input_gain", "output", "combined"):
+    names = ("input", "input_gain", "output", "combined")
+    filters, updates = {}, {}
+    for name in names:
         kf = dc.KalmanFilter(model, disturbance=name,
                              residual_std=dc.estimation.residual_walk_std(2.5e-3, 0.01))
         kf.update(y)
@@ -144,15 +142,32 @@ def bench_models(model, images, inputs, steps, repeats):
             kf.state, kf.covariance = start[0].copy(), start[1].copy()
             return kf.update(y_next, inputs[:, 3099])
 
-        _, update_time, _ = timed(one_update, repeats)
-        kf.reset()
-        mpc = dc.MPC(model, estimator=kf, output_margin=margins)
-        mpc.set_target(target)
-        run = dc.closed_loop(nominal, mpc, steps=steps)
-        median = np.median(run.solve_times)
-        print(f"  {name:11s} {kf.A_aug.shape[0]:6d} {1e3 * update_time:6.3f} ms "
-              f"{1e3 * median:9.2f} ms {median / base_median:7.2f}x "
-              f"{1e3 * run.solve_times.max():6.1f}ms")
+        updates[name] = timed(one_update, repeats)[1]
+        filters[name] = kf
+    times = {name: [] for name in ("plain",) + names}
+    for _ in range(rounds):
+        plain = dc.MPC(model)
+        plain.set_target(target)
+        times["plain"].append(dc.closed_loop(nominal, plain, steps=steps).solve_times)
+        for name in names:
+            filters[name].reset()
+            mpc = dc.MPC(model, estimator=filters[name], output_margin=margins)
+            mpc.set_target(target)
+            times[name].append(dc.closed_loop(nominal, mpc, steps=steps).solve_times)
+    base = np.median(np.concatenate(times["plain"]))
+    base_rounds = [np.median(t) for t in times["plain"]]
+    print(f"  {'model':11s} {'states':>6s} {'update':>9s} {'median step':>12s} "
+          f"{'/ plain':>8s} {'(rounds)':>13s} {'worst':>8s}")
+    for name in ("plain",) + names:
+        steps_all = np.concatenate(times[name])
+        median = np.median(steps_all)
+        ratios = [np.median(t) / b for t, b in zip(times[name], base_rounds)]
+        states = (model.A.shape[0] if name == "plain"
+                  else filters[name].A_aug.shape[0])
+        update = "" if name == "plain" else f"{1e3 * updates[name]:6.3f} ms"
+        print(f"  {name:11s} {states:6d} {update:>9s} {1e3 * median:9.2f} ms "
+              f"{median / base:7.2f}x  {min(ratios):5.2f}-{max(ratios):4.2f}x "
+              f"{1e3 * steps_all.max():6.1f}ms")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"  peak RSS {peak:.0f} MB")
 
@@ -161,6 +176,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=3,
+                        help="rounds of section 3 (plain and every model each)")
     parser.add_argument("--only-models", action="store_true",
                         help="only section 3 (the disturbance models)")
     args = parser.parse_args()
@@ -168,14 +185,14 @@ def main():
     model, images, inputs = reference_data()
     if args.only_models:
         print(f"Disturbance models, adapted margins, nominal plate ({args.steps} steps):")
-        bench_models(model, images, inputs, args.steps, args.repeats)
+        bench_models(model, images, inputs, args.steps, args.repeats, args.rounds)
         return
     print("Kalman update (r = 40, q = 36 input disturbances, p = 2500):")
     bench_update(model, images, args.repeats)
     print(f"Gain mismatch on the reference plate ({args.steps} steps, Gaussian):")
     scenarios(model, images, inputs, args.steps)
     print(f"Disturbance models, adapted margins, nominal plate ({args.steps} steps):")
-    bench_models(model, images, inputs, args.steps, args.repeats)
+    bench_models(model, images, inputs, args.steps, args.repeats, args.rounds)
 
 
 if __name__ == "__main__":

@@ -475,9 +475,9 @@ class KalmanFilter:
         """
         index = self._bounded_gains
         P = self.covariance
-        std = np.sqrt(np.maximum(P[index, index], 0.0))
-        scale = np.minimum(1.0, self._gain_prior / np.maximum(std, 1e-300))
-        if np.any(scale < 1.0):
+        std = np.sqrt(np.maximum(np.diagonal(P)[index], 0.0))
+        if np.any(std > self._gain_prior):
+            scale = np.minimum(1.0, self._gain_prior / np.maximum(std, 1e-300))
             P[index, :] *= scale[:, None]
             P[:, index] *= scale[None, :]
 

@@ -179,11 +179,12 @@ def recenter(mpc):
     mpc._target_terms()
     low, high = mpc._y_bounds
     u_low, u_high = mpc._u_bounds
+    # The deviation bounds, once for the engines and the predictor.
+    bounds = (u_low - u_s, u_high - u_s, low - y_s, high - y_s)
     for engine in mpc._tracking.engines():
-        engine.move_bounds(u_low - u_s, u_high - u_s, low - y_s, high - y_s)
+        engine.move_bounds(*bounds)
     if mpc._predictor is not None:
-        mpc._predictor.move_bounds(u_low - u_s, u_high - u_s, low - y_s,
-                                   high - y_s, mpc._residual)
+        mpc._predictor.move_bounds(*bounds, mpc._residual)
 
 
 #: Smallest delivered gain 1 + theta an input-gain MPC divides by.
