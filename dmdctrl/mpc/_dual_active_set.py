@@ -30,6 +30,8 @@ import dataclasses
 import numpy as np
 import scipy.linalg
 
+from . import _penalty_newton
+from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
 #: Most violated rows per stage and side whose normals join the pool.
@@ -305,6 +307,12 @@ class _DualActiveSetQP:
         s.warm_start(self._warm_side, self._warm_rows, self._saturated)
         if s.soft and s.many_violated():
             s.lock_certain()
+            if s.locked.any() and _penalty_newton.ROUNDS > 0:
+                # Rows violated whatever the inputs do: a hot start, whose
+                # optimum saturates thousands more (the guess finds them
+                # at once).  Far from a target but feasible, most violated
+                # rows end on their bound, not saturated: no guess there.
+                s.presaturate()
         checks = 0
         iterations = 0
         while True:
@@ -514,6 +522,19 @@ class _SolveState:
         rows = [kind for kind in self.kinds
                 if kind[0] == 1 and not certain[kind[1], kind[2]]]
         self._dual_feasible(self.wanted(), rows)
+
+    def presaturate(self):
+        """Start from the saturated rows and held inputs of a few projected
+        Newton steps on the exact-penalty objective
+        (:func:`~._penalty_newton.penalty_newton_guess`): thousands of rows
+        saturate at once instead of one pivot each.  Any saturated set is
+        dual feasible; the pivots correct the guess."""
+        saturated, side, v = penalty_newton_guess(self.qp, self.base, self.g,
+                                                  self.rho, self.v)
+        self.saturated = (saturated & self.finite) | self.locked
+        kept = [kind for kind in self.kinds if kind[0] == 1
+                and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]
+        self._dual_feasible(side, kept)
 
     def _rebuild(self, want, kinds, normals=None, rhs=None, mu=None,
                  strict=False):

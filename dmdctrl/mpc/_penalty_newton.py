@@ -1,0 +1,127 @@
+"""A warm start for the dual active-set method when thousands of soft rows
+are violated at once (a hot start, a large image far from its target).
+
+The dual method (:mod:`._dual_active_set`) finds the saturated rows -- those
+whose multiplier is the penalty at the optimum -- one pivot each, so a step
+with thousands of them takes thousands of pivots.  But any saturated set is
+dual feasible (a saturated row's multiplier is the penalty, inside
+``[0, rho]``), so the method may start from a guess and corrects it.  The
+guess comes from a few projected Newton steps on the exact-penalty objective
+
+    f(v) = 1/2 v' H v + g' v + rho * sum_rows max(0, a_i' v - b_i)
+
+over the input box: at ``v`` the violated rows ``S`` are priced linearly
+(the gradient of the penalty there), the inputs at a bound whose gradient
+points outward are held, and the Newton step of that smooth model is
+searched on a log-spaced grid along the projected path ``clip(v + t d)``
+for the least ``f`` (one batched product with every row for the whole
+grid).  A step's cost is one Cholesky factor of the free inputs' Hessian
+and ``O(p r N T)`` for the grid of ``T`` points; the saturated set it ends
+with is what the dual method starts from.  Nothing here decides the
+answer: the dual method's optimality test does.
+"""
+
+import numpy as np
+import scipy.linalg
+
+#: Projected Newton steps of the warm start (0: no warm start).
+ROUNDS = 6
+
+#: Step lengths searched along the projected path (fractions of the
+#: Newton step: the penalty's linear term makes the full step overshoot by
+#: orders of magnitude, so the grid spans seven decades).
+STEPS = np.logspace(-7, 0, 22)
+
+#: Row values held at once by the grid search (elements, 32 MB).
+_BLOCK = 2**22
+
+
+def _penalty(qp, base, W, rho):
+    """``rho * sum max(0, a_i' w - b_i)`` for each column ``w`` of `W`
+    (every row, one product per block of columns)."""
+    c, N, r = qp.cond, qp.N, qp.r
+    p = c.C.shape[0]
+    width = max(1, _BLOCK // max(1, p * N))
+    total = np.empty(W.shape[1])
+    for start in range(0, W.shape[1], width):
+        block = W[:, start:start + width]
+        X = base[:, None] + c.Gamma @ block                 # (N r, T)
+        X = X.reshape(N, r, -1).transpose(1, 0, 2).reshape(r, -1)
+        outputs = (c.C @ X).reshape(p, N, -1)
+        over = np.maximum(outputs - c.y_max[:, None, None], 0.0).sum(axis=(0, 1))
+        under = np.maximum(c.y_min[:, None, None] - outputs, 0.0).sum(axis=(0, 1))
+        total[start:start + width] = rho * (over + under)
+    return total
+
+
+def _objective(qp, base, g, W, rho):
+    H = qp.cond.H
+    return (0.5 * np.einsum("it,it->t", W, H @ W) + g @ W
+            + _penalty(qp, base, W, rho))
+
+
+def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
+    """Saturated rows and inputs at a bound after `rounds` projected Newton
+    steps from `v` on the exact-penalty objective.
+
+    Parameters
+    ----------
+    qp : _DualActiveSetQP
+        Its condensed matrices and deviation bounds are read.
+    base, g : numpy.ndarray
+        The free response ``Phi dx_0 + D`` and the linear term ``G base``.
+    rho : float
+        The penalty (finite).
+    v : numpy.ndarray
+        The start (clipped to the input box).
+    rounds : int, optional
+        Newton steps (default :data:`ROUNDS`).
+
+    Returns
+    -------
+    saturated : numpy.ndarray of bool, (N, 2 p)
+        The rows violated at the last iterate.
+    side : numpy.ndarray of int8, (N q,)
+        +1 / -1 for the inputs held at their upper / lower bound, else 0.
+    v : numpy.ndarray
+        The last iterate.
+    """
+    c = qp.cond
+    rounds = ROUNDS if rounds is None else rounds
+    lower, upper = c.du_min, c.du_max
+    v = np.clip(v, lower, upper)
+    H = c.H
+    current = _objective(qp, base, g, v[:, None], rho)[0]
+    for _ in range(rounds):
+        saturated, side, gradient = _linearised(qp, base, g, rho, v)
+        free = side == 0
+        if not free.any():
+            break
+        d = np.zeros_like(v)
+        chol = scipy.linalg.cho_factor(H[np.ix_(free, free)],
+                                       check_finite=False)
+        d[free] = -scipy.linalg.cho_solve(chol, gradient[free],
+                                          check_finite=False)
+        W = np.clip(v[:, None] + STEPS[None, :] * d[:, None],
+                    lower[:, None], upper[:, None])
+        values = _objective(qp, base, g, W, rho)
+        best = int(np.argmin(values))
+        if not values[best] < current:
+            break                         # no descent along the path
+        v, current = W[:, best], values[best]
+    saturated, side, _ = _linearised(qp, base, g, rho, v)
+    return saturated, side, v
+
+
+def _linearised(qp, base, g, rho, v):
+    """The violated rows at `v`, the inputs held at a bound (gradient
+    pointing out of the box) and the gradient of the smooth model."""
+    c = qp.cond
+    excess, _ = qp._excess(base + c.Gamma @ v)
+    saturated = excess > 0                # never at an infinite bound
+    gradient = c.H @ v + qp._linear_term(g, saturated, rho)
+    side = np.zeros(v.size, dtype=np.int8)
+    side[(v <= c.du_min) & (gradient > 0)] = -1
+    side[(v >= c.du_max) & (gradient < 0)] = 1
+    return saturated, side, gradient
+
