@@ -109,13 +109,19 @@ class _Factor:
         assert self.m == 0
         keep = np.arange(D.shape[1])
         lengths = np.sqrt((D ** 2).sum(axis=0))
+        n = D.shape[0]
         while keep.size:
             qr, tau, _, _ = scipy.linalg.lapack.dgeqrf(D[:, keep])
-            diagonal = np.abs(np.diag(qr[:keep.size, :keep.size]))
-            weak = diagonal <= _DEPENDENT * np.maximum(lengths[keep], 1e-300)
-            if not weak.any():
+            leading = min(keep.size, n)
+            diagonal = np.abs(np.diag(qr[:leading, :leading]))
+            weak = diagonal <= _DEPENDENT * np.maximum(lengths[keep[:leading]],
+                                                       1e-300)
+            if weak.any():
+                keep = np.delete(keep, np.flatnonzero(weak)[0])
+            elif keep.size > n:
+                keep = keep[:n]         # the rest lie in the span of these
+            else:
                 break
-            keep = np.delete(keep, np.flatnonzero(weak)[0])
         if not keep.size:
             return keep
         k = keep.size
@@ -186,6 +192,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
+        self._abs_gains = None
         self.forget()
         self.reason = None
 
@@ -277,6 +284,33 @@ class _DualActiveSetQP:
                 least[part] = first_stage_reach(rows @ gain, c.du_min[:width],
                                                 c.du_max[:width])[0]
         return least
+
+    def _least_fast(self, stage, index):
+        """`_least` from the pixel Markov parameters, or None (an infinite
+        input bound).
+
+        ``Gamma_k``'s input block ``j`` is ``A^(k-j) B``, so with ``m``,
+        ``h`` the centre and half-width of the box (per stage) the least is
+        ``s C_i Gamma_k m - sum_{d<=k} |C_i A^d B| h_{k-d}``: the absolute
+        gains ``|C A^d B|`` (N p q, formed once per QP on the first hot
+        start) make it O(N^2 p q) for every row of every stage.
+        """
+        c, p, N, r, q = self.cond, self.p, self.N, self.r, self.q
+        lower, upper = c.du_min, c.du_max
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            return None
+        if self._abs_gains is None:
+            first = c.Gamma[:, :q].reshape(N, r, q)     # A^d B, d = 0..N-1
+            self._abs_gains = np.abs(c.C @ first)        # (N, p, q)
+        half = ((upper - lower) / 2).reshape(N, q)
+        spread = np.zeros((N, p))
+        for k in np.unique(stage):
+            for d in range(k + 1):
+                spread[k] += self._abs_gains[d] @ half[k - d]
+        centre = (c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
+        pixel = index % p
+        value = np.einsum("ij,ij->i", c.C[pixel], centre[stage])
+        return np.where(index < p, 1.0, -1.0) * value - spread[stage, pixel]
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -511,8 +545,11 @@ class _SolveState:
         _, excess, _ = self.rows_at_v()
         stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
         at_base, _ = qp._excess(self.base)
-        least = at_base[stage, index] + qp._least(stage, index)
-        sure = least > tol
+        at_base = at_base[stage, index]
+        least = qp._least_fast(stage, index)
+        if least is None:
+            least = qp._least(stage, index)
+        sure = at_base + least > tol
         if not sure.any():
             return
         certain = np.zeros_like(self.saturated)

@@ -32,6 +32,9 @@ ROUNDS = 6
 #: orders of magnitude, so the grid spans seven decades).
 STEPS = np.logspace(-7, 0, 22)
 
+#: Grid points evaluated at once.
+_CHUNK = 4
+
 #: Row values held at once by the grid search (elements, 32 MB).
 _BLOCK = 2**22
 
@@ -102,15 +105,33 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
                                        check_finite=False)
         d[free] = -scipy.linalg.cho_solve(chol, gradient[free],
                                           check_finite=False)
-        W = np.clip(v[:, None] + STEPS[None, :] * d[:, None],
-                    lower[:, None], upper[:, None])
-        values = _objective(qp, base, g, W, rho)
-        best = int(np.argmin(values))
-        if not values[best] < current:
+        best, value = _search(qp, base, g, rho, v, d, current)
+        if best is None:
             break                         # no descent along the path
-        v, current = W[:, best], values[best]
+        v, current = best, value
     saturated, side, _ = _linearised(qp, base, g, rho, v)
     return saturated, side, v
+
+
+def _search(qp, base, g, rho, v, d, current):
+    """The least objective on the grid ``clip(v + t d)``, ``t`` in
+    :data:`STEPS` ascending, in chunks of `_CHUNK` points; the search stops
+    once a whole chunk lies above the best (the objective along the path
+    rises again: the long steps, which move every row, are mostly never
+    evaluated).  None when nothing is below `current`."""
+    c = qp.cond
+    best, value = None, current
+    for start in range(0, STEPS.size, _CHUNK):
+        W = np.clip(v[:, None] + STEPS[None, start:start + _CHUNK] * d[:, None],
+                    c.du_min[:, None], c.du_max[:, None])
+        values = _objective(qp, base, g, W, rho)
+        j = int(np.argmin(values))
+        if not values[j] < value:
+            if best is not None:
+                break
+            continue
+        best, value = W[:, j], values[j]
+    return best, value
 
 
 def _linearised(qp, base, g, rho, v):

@@ -131,3 +131,34 @@ def test_any_saturated_guess_is_corrected(monkeypatch, seed):
 
     calls, _ = _closed_loop_against_all_rows(monkeypatch, guess=perturbed_guess)
     assert calls
+
+
+def test_least_from_markov_parameters_equals_the_formed_gains():
+    """The hot start's lock: least row values over the box from |C A^d B|
+    equal those from the formed gains C_i Gamma_k (a box that differs per
+    stage and input)."""
+    system, reference, x = _hot_case()
+    dual, = controllers(system, reference, DUAL, **OPTIONS)
+    dual.control(system.C @ x)
+    qp, rng = dual._dual, np.random.default_rng(2)
+    qp.cond.du_min = -rng.uniform(0.1, 0.5, qp.nv)
+    qp.cond.du_max = rng.uniform(0.0, 0.5, qp.nv)
+    stage = rng.integers(0, qp.N, 300)
+    index = rng.integers(0, 2 * qp.p, 300)
+    np.testing.assert_allclose(qp._least_fast(stage, index),
+                               qp._least(stage, index), rtol=1e-12, atol=1e-13)
+    qp.cond.du_max = np.full(qp.nv, np.inf)
+    assert qp._least_fast(stage, index) is None
+
+
+def test_block_of_more_normals_than_variables_keeps_an_independent_basis():
+    from dmdctrl.mpc._dual_active_set import _Factor
+    rng = np.random.default_rng(3)
+    n = 6
+    factor = _Factor(np.eye(n))
+    D = rng.standard_normal((n, 9))
+    D[:, 2] = D[:, 0] + D[:, 1]                  # dependent on the first two
+    keep = factor.add_block(D.copy())
+    assert factor.m == keep.size == n and 2 not in keep
+    R = factor.R[:n, :n]
+    np.testing.assert_allclose(factor.J.T @ D[:, keep], R, atol=1e-12)
