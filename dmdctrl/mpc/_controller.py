@@ -97,6 +97,9 @@ class MPC:
     method : {'working_set', 'dual_active_set'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
         active-set method is for large images and hot starts).
+    hot_start_method : {'piqp', 'dual_active_set'}, optional
+        Field of :class:`MPCSolverOptions` (default 'piqp'): the working
+        set's steps from a hot start by the dual active-set method.
     drop_last_target_coordinate : bool, optional
         Replay the reference script's target QP, which leaves the last
         reduced coordinate out of the target cost (default False; see
@@ -169,7 +172,7 @@ class MPC:
                  measure=None, kkt_solver="multistage", solver_settings=None,
                  max_rounds=50, active_set_prediction=True, blas_threads=1,
                  method="working_set", problem=None, solver=None, estimator=None, disturbance=None,
-                 output_margin=None):
+                 output_margin=None, hot_start_method="piqp"):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C = A, B, C
@@ -197,7 +200,8 @@ class MPC:
             carry_margin=carry_margin, kkt_solver=kkt_solver,
             solver_settings=solver_settings, max_rounds=max_rounds,
             active_set_prediction=active_set_prediction,
-            blas_threads=blas_threads, method=method))
+            blas_threads=blas_threads, method=method,
+            hot_start_method=hot_start_method))
         dual = self.solver_options.method == "dual_active_set"
         if dual and self.problem.horizon * q > _CONDENSED_LIMIT:
             raise ValueError(
@@ -229,7 +233,7 @@ class MPC:
         self._output_pinv = np.linalg.pinv(C)
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
-        self._tracking = self._predictor = self._dual = None
+        self._tracking = self._predictor = self._dual = self._hot = None
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -405,18 +409,23 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
+        self._hot = None
         if dual:
-            # The dual method reads the predictor's condensed matrices (and
-            # its bounds, which the offset-free re-centring moves).
-            # Its factorised bases depend on the condensed Hessian only
-            # (model and weights): kept across targets while it is equal.
-            key = hashlib.blake2b(self._predictor.H.tobytes()).digest()
-            if getattr(self, "_dual_bases", (None,))[0] != key:
-                self._dual_bases = (key, {})
-            self._dual = _DualActiveSetQP(
-                self._predictor, self.tolerance,
-                max_iterations=20 * self.horizon * self.n_inputs + 1000,
-                bases=self._dual_bases[1])
+            self._dual = self._new_dual()
+
+    def _new_dual(self):
+        """A dual active-set QP on the predictor."""
+        # The dual method reads the predictor's condensed matrices (and
+        # its bounds, which the offset-free re-centring moves).
+        # Its factorised bases depend on the condensed Hessian only
+        # (model and weights): kept across targets while it is equal.
+        key = hashlib.blake2b(self._predictor.H.tobytes()).digest()
+        if getattr(self, "_dual_bases", (None,))[0] != key:
+            self._dual_bases = (key, {})
+        return _DualActiveSetQP(
+            self._predictor, self.tolerance,
+            max_iterations=20 * self.horizon * self.n_inputs + 1000,
+            bases=self._dual_bases[1])
 
     def _target_terms(self):
         """Residual and first-stage reach of the deviation QP around the target."""
@@ -452,15 +461,34 @@ class MPC:
                                      certified.excess)
         return _certified_result(certified)
 
-    def _dual_step(self, dx0):
-        """The step by the dual active-set method, or None (PIQP needed:
-        the iteration cap or a numerical failure)."""
-        solution = self._dual.solve(dx0, self.penalty if self.soft else np.inf)
+    def _hot_step(self, dx0):
+        """Working set: a step whose first stage misses an output bound
+        whatever ``u_0`` does (a hot start), by the dual active-set method,
+        or None.
+
+        Only the soft QP has a solution then, and on PIQP it needs a slack
+        per violated working row (thousands, seconds per step); the dual
+        method prices the saturated rows linearly and never factors them.
+        """
+        if (self._predictor is None or not self.soft
+                or self.hot_start_method != "dual_active_set"
+                or not self._first_stage_infeasible(dx0)):
+            return None
+        if self._hot is None:
+            self._hot = self._new_dual()
+        return self._dual_step(dx0, self._hot)
+
+    def _dual_step(self, dx0, qp=None):
+        """The step by the dual active-set method (`qp`, default the
+        controller's), or None (PIQP needed: the iteration cap or a
+        numerical failure)."""
+        qp = self._dual if qp is None else qp
+        solution = qp.solve(dx0, self.penalty if self.soft else np.inf)
         if solution is None:
             # Infeasible (hard QP), the iteration cap or round-off: PIQP on
             # the working set decides (and raises MPCInfeasibleError if the
             # hard QP has no solution).
-            self._dual.forget()
+            qp.forget()
             return None
         return StepResult(
             status="DUAL_ACTIVE_SET", iterations=solution.iterations,
@@ -557,7 +585,7 @@ class MPC:
                                    0).max(initial=0.0))
         dx0 = x0 - self.target.x
         step = (self._dual_step(dx0) if self._dual is not None else
-                self._predicted_step(dx0))
+                self._hot_step(dx0) or self._predicted_step(dx0))
         step = step or self._piqp_step(dx0, b, initial_cost)
         return self._record(step, x0, self.target.x, self.target.u, initial,
                             start)
@@ -571,8 +599,9 @@ class MPC:
             self._tracking.reset()
         if self._predictor is not None:
             self._predictor.forget()
-        if self._dual is not None:
-            self._dual.forget()
+        for qp in (self._dual, self._hot):
+            if qp is not None:
+                qp.forget()
 
     # ------------------------------------------------------------ export
     def to_qp(self, y, soft=None):

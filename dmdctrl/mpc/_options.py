@@ -166,6 +166,14 @@ class MPCSolverOptions:
         their bounds (:ref:`mpc-dual-active-set`; for large images and hot
         starts; needs ``horizon * q <= 2000``; PIQP on the working set
         remains its fallback).  Both give the same optimum.
+    hot_start_method : {'piqp', 'dual_active_set'}, optional
+        With ``method='working_set'``: how a step whose first stage misses
+        an output bound whatever ``u_0`` does (a hot start; only the soft
+        QP has a solution) is solved: the soft QP on PIQP's working set
+        (default; a slack per violated working row, seconds per step at
+        2,500 pixels), or the dual active-set method, which prices the
+        saturated rows linearly (tenths of a second).  Same optimum; the
+        dual steps leave PIQP's working set as it was.
 
     Examples
     --------
@@ -187,6 +195,7 @@ class MPCSolverOptions:
     active_set_prediction: bool = True
     blas_threads: int = 1
     method: str = "working_set"
+    hot_start_method: str = "piqp"
 
     def __post_init__(self):
         tolerance = real_scalar(self.tolerance, "tolerance")
@@ -198,6 +207,9 @@ class MPCSolverOptions:
         if self.method not in ("working_set", "dual_active_set"):
             raise ValueError("method must be 'working_set' or "
                              f"'dual_active_set', got {self.method!r}")
+        if self.hot_start_method not in ("piqp", "dual_active_set"):
+            raise ValueError("hot_start_method must be 'piqp' or "
+                             f"'dual_active_set', got {self.hot_start_method!r}")
         if self.kkt_solver not in KKT_SOLVERS:
             raise ValueError("kkt_solver must be one of "
                              f"{sorted(KKT_SOLVERS)}, got {self.kkt_solver!r}")

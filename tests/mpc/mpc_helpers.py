@@ -105,3 +105,21 @@ def field_on_bound_system(seed=5):
     system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
                         np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
     return C, system, rng
+
+
+def hot_start_against(ours, peer, system, x, steps):
+    """Run `ours` from state `x` (every output far above its bound) and check
+    each step against `peer` (u to 1e-6, objective to 1e-8, slack to 1e-6);
+    returns the pairs of step records."""
+    import pytest
+    records = []
+    for _ in range(steps):
+        y = system.C @ x
+        u = ours.control(y)
+        np.testing.assert_allclose(u, peer.control(y), atol=1e-6)
+        assert ours.last.objective == pytest.approx(peer.last.objective,
+                                                    rel=1e-8)
+        assert ours.last.slack == pytest.approx(peer.last.slack, abs=1e-6)
+        records.append((ours.last, peer.last))
+        x = system.A @ x + system.B @ u
+    return records

@@ -8,7 +8,7 @@ import pytest
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
-                         field_on_bound_system,
+                         field_on_bound_system, hot_start_against,
                          drifting_closed_loop, random_system)
 
 DUAL = {"method": "dual_active_set"}
@@ -117,16 +117,9 @@ def test_hot_start_equals_the_per_row_slack_qp():
     dual, per_row = controllers(system, reference, DUAL, ALL_ROWS, **options)
     x = 40.0 * np.linalg.lstsq(system.C, np.ones(120), rcond=None)[0]
     relaxed = 0
-    for _ in range(6):
-        y = system.C @ x
-        u = dual.control(y)
-        np.testing.assert_allclose(u, per_row.control(y), atol=1e-6)
-        assert dual.last.objective == pytest.approx(per_row.last.objective,
-                                                    rel=1e-8)
-        assert dual.last.slack == pytest.approx(per_row.last.slack, abs=1e-6)
-        assert dual.last.relaxed == per_row.last.relaxed
-        relaxed += dual.last.relaxed
-        x = system.A @ x + system.B @ u
+    for ours, theirs in hot_start_against(dual, per_row, system, x, 6):
+        assert ours.relaxed == theirs.relaxed
+        relaxed += ours.relaxed
     assert relaxed >= 2
     # The exported slack QP (Clarabel) has the same optimum.
     y = system.C @ (40.0 * np.linalg.lstsq(system.C, np.ones(120), rcond=None)[0])

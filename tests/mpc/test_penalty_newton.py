@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dmdctrl.mpc import _dual_active_set, _penalty_newton
-from mpc_helpers import controllers, random_system
+from mpc_helpers import controllers, hot_start_against, random_system
 
 DUAL = {"method": "dual_active_set"}
 ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
@@ -92,16 +92,9 @@ def _closed_loop_against_all_rows(monkeypatch, guess=None, rounds=None):
     if rounds is not None:
         monkeypatch.setattr(_penalty_newton, "ROUNDS", rounds)
     dual, per_row = controllers(system, reference, DUAL, ALL_ROWS, **OPTIONS)
-    objectives = []
-    for _ in range(6):
-        y = system.C @ x
-        u = dual.control(y)
-        assert dual.last.status == "DUAL_ACTIVE_SET"
-        np.testing.assert_allclose(u, per_row.control(y), atol=1e-6)
-        assert dual.last.objective == pytest.approx(per_row.last.objective,
-                                                    rel=1e-8)
-        objectives.append(dual.last.objective)
-        x = system.A @ x + system.B @ u
+    records = hot_start_against(dual, per_row, system, x, 6)
+    assert all(ours.status == "DUAL_ACTIVE_SET" for ours, _ in records)
+    objectives = [ours.objective for ours, _ in records]
     return calls, objectives
 
 
