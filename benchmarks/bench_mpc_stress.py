@@ -21,7 +21,9 @@ closed loop on the reference plate under the README's controller
 
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
 ``--method dual_active_set`` (default: the dual active-set method) or
-``working_set`` (PIQP on a working set, the default of ``MPC``).
+``working_set`` (PIQP on a working set, the default of ``MPC``), with
+``--hot-start-method dual_active_set`` for the working set's hot-start
+steps by the dual method (``MPC(hot_start_method=...)``).
 
 Per scenario: median and worst step time (``mpc.control``, its own timer),
 peak traced memory of a step (tracemalloc, in a replay of the recorded
@@ -124,7 +126,7 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
         mpc.set_target(reference)
         return mpc
 
-    ours = dict(method=args.method)
+    ours = dict(method=args.method, hot_start_method=args.hot_start_method)
     start = time.perf_counter()
     try:
         measurements, times, infos = closed_loop_measurements(
@@ -175,6 +177,10 @@ def main():
                         help="address-space cap in GB (0: none)")
     parser.add_argument("--method", default="dual_active_set",
                         choices=["dual_active_set", "working_set"])
+    parser.add_argument("--hot-start-method", default="piqp",
+                        choices=["piqp", "dual_active_set"],
+                        help="the working set's hot-start steps (MPC's "
+                        "hot_start_method)")
     parser.add_argument("--sides", default=None,
                         help="larger images, comma-separated sides "
                         "(default 100; --full 100,160,256; --quick none)")
@@ -191,8 +197,9 @@ def main():
         resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     import os
     print(f"load average {os.getloadavg()[0]:.2f}, {args.steps} steps per "
-          f"scenario, method={args.method!r}; peer: PIQP with every output "
-          "row (constraints='all')")
+          f"scenario, method={args.method!r}, hot_start_method="
+          f"{args.hot_start_method!r}; peer: PIQP with every output row "
+          "(constraints='all')")
     plant = dc.HeatPlant2D()
     model = reference_model(plant)
     gaussian = dc.gaussian_field()
