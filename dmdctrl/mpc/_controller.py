@@ -424,7 +424,7 @@ class MPC:
             self._dual_bases = (key, {})
         return _DualActiveSetQP(
             self._predictor, self.tolerance,
-            max_iterations=20 * self.horizon * self.n_inputs + 1000,
+            max_iterations=60 * self.horizon * self.n_inputs + 1000,
             bases=self._dual_bases[1])
 
     def _target_terms(self):

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.linalg
 
 #: Projected Newton steps of the warm start (0: no warm start).
-ROUNDS = 6
+ROUNDS = 15
 
 #: Step lengths searched along the projected path (fractions of the
 #: Newton step: the penalty's linear term makes the full step overshoot by
