@@ -22,8 +22,8 @@ closed loop on the reference plate under the README's controller
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
 ``--method dual_active_set`` (default: the dual active-set method) or
 ``working_set`` (PIQP on a working set, the default of ``MPC``), with
-``--hot-start-method dual_active_set`` for the working set's hot-start
-steps by the dual method (``MPC(hot_start_method=...)``).
+``--hot-start-method`` ``dual_active_set`` (default, as ``MPC``) or ``piqp``
+for the working set's hot-start steps (``MPC(hot_start_method=...)``).
 
 Per scenario: median and worst step time (``mpc.control``, its own timer),
 peak traced memory of a step (tracemalloc, in a replay of the recorded
@@ -177,7 +177,7 @@ def main():
                         help="address-space cap in GB (0: none)")
     parser.add_argument("--method", default="dual_active_set",
                         choices=["dual_active_set", "working_set"])
-    parser.add_argument("--hot-start-method", default="piqp",
+    parser.add_argument("--hot-start-method", default="dual_active_set",
                         choices=["piqp", "dual_active_set"],
                         help="the working set's hot-start steps (MPC's "
                         "hot_start_method)")

@@ -98,8 +98,9 @@ class MPC:
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
         active-set method is for large images and hot starts).
     hot_start_method : {'piqp', 'dual_active_set'}, optional
-        Field of :class:`MPCSolverOptions` (default 'piqp'): the working
-        set's steps from a hot start by the dual active-set method.
+        Field of :class:`MPCSolverOptions` (default 'dual_active_set'): the
+        working set's steps from a hot start by the dual active-set method
+        ('piqp': by PIQP's soft QP on the working set).
     drop_last_target_coordinate : bool, optional
         Replay the reference script's target QP, which leaves the last
         reduced coordinate out of the target cost (default False; see
@@ -172,7 +173,7 @@ class MPC:
                  measure=None, kkt_solver="multistage", solver_settings=None,
                  max_rounds=50, active_set_prediction=True, blas_threads=1,
                  method="working_set", problem=None, solver=None, estimator=None, disturbance=None,
-                 output_margin=None, hot_start_method="piqp"):
+                 output_margin=None, hot_start_method="dual_active_set"):
         parts = dense_model(model)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C = A, B, C

@@ -169,11 +169,11 @@ class MPCSolverOptions:
     hot_start_method : {'piqp', 'dual_active_set'}, optional
         With ``method='working_set'``: how a step whose first stage misses
         an output bound whatever ``u_0`` does (a hot start; only the soft
-        QP has a solution) is solved: the soft QP on PIQP's working set
-        (default; a slack per violated working row, seconds per step at
-        2,500 pixels), or the dual active-set method, which prices the
-        saturated rows linearly (tenths of a second).  Same optimum; the
-        dual steps leave PIQP's working set as it was.
+        QP has a solution) is solved: by the dual active-set method, which
+        prices the saturated rows linearly (default; tenths of a second at
+        2,500 pixels), or by the soft QP on PIQP's working set ('piqp'; a
+        slack per violated working row, seconds per step).  Same optimum;
+        the dual steps leave PIQP's working set as it was.
 
     Examples
     --------
@@ -195,7 +195,7 @@ class MPCSolverOptions:
     active_set_prediction: bool = True
     blas_threads: int = 1
     method: str = "working_set"
-    hot_start_method: str = "piqp"
+    hot_start_method: str = "dual_active_set"
 
     def __post_init__(self):
         tolerance = real_scalar(self.tolerance, "tolerance")

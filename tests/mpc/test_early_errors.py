@@ -38,7 +38,8 @@ def test_absurd_measurement_is_refused_before_solving(system, reference):
     assert mpc.last is None
     # Large but sane values pass: the scale is the bounds' and reference's.
     mpc.control(np.full(30, 1e3))
-    assert mpc.last.status == "PIQP_SOLVED"
+    # A field of 1e3 is a hot start: the dual method's step.
+    assert mpc.last.status == "DUAL_ACTIVE_SET"
 
 
 def test_horizon_too_large_for_memory_names_horizon(system):

@@ -22,15 +22,17 @@ def _hot_loop(variant, steps=12):
     return statuses
 
 
-def test_hot_steps_by_the_dual_method_equal_all_rows_piqp():
-    statuses = _hot_loop({"hot_start_method": "dual_active_set"})
+@pytest.mark.parametrize("variant", [{}, {"hot_start_method": "dual_active_set"}])
+def test_hot_steps_by_the_dual_method_equal_all_rows_piqp(variant):
+    # The default takes hot steps to the dual method.
+    statuses = _hot_loop(variant)
     assert statuses[0] == "DUAL_ACTIVE_SET"
     # Once the first stage can meet its bounds, the working set takes over.
     assert statuses[-1] != "DUAL_ACTIVE_SET"
 
 
-def test_default_keeps_piqp_for_hot_steps():
-    statuses = _hot_loop({})
+def test_piqp_hot_steps_equal_all_rows_piqp():
+    statuses = _hot_loop({"hot_start_method": "piqp"})
     assert "DUAL_ACTIVE_SET" not in statuses
 
 

@@ -23,8 +23,11 @@ def test_soft_equals_hard_when_feasible(system, reference):
 
 
 def test_soft_survives_an_infeasible_start_and_hard_raises(system, reference):
-    soft, hard = controllers(system, reference, {}, {"soft": False}, horizon=5,
-                             u_min=-0.1, u_max=0.1, y_min=-0.5, y_max=0.8)
+    # PIQP's slack QP on the working set; the default's dual hot step must
+    # give the same optimum.
+    soft, hard, dual = controllers(system, reference, {"hot_start_method": "piqp"},
+                                   {"soft": False}, {}, horizon=5, u_min=-0.1,
+                                   u_max=0.1, y_min=-0.5, y_max=0.8)
     # A measured field far above the bound: no input can bring it down in
     # one step, so the hard QP has no solution.
     y = soft.C @ (soft.C.T @ np.full(soft.n_outputs, 5.0))
@@ -38,3 +41,6 @@ def test_soft_survives_an_infeasible_start_and_hard_raises(system, reference):
     # The soft answer is the optimum of the exported slack QP.
     _, value = cvxpy_sparse_qp(soft.to_qp(y, soft=True))
     assert info.objective == pytest.approx(value, rel=1e-6)
+    np.testing.assert_allclose(dual.control(y), u0, atol=1e-6)
+    assert dual.last.status == "DUAL_ACTIVE_SET" and dual.last.relaxed
+    assert dual.last.objective == pytest.approx(value, rel=1e-6)

@@ -8,6 +8,9 @@ import dmdctrl as dc
 from mpc_helpers import random_system
 
 SETTINGS = dict(horizon=8, u_max=2.0, y_max=0.6, output_margin=0.02)
+# The measurements start above y_max: the working set to carry is PIQP's
+# (the default takes such hot steps to the dual method, which carries none).
+PIQP_HOT = dict(SETTINGS, hot_start_method="piqp")
 
 
 def _perturbed(system, seed, size=0.02):
@@ -21,17 +24,19 @@ def _measurements(system, steps=6, seed=4):
     return [system.C @ rng.uniform(0.0, 0.8, system.nstates) for _ in range(steps)]
 
 
-def test_control_after_the_swap_equals_a_fresh_mpc(system, reference):
-    mpc = dc.MPC(system, **SETTINGS)
+@pytest.mark.parametrize("settings", [PIQP_HOT, SETTINGS])
+def test_control_after_the_swap_equals_a_fresh_mpc(system, reference, settings):
+    mpc = dc.MPC(system, **settings)
     mpc.set_target(reference)
     for y in _measurements(system):
         mpc.control(y)
-    assert mpc._tracking.hard.members.any()         # a working set to keep
     carried = mpc._tracking.hard.members.copy()
+    if settings is PIQP_HOT:
+        assert carried.any()                        # a working set to keep
     updated = _perturbed(system, 1)
     target = mpc.update_model(updated)
     np.testing.assert_array_equal(mpc._tracking.hard.members, carried)
-    fresh = dc.MPC(updated, **SETTINGS)
+    fresh = dc.MPC(updated, **settings)
     expected = fresh.set_target(reference)
     np.testing.assert_allclose(target.x, expected.x, atol=1e-7)
     np.testing.assert_allclose(target.u, expected.u, atol=1e-7)
