@@ -79,6 +79,7 @@ from ._disturbance import (COMBINED_OFFSET_WALK, COMBINED_OUTPUT_WALK,  # noqa: 
                            check_detectable, default_disturbance_std,
                            disturbance_matrices, random_walk_gain,
                            residual_walk_std, unreachable_directions)
+from ._estimator_swap import carried_filter
 from ._threads import blas_threads_argument, limited_blas
 from ._validation import real_scalar, signal_names, system_name
 from .systems import dense_model
@@ -324,6 +325,13 @@ class KalmanFilter:
                  steady_state=None, x0=None, blas_threads=1,
                  initial_disturbance_std=None):
         parts = dense_model(model)
+        # The settings as given: for_model builds a filter of the same ones.
+        self._settings = dict(
+            measurement_std=measurement_std, process_std=process_std,
+            disturbance=disturbance, disturbance_std=disturbance_std,
+            residual_std=residual_std, steady_state=steady_state,
+            blas_threads=blas_threads,
+            initial_disturbance_std=initial_disturbance_std)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
         p, r = C.shape
@@ -547,6 +555,36 @@ class KalmanFilter:
         self.valid_pixels = None
         self.output_residual = (None if self.residual_gain is None
                                 else np.zeros(self.n_outputs))
+
+    def for_model(self, model):
+        """This filter's settings on `model` (same ``r, q, p``), carrying the
+        estimate ``[x; d]``, its covariance, the residual: the state by ``T
+        = C_new' C_old`` (orthonormal bases; the old field's part outside
+        the new basis is lost), input disturbances unchanged, the rest as
+        in :mod:`dmdctrl._estimator_swap`.  This filter is not changed.
+
+        Parameters
+        ----------
+        model : DMDcModel or control.StateSpace
+
+        Returns
+        -------
+        KalmanFilter
+
+        Examples
+        --------
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> C = np.linalg.qr(np.random.default_rng(0).standard_normal((4, 2)))[0]
+        >>> sys = control.ss([[0.8, 0.1], [0.0, 0.7]], [[1.0], [0.5]], C, 0, 1.0)
+        >>> kf = dc.KalmanFilter(sys, disturbance="input", x0=[0.3, -0.2, 0.1])
+        >>> Q = np.array([[0.0, 1.0], [-1.0, 0.0]])          # a rotated basis
+        >>> turned = kf.for_model(control.ss(Q.T @ sys.A @ Q, Q.T @ sys.B,
+        ...                                  C @ Q, 0, 1.0))
+        >>> turned.x.round(12).tolist(), turned.disturbance.tolist()
+        ([0.2, 0.3], [0.1])
+        """
+        return carried_filter(self, model)
 
     # ----------------------------------------------------------- access
     @property

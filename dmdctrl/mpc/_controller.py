@@ -15,7 +15,7 @@ from ._dual_active_set import _DualActiveSetQP
 from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
-from ._offset_free import OffsetFreeTracking, offset_free_estimator
+from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
 from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
 from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
@@ -717,6 +717,20 @@ class MPC:
         :meth:`control` then gives what a new MPC of the new model with the
         same reference would, to solver tolerance.
 
+        With an estimator (offset-free tracking), the filter is rebuilt on
+        the new model with the settings it was built with and carries its
+        estimate (:meth:`KalmanFilter.for_model
+        <dmdctrl.KalmanFilter.for_model>`): the reduced state maps by ``T =
+        C_new' C_old`` (both orthonormal pixel bases; the part of the old
+        field the new basis cannot represent is lost), heater offsets and
+        gains are kept, reduced output offsets map by ``T``, the
+        per-pixel residual is kept, and the output offsets of 'combined'
+        (in directions that depend on ``A`` and ``B``) are re-projected
+        onto the new model's, the rest held as heater offsets.  The last
+        input sent (the next prediction's) and the target's predicted
+        active set stay.  The same model in a rotated basis thus leaves the
+        controls unchanged.
+
         Parameters
         ----------
         model : DMDcModel or control.StateSpace
@@ -731,8 +745,9 @@ class MPC:
         ------
         ValueError
             A model of other sizes, image shape or sampling time (build a
-            new MPC for it), or an MPC with an estimator (its filter state
-            lives in the old model's coordinates; build a new MPC).
+            new MPC for it), or estimator settings that do not fit it (e.g.
+            per-disturbance stds of 'combined' when the new model's steady
+            inputs reach another number of directions).
 
         Examples
         --------
@@ -754,6 +769,21 @@ class MPC:
         >>> bool(np.allclose(mpc.control(images[300]),
         ...                  fresh.control(images[300]), atol=1e-6))
         True
+
+        With offset-free tracking the estimate moves to the new basis; the
+        heater offsets carry over unchanged:
+
+        >>> stream = dc.StreamingDMDc(r=4, s=6)
+        >>> mpc = dc.MPC(stream.update(images[:201], u[:, :200]), horizon=5,
+        ...              u_max=5.0, disturbance="input")
+        >>> target = mpc.set_target(np.full((6, 6), 0.2))
+        >>> u0 = mpc.control(images[200])
+        >>> old, C_old = mpc.estimator, mpc.C
+        >>> target = mpc.update_model(stream.update(images[200:], u[:, 200:]))
+        >>> bool(np.allclose(mpc.estimator.x, mpc.C.T @ C_old @ old.x))
+        True
+        >>> bool(np.array_equal(mpc.estimator.disturbance, old.disturbance))
+        True
         """
         parts = dense_model(model)
         sizes = (("states", self.n_states, parts.A.shape[0]),
@@ -765,15 +795,27 @@ class MPC:
             if np.ravel(mine).tolist() != np.ravel(theirs).tolist():
                 raise ValueError(f"model has {label} {theirs}, this MPC's "
                                  f"model {mine}: build a new MPC for it")
+        estimator = None
         if self.estimator is not None:
-            raise ValueError("model cannot be swapped into an MPC with an "
-                             "estimator (its state is in the old model's "
-                             "coordinates): build a new MPC")
-        fresh = type(self)(model, problem=self.problem,
-                           solver=self.solver_options, measure=self.measure)
+            # The filter of the same settings on the new model, its estimate
+            # carried; on the model it was built on (the MPC's own view of
+            # it drops an affine offset).
+            estimator = self.estimator.for_model(
+                model if self.estimator.offset_aug.any() else _model_view(parts))
+        fresh = type(self)(model, problem=self.problem, solver=self.solver_options,
+                           measure=self.measure, estimator=estimator)
         carried = (None if self._tracking is None else
                    (self._tracking.hard.members, self._tracking.prefer_soft))
         kept = dict(_y_bounds=self._y_bounds, last=self.last)
+        if self._offset_free is not None:
+            # The input sent last (the next prediction's), the bounds before
+            # the residual moves them and the target's predicted active set
+            # (input sides, pixel rows: valid for any model of these sizes,
+            # checked by its KKT conditions on the new one) stay.
+            old, new = self._offset_free, fresh._offset_free
+            new.last_input, new._fixed_bounds = old.last_input, old._fixed_bounds
+            new._active_set.active = old._active_set.active
+            new._active_set._mpc = self      # it reads this MPC's moving bounds
         y_ref = self.y_ref
         vars(self).update(vars(fresh))
         vars(self).update(kept)
