@@ -798,10 +798,12 @@ class MPC:
         estimator = None
         if self.estimator is not None:
             # The filter of the same settings on the new model, its estimate
-            # carried; on the model it was built on (the MPC's own view of
-            # it drops an affine offset).
-            estimator = self.estimator.for_model(
-                model if self.estimator.offset_aug.any() else _model_view(parts))
+            # carried; on the kind of model it was built on (the MPC's own
+            # filter on its view without an affine offset or image shape).
+            own = self.estimator
+            estimator = own.for_model(
+                model if own.image_shape is not None or own.offset_aug.any()
+                else _model_view(parts))
         fresh = type(self)(model, problem=self.problem, solver=self.solver_options,
                            measure=self.measure, estimator=estimator)
         carried = (None if self._tracking is None else
