@@ -9,6 +9,7 @@ and returns an :class:`SVDResult`.
 """
 
 import contextlib
+import contextvars
 import dataclasses
 import numbers
 
@@ -260,8 +261,11 @@ def _orthonormal_columns_by_gram(W, drop_below):
     return W
 
 
-#: ``(controller, threads)`` while :func:`float32_threading` is active.
-_PRODUCT_THREADS = None
+#: ``(controller, threads)`` while :func:`float32_threading` is active, per
+#: thread and context (a ``ContextVar``: a fit on one thread never sets the
+#: threading of another).
+_PRODUCT_THREADS = contextvars.ContextVar("dmdctrl_float32_products",
+                                          default=None)
 
 
 @contextlib.contextmanager
@@ -274,16 +278,15 @@ def float32_threading():
     those small calls spin against other processes (measured 3x slower
     for the whole fit at load 2.4); the passes keep the caller's count.
     """
-    global _PRODUCT_THREADS
     controller = ThreadpoolController()
     threads = max([info["num_threads"] for info in controller.info()
                    if info["user_api"] == "blas"], default=None)
     with controller.limit(limits=1, user_api="blas"):
-        _PRODUCT_THREADS = (controller, threads)
+        token = _PRODUCT_THREADS.set((controller, threads))
         try:
             yield
         finally:
-            _PRODUCT_THREADS = None
+            _PRODUCT_THREADS.reset(token)
 
 
 def _product(A, M):
@@ -297,9 +300,10 @@ def _product(A, M):
     """
     if A.dtype == np.float32:
         M = M.astype(np.float32)
-        if _PRODUCT_THREADS is None or _PRODUCT_THREADS[1] in (None, 1):
+        threading = _PRODUCT_THREADS.get()
+        if threading is None or threading[1] in (None, 1):
             return (A @ M).astype(np.float64)
-        controller, threads = _PRODUCT_THREADS
+        controller, threads = threading
         with controller.limit(limits=threads, user_api="blas"):
             product = A @ M
         return product.astype(np.float64)
