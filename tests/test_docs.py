@@ -11,6 +11,7 @@
 
 import ast
 import dataclasses
+import doctest
 import inspect
 import os
 import pathlib
@@ -168,6 +169,34 @@ def test_public_method_docstring(where):
     _check_parameters(doc, method, where, skip_self=not bound)
     if _returns_value(method):
         assert doc["Returns"] or doc["Yields"], f"{where}: no Returns section"
+
+
+def _method_examples():
+    """The public methods whose docstrings hold a runnable example.
+
+    ``--doctest-modules`` collects the package's functions and classes,
+    but skips the methods of classes re-exported from private modules
+    (their globals are not the collecting module's), so they run here.
+    """
+    found = []
+    for cls, name in METHODS:
+        method = inspect.unwrap(getattr(getattr(dc, cls), name))
+        if ">>>" in (inspect.getdoc(method) or ""):
+            found.append(f"{cls}.{name}")
+    return found
+
+
+@pytest.mark.parametrize("where", _method_examples())
+def test_public_method_example_runs(where):
+    cls, name = where.split(".")
+    method = inspect.unwrap(getattr(getattr(dc, cls), name))
+    test = doctest.DocTestFinder(recurse=False).find(
+        method, where, globs={}, module=False)[0]
+    runner = doctest.DocTestRunner(
+        optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
+    report = []
+    result = runner.run(test, out=report.append)
+    assert result.failed == 0, "".join(report)
 
 
 @pytest.mark.parametrize("where", [f"{cls}.{name}"
