@@ -235,7 +235,7 @@ def _run_robustness(args, parser):
     result = run_robustness_study(config, progress=not args.no_progress)
     print(result.format_table())
     misses = result.missed_targets()
-    print("issue 10 targets (offset-free MPC): "
+    print("robustness targets (offset-free MPC): "
           + ("all met" if not misses else "missed: " + "; ".join(misses)))
     figure, _ = plot_robustness(result)
     figure_path = write_file_atomically(out / "robustness.png", functools.partial(
@@ -323,7 +323,7 @@ def build_parser():
     robust.add_argument("--no-progress", action="store_true",
                         help="no line per run")
     robust.add_argument("--all", action="store_true",
-                        help="every scenario of the issue 10 targets (also "
+                        help="every mismatch scenario (also "
                              "gains x1.2, conductivity 5 and 7, ambient +-0.1)")
     robust.add_argument("--disturbance", default=None,
                         help="disturbance model of the offset-free MPC's "

@@ -7,7 +7,7 @@ the controller sent ``u_i``, so ``(u_i + d_i) / u_i`` is the heater's effect
 relative to the model's (1 for a healthy heater, 0.5 for one at half gain,
 about 0 for a failed one).
 
-:func:`run_robustness_study` runs the real-camera scenarios of issue 10
+:func:`run_robustness_study` runs the real-camera scenarios
 (nominal, camera noise, a heater gain error, a heat load, dead pixels), each
 with the paper's MPC and with the offset-free, tightened MPC
 (``MPC(model, estimator=KalmanFilter(model, disturbance='combined',
@@ -137,7 +137,7 @@ def flag_actuators(input_disturbance, inputs, threshold=0.2, window=5,
 # ------------------------------------------------------------------ study
 SCENARIOS = ("nominal", "noise 0.01", "noise 0.03", "gain 0.8", "heat load",
              "dead pixels")
-#: Every scenario of issue 10's targets: ``SCENARIOS`` plus the other
+#: Every mismatch scenario with a target: ``SCENARIOS`` plus the other
 #: mismatches (heater gains x1.2, plate conductivity 5.0 and 7.0 against
 #: the fitted 5.95, the plate boundary 0.1 warmer or colder).
 ALL_SCENARIOS = SCENARIOS[:4] + ("gain 1.2", "alpha 5.0", "alpha 7.0",
@@ -158,7 +158,7 @@ class RobustnessConfig:
         Closed-loop steps per run (default 100).
     scenarios : tuple of str
         A subset of ``ALL_SCENARIOS`` (default ``SCENARIOS``, the six of the
-        case study; ``ALL_SCENARIOS`` are the eleven of issue 10's targets).
+        case study; ``ALL_SCENARIOS`` all eleven, each with a target).
     identification_steps, training_steps, hold : int
         Excitation length (default 4000), training pairs (default 3000; the
         rest is the validation data of the margins) and hold (default 50).
@@ -331,7 +331,7 @@ class RobustnessResult:
 
     def missed_targets(self, controller=CONTROLLERS[1], ratio=1.01,
                        violation=0.002, median_ms=10.0, worst_ms=100.0):
-        """The rows of `controller` that miss issue 10's targets, and how.
+        """The rows of `controller` that miss the robustness targets, and how.
 
         The targets: final error at most `ratio` times the true plant's
         limit, a largest violation of ``y_max`` at most `violation` under
