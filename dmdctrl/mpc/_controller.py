@@ -504,13 +504,21 @@ class MPC:
         """True when some output of ``x_1`` misses its bound (by 1e3
         tolerances) whatever ``u_0`` is: the hard QP has no solution."""
         free = self.C @ (self.A @ dx0 + self._residual)
-        if self._reach is None:
-            u_s = self.target.u
-            self._reach = self._first_stage_reach(self._u_bounds[0] - u_s,
-                                                  self._u_bounds[1] - u_s)
         margin = 1e3 * self.tolerance
         y_s = self.target.y
         y_low, y_high = self._y_bounds
+        u_s, (u_low, u_high) = self.target.u, self._u_bounds
+        if (np.all(u_low <= u_s) and np.all(u_s <= u_high)
+                and np.all(free <= y_high - y_s + margin)
+                and np.all(free >= y_low - y_s - margin)):
+            # u_0 = u_s is in the box, so the reach's least value is <= 0
+            # and its largest >= 0: no output can miss its bound whatever
+            # u_0 is.  The usual case; it needs no reach (this check runs
+            # every step of the working set, and an offset-free MPC
+            # re-centres, so the reach would be formed every step).
+            return False
+        if self._reach is None:
+            self._reach = self._first_stage_reach(u_low - u_s, u_high - u_s)
         return bool(np.any(free + self._reach[0] > y_high - y_s + margin)
                     or np.any(free + self._reach[1] < y_low - y_s - margin))
 
