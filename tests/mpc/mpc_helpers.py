@@ -96,15 +96,32 @@ def drifting_closed_loop(mpc, steps=25):
         x = mpc.A @ x + mpc.B @ u + 0.01 * np.sin(k)
 
 
-def field_on_bound_system(seed=5):
-    """``(C, system)``: 200 non-negative outputs of 4 non-negative modes and
-    2 heaters, for a target on the lower bound of every output (a plate held
-    at ambient: p >> r, so most rows on the bound are dependent)."""
+def held_on_bound(variant, steps=5, seed=5):
+    """A field held on the lower bound of every output, under an MPC with
+    the options `variant`; yields the MPC after each step, which is checked
+    against Clarabel (u to 1e-6, objective to 1e-8, no violation).
+
+    200 non-negative outputs of 4 non-negative modes and 2 heaters, as for a
+    plate held at ambient: p >> r, so most rows on the bound are dependent.
+    """
+    import pytest
     rng = np.random.default_rng(seed)
     C = np.abs(rng.standard_normal((200, 4)))
     system = control.ss(np.diag([0.6, 0.7, 0.8, 0.9]),
                         np.abs(rng.standard_normal((4, 2))), C, 0, 1.0)
-    return C, system, rng
+    mpc, = controllers(system, np.zeros(200), variant, horizon=8, u_min=0.0,
+                       u_max=1.0, y_min=0.0, y_max=1.0)
+    for k in range(steps):
+        # Exactly on the bound, then a little above it.
+        y = C @ (0.01 * k * np.abs(rng.standard_normal(4)))
+        u0 = mpc.control(y)
+        # Clarabel, not all-rows PIQP: with 1600 rows on their bound PIQP's
+        # own answer is off by 1e-4 (relative) here.
+        expected, value = cvxpy_tracking(mpc, y, mpc.target.x, mpc.target.u)
+        np.testing.assert_allclose(u0, expected, atol=1e-6)
+        assert mpc.last.objective == pytest.approx(value, rel=1e-8, abs=1e-10)
+        assert mpc.last.max_violation <= 1e-9
+        yield mpc
 
 
 def hot_start_against(ours, peer, system, x, steps):

@@ -4,8 +4,7 @@ import control
 import numpy as np
 import pytest
 
-import dmdctrl as dc
-from mpc_helpers import (BOUNDED, controllers, cvxpy_tracking, field_on_bound_system,
+from mpc_helpers import (BOUNDED, controllers, cvxpy_tracking, held_on_bound,
                          random_system)
 
 
@@ -36,19 +35,8 @@ def test_duplicated_binding_rows_are_certified(reference):
 def test_field_held_on_its_bound_stays_small():
     """Target on the lower bound of every output (p = 200 >> r = 4), as for
     a plate held at ambient: non-negative modes, heaters and dynamics."""
-    C, system, rng = field_on_bound_system()
-    mpc, = controllers(system, np.zeros(200), {}, horizon=8, u_min=0.0,
-                       u_max=1.0, y_min=0.0, y_max=1.0)
-    for k in range(5):
-        # Exactly on the bound, then a little above it.
-        y = C @ (0.01 * k * np.abs(rng.standard_normal(4)))
-        u0 = mpc.control(y)
-        # Clarabel, not all-rows PIQP: with 1600 rows on their bound PIQP's
-        # own answer is off by 1e-4 (relative) here.
-        expected, value = cvxpy_tracking(mpc, y, mpc.target.x, mpc.target.u)
-        np.testing.assert_allclose(u0, expected, atol=1e-6)
-        assert mpc.last.objective == pytest.approx(value, rel=1e-8, abs=1e-10)
-        assert mpc.last.max_violation <= 1e-9 and not mpc.last.relaxed
+    for mpc in held_on_bound({}):
+        assert not mpc.last.relaxed
         # At most 2 r (and 32) rows per stage are carried, not all p.
         assert mpc._tracking.hard.members.sum(axis=1).max() <= 32
     assert mpc.last.status == "ACTIVE_SET_VERIFIED"

@@ -8,7 +8,7 @@ import pytest
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
-                         field_on_bound_system, hot_start_against,
+                         held_on_bound, hot_start_against,
                          drifting_closed_loop, random_system)
 
 DUAL = {"method": "dual_active_set"}
@@ -92,16 +92,7 @@ def test_duplicated_rows_never_enter_the_active_set_twice(reference):
 def test_field_held_on_its_bound():
     """Target on the lower bound of all 200 outputs (r = 4): 1600 rows
     touch their bound, the active set has at most N q = 16 constraints."""
-    C, system, rng = field_on_bound_system()
-    dual, = controllers(system, np.zeros(200), DUAL, horizon=8, u_min=0.0,
-                        u_max=1.0, y_min=0.0, y_max=1.0)
-    for k in range(5):
-        y = C @ (0.01 * k * np.abs(rng.standard_normal(4)))
-        u0 = dual.control(y)
-        expected, value = cvxpy_tracking(dual, y, dual.target.x, dual.target.u)
-        np.testing.assert_allclose(u0, expected, atol=1e-6)
-        assert dual.last.objective == pytest.approx(value, rel=1e-8, abs=1e-10)
-        assert dual.last.max_violation <= 1e-9
+    for dual in held_on_bound(DUAL):
         side, rows = dual._dual._warm_side, dual._dual._warm_rows
         assert np.count_nonzero(side) + len(rows) <= 16
 
