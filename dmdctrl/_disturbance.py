@@ -94,16 +94,20 @@ def unreachable_directions(A, B, tol=1e-9):
     >>> np.abs(N).round(12).tolist()
     [[0.0], [1.0]]
     """
-    r = A.shape[0]
+    U, values, _ = np.linalg.svd(steady_state_map(A, B), full_matrices=True)
+    rank = int(np.sum(values > tol * values.max(initial=0.0))) if values.size else 0
+    return U[:, rank:]
+
+
+def steady_state_map(A, B):
+    """``G = (I - A)^-1 B``, the steady reduced state per unit input; a
+    ``ValueError`` when ``A`` has an eigenvalue 1."""
     try:
-        G = np.linalg.solve(np.eye(r) - A, B)
+        return np.linalg.solve(np.eye(A.shape[0]) - A, B)
     except np.linalg.LinAlgError:
         raise ValueError("disturbance: the model has an eigenvalue 1 (I - A is "
                          "singular), so its steady states are not defined; "
                          "'combined' needs a model without integrators") from None
-    U, values, _ = np.linalg.svd(G, full_matrices=True)
-    rank = int(np.sum(values > tol * values.max(initial=0.0))) if values.size else 0
-    return U[:, rank:]
 
 
 def check_detectable(A, B_d, C_d, n_outputs, B=None):

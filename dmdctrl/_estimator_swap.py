@@ -23,6 +23,8 @@ d]_old``, ``P_new = L P L'``:
 
 import numpy as np
 
+from ._disturbance import steady_state_map
+
 
 def estimate_map(old, new):
     """The matrix ``L`` with ``[x; d]_new = L [x; d]_old`` (module docstring)."""
@@ -42,7 +44,7 @@ def estimate_map(old, new):
         mapped = T @ N_old
         inside = N_new.T @ mapped
         rest = mapped - N_new @ inside           # in the range of the new G
-        G = np.linalg.solve(np.eye(r) - new.A, new.B)
+        G = steady_state_map(new.A, new.B)
         L[r + 2 * q:, r + 2 * q:] = inside
         L[:r, r + 2 * q:] = rest
         L[r + q:r + 2 * q, r + 2 * q:] = np.linalg.lstsq(G, rest, rcond=None)[0]
