@@ -1,9 +1,9 @@
 """BLAS threading of the per-step hot paths (MPC step, target solve, plant step).
 
 Why one thread, and the ``blas_threads`` option: the ``dmdctrl.mpc``
-package docstring.  The threadpoolctl controller is made once (that scans
-the loaded libraries, about a millisecond); entering its ``limit`` costs
-about ten microseconds, so the hot paths enter it on every call.
+package docstring.  The loaded BLAS libraries are found once (threadpoolctl scans the
+process, about a millisecond); entering the limit then costs about five
+microseconds, so the hot paths enter it on every call.
 """
 
 import contextlib
@@ -12,7 +12,7 @@ from threadpoolctl import ThreadpoolController
 
 from ._validation import integer_argument
 
-_CONTROLLER = None
+_BLAS_LIBRARIES = None
 
 
 def blas_threads_argument(value):
@@ -22,11 +22,45 @@ def blas_threads_argument(value):
     return integer_argument(value, "blas_threads", why=" or None")
 
 
+class _BlasThreads:
+    """Set every loaded BLAS to `threads` threads; restore on exit.
+
+    The loaded libraries' controllers are found once (threadpoolctl scans
+    the process, about a millisecond); entering then reads and sets each
+    library's count directly (about 5 microseconds, a third of
+    ``ThreadpoolController.limit``'s, which rebuilds its view on every
+    call) and skips a library already at the wanted count.
+    """
+
+    __slots__ = ("threads", "restore")
+
+    def __init__(self, threads):
+        self.threads = threads
+        self.restore = ()
+
+    def __enter__(self):
+        global _BLAS_LIBRARIES
+        if _BLAS_LIBRARIES is None:
+            _BLAS_LIBRARIES = tuple(ThreadpoolController().select(
+                user_api="blas").lib_controllers)
+        restore = []
+        for library in _BLAS_LIBRARIES:
+            current = library.get_num_threads()
+            if current is not None and current != self.threads:
+                library.set_num_threads(self.threads)
+                restore.append((library, current))
+        self.restore = restore
+        return self
+
+    def __exit__(self, *exc_info):
+        for library, count in self.restore:
+            library.set_num_threads(count)
+        self.restore = ()
+        return False
+
+
 def limited_blas(threads):
     """Context in which BLAS uses `threads` threads (None: as the caller set)."""
-    global _CONTROLLER
     if threads is None:
         return contextlib.nullcontext()
-    if _CONTROLLER is None:
-        _CONTROLLER = ThreadpoolController()
-    return _CONTROLLER.limit(limits=threads, user_api="blas")
+    return _BlasThreads(threads)

@@ -49,9 +49,9 @@ as long with OpenBLAS's two threads as with one.  The per-step hot paths
 therefore choose their own threading: :meth:`MPC.control` and
 :meth:`MPC.set_target` run with ``blas_threads`` BLAS threads (default 1),
 as does the plant step of :func:`~dmdctrl.closedloop.closed_loop`; the
-limit is entered per call (about 10 microseconds, through one
-``threadpoolctl.ThreadpoolController`` made on first use) and the caller's
-setting is restored on return.  ``blas_threads=None`` keeps the caller's
+limit is entered per call (about 5 microseconds: threadpoolctl finds the
+loaded BLAS libraries once, on first use, and each call then reads and sets
+their counts) and the caller's setting is restored on return.  ``blas_threads=None`` keeps the caller's
 setting (e.g. to manage threads around a whole loop).  Large one-off work
 (fits, Gramians) keeps all threads.
 """
