@@ -7,12 +7,14 @@ certify it (theory page, :ref:`mpc-active-set`).
 """
 
 import dataclasses
+import functools
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
 from ._results import CertifiedSolution
+from ._riccati import RiccatiFactor
 
 #: Largest N q for the active-set prediction, whose condensed Hessian is a
 #: dense (N q) x (N q) matrix factorised per active input set.
@@ -20,6 +22,11 @@ _CONDENSED_LIMIT = 2000
 
 #: Most violated rows joining the predicted active set per stage and round.
 _ACTIVE_ROWS_PER_ROUND = 3
+
+#: Smallest N q for which the prediction's linear algebra is the Riccati
+#: recursion (linear in the horizon) rather than the dense condensed
+#: Hessian (see `_ActiveSetPredictor`: the measured crossover).
+_RICCATI_FROM = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +43,93 @@ class _ActiveFactor:
     pixel: np.ndarray
     sign: np.ndarray
     index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
+
+
+class _FreeInputSet:
+    """The Riccati path's cache for one free-input set: the LQ factor and
+    the Schur complement entries ``S_ij = E_i H_ff^-1 E_j'`` of every row
+    met with it so far.
+
+    A row ``i`` (``a_i' x_{stage_i} <= b_i``) is one LQ solve with the unit
+    state term ``a_i`` at its stage, whose states are ``-Gamma H_ff^-1
+    E_i'``: ``S_ij = -a_j' x^(i)_{stage_j}``.  The entries depend only on
+    the two rows and the free inputs, so a correction round's set and the
+    next step's shifted set (mostly rows met before) solve only their new
+    rows; ``S`` of an active set is a sub-block of the stored one.
+    """
+
+    def __init__(self, riccati, limit):
+        self.riccati, self.limit = riccati, limit
+        self.position = {}
+        self._normals = np.empty((0, riccati.r))
+        self._stage = np.empty(0, dtype=np.int64)
+        self._S = np.empty((0, 0))
+
+    def schur(self, keys, stage, normals):
+        """Positions of the rows `keys` (unit state terms `normals` at
+        `stage`) and their ``S`` block."""
+        position = self.position
+        new = [i for i, key in enumerate(keys) if key not in position]
+        if new:
+            if len(position) + len(new) > self.limit:
+                position.clear()
+                new = list(range(len(keys)))
+            self._add(keys, stage, normals, new)
+        at = np.fromiter((position[key] for key in keys), dtype=np.int64,
+                         count=len(keys))
+        return at, self._S[np.ix_(at, at)]
+
+    def _add(self, keys, stage, normals, new):
+        N, r = self.riccati.N, self.riccati.r
+        start, count = len(self.position), len(new)
+        end = start + count
+        if end > self._S.shape[0]:
+            # Grow geometrically: a step's few new rows stay cheap.
+            capacity = max(2 * end, 64)
+            S = np.empty((capacity, capacity))
+            S[:start, :start] = self._S[:start, :start]
+            normals_grown = np.empty((capacity, r))
+            normals_grown[:start] = self._normals[:start]
+            stage_grown = np.empty(capacity, dtype=np.int64)
+            stage_grown[:start] = self._stage[:start]
+            self._S, self._normals, self._stage = S, normals_grown, stage_grown
+        self._normals[start:end] = normals[new]
+        self._stage[start:end] = stage[new]
+        for j, i in enumerate(new):
+            self.position[keys[i]] = start + j
+        terms = np.zeros((N, r, count))
+        terms[stage[new], :, np.arange(count)] = normals[new]
+        states, _ = self.riccati.solve(state_terms=terms)
+        # Entries of every stored row with the new columns, stage by stage
+        # of the stored rows.
+        block = np.empty((end, count))
+        stored = self._stage[:end]
+        order = np.argsort(stored, kind="stable")
+        stages, starts = np.unique(stored[order], return_index=True)
+        for k, a, b in zip(stages, starts, [*starts[1:], end]):
+            rows = order[a:b]
+            block[rows] = -(self._normals[rows] @ states[k])
+        self._S[:end, start:end] = block
+        self._S[start:end, :end] = block.T
+        new_block = block[start:end]
+        self._S[start:end, start:end] = 0.5 * (new_block + new_block.T)
+
+
+@dataclasses.dataclass(frozen=True)
+class _RiccatiActiveFactor:
+    """The Riccati path's factorisations for one active set: the
+    free-input set's LQ factor and the Cholesky factor of the rows' Schur
+    complement ``S`` (see :class:`_FreeInputSet`)."""
+
+    fixed: np.ndarray
+    free: np.ndarray
+    riccati: RiccatiFactor
+    chol_S: object
+    stage: np.ndarray
+    pixel: np.ndarray
+    sign: np.ndarray
+    index: np.ndarray
+    normals: np.ndarray     # (m, r): a_i = sign_i C_{pixel_i}'
 
 
 def _cho_solve(chol, b):
@@ -111,8 +205,11 @@ class _ActiveSetPredictor:
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
-                 residual, tolerance):
+                 residual, tolerance, backend=None):
         r, q, N = A.shape[0], B.shape[1], horizon
+        if backend not in (None, "riccati", "dense"):
+            raise ValueError(f"backend must be None, 'riccati' or 'dense', "
+                             f"got {backend!r}")
         self.r, self.q, self.N, self.C = r, q, N, C
         # C' contiguous: the all-rows check X' C' is a plain (N x r)(r x p)
         # product (half the time of the transposed operand's).
@@ -120,27 +217,67 @@ class _ActiveSetPredictor:
         self.du_min, self.du_max = np.tile(du_min, N), np.tile(du_max, N)
         self.y_min, self.y_max = y_min, y_max
         self.tolerance = tolerance
+        self._A, self._B = A, B
         powers = [np.eye(r)]
         for _ in range(N):
             powers.append(A @ powers[-1])
+        self._powers = powers
         self.Phi = np.vstack(powers[1:])                           # (N r, r)
-        self.Gamma = np.zeros((N * r, N * q))
-        drift = np.zeros(N * r)
-        for k in range(N):
-            for j in range(k + 1):
-                self.Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = powers[k - j] @ B
-            drift[k * r:(k + 1) * r] = sum(powers[i] for i in range(k + 1)) @ residual
-        self.D = drift
-        self.Qbar = sp.block_diag([Q] * (N - 1) + [QN]).toarray()
-        self.Rbar = np.kron(np.eye(N), R)
-        self.H = 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
-        self.G = 2 * self.Gamma.T @ self.Qbar
+        self.D = np.zeros(N * r)
+        self._residual = None
+        self._set_drift(residual)
         self.Q, self._QN, self._R = Q, QN, R
+        self.riccati = (N * q >= _RICCATI_FROM if backend is None
+                        else backend == "riccati")
+        # Rows whose Schur complement entries a free-input set keeps (an
+        # 8 MB matrix at most).
+        self._row_limit = 1024
         self.prediction = None
         self.rejection = None
         self._factors = {}
         self._hessians = {}
         self._recent = None     # the last factor, whose W columns may be reused
+
+    # The condensed matrices: the dense path and the dual active-set method
+    # read them; the Riccati path never forms them (O(N^2 r q) memory and
+    # time), so they are formed on first use.
+    @functools.cached_property
+    def Gamma(self):
+        """``(N r, N q)``: the states' response to the stacked inputs."""
+        r, q, N = self.r, self.q, self.N
+        Gamma = np.zeros((N * r, N * q))
+        for k in range(N):
+            for j in range(k + 1):
+                Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = (
+                    self._powers[k - j] @ self._B)
+        return Gamma
+
+    @functools.cached_property
+    def Qbar(self):
+        return sp.block_diag([self.Q] * (self.N - 1) + [self._QN]).toarray()
+
+    @functools.cached_property
+    def Rbar(self):
+        return np.kron(np.eye(self.N), self._R)
+
+    @functools.cached_property
+    def H(self):
+        """The condensed Hessian ``2 (Gamma' Qbar Gamma + Rbar)``."""
+        return 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
+
+    @functools.cached_property
+    def G(self):
+        """``2 Gamma' Qbar``: the gradient is ``G (Phi dx_0 + D)`` at v = 0."""
+        return 2 * self.Gamma.T @ self.Qbar
+
+    def _set_drift(self, residual):
+        """``D = [sum_{i <= k} A^i residual]_k`` (in place: readers keep it)."""
+        self._residual = np.asarray(residual, dtype=float).copy()
+        A = self._A
+        accumulated = np.zeros(self.r)
+        for k in range(self.N):
+            accumulated = A @ accumulated + self._residual
+            self.D[k * self.r:(k + 1) * self.r] = accumulated
 
     def move_bounds(self, du_min, du_max, y_min, y_max, residual):
         """Re-centre on a new target: new deviation bounds and drift.
@@ -150,11 +287,7 @@ class _ActiveSetPredictor:
         """
         self.du_min, self.du_max = np.tile(du_min, self.N), np.tile(du_max, self.N)
         self.y_min, self.y_max = y_min, y_max
-        A = self.Phi[:self.r]
-        accumulated = np.zeros(self.r)
-        for k in range(self.N):
-            accumulated = A @ accumulated + residual
-            self.D[k * self.r:(k + 1) * self.r] = accumulated
+        self._set_drift(residual)
 
     def predict_from(self, inputs, outputs, shift=True, candidates=None,
                      crowded_only=False):
@@ -315,6 +448,100 @@ class _ActiveSetPredictor:
         self._factors[key] = factor
         return factor
 
+    def _riccati_hessian(self, side):
+        """The :class:`_FreeInputSet` of the LQ problem with the inputs of
+        `side` fixed (cached per free-input set like the dense Cholesky
+        factor; None if some stage's input Hessian is singular)."""
+        key = side.tobytes()
+        if key not in self._hessians:
+            if len(self._hessians) > 32:
+                self._hessians.clear()
+            N = self.N
+            try:
+                self._hessians[key] = _FreeInputSet(RiccatiFactor(
+                    self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
+                    [2 * self._R] * N, free=(side == 0)), self._row_limit)
+            except np.linalg.LinAlgError:
+                self._hessians[key] = None
+        return self._hessians[key]
+
+    def _riccati_factor(self, side, rows, reuse=None):
+        """:meth:`_factor` on the Riccati path (cached likewise): the rows'
+        Schur complement from the free-input set's stored entries (rows new
+        to it cost one stacked LQ solve).  `reuse` is not needed (the
+        stored entries serve every active set of the free inputs)."""
+        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
+        if key in self._factors:
+            return self._factors[key]
+        if len(self._factors) > 64:
+            self._factors.clear()
+        free_set = self._riccati_hessian(side)
+        factor = None
+        if free_set is not None:
+            p = self.C.shape[0]
+            fixed = side.ravel() != 0
+            stage, index = self._stage_rows(rows)
+            sign = np.where(index < p, 1.0, -1.0)
+            pixel = index % p
+            normals = sign[:, None] * self.C[pixel]
+            _, S = free_set.schur((stage * 2 * p + index).tolist(), stage,
+                                  normals)
+            chol_S = _well_conditioned_cholesky(S)
+            if chol_S is False:
+                # Dependent rows (across stages, or more rows than free
+                # inputs): an independent subset carries the multipliers.
+                keep, chol_S = _independent_subset(S)
+                stage, index, sign, pixel, normals = (
+                    stage[keep], index[keep], sign[keep], pixel[keep],
+                    normals[keep])
+            factor = _RiccatiActiveFactor(
+                fixed=fixed, free=~fixed, riccati=free_set.riccati,
+                chol_S=chol_S, stage=stage, pixel=pixel, sign=sign,
+                index=index, normals=normals)
+        self._factors[key] = factor
+        return factor
+
+    def _riccati_equality_solution(self, factor, side, dx0):
+        """:meth:`_equality_solution` on the Riccati path, with the states.
+
+        One LQ solve without the active rows (fixed inputs at their bounds,
+        moved into the drift and the input terms) gives the rows' values
+        and the multipliers, ``S lambda = E v - b``; a second solve with the
+        rows priced at ``lambda`` (state terms ``lambda_i a_i``) is the
+        minimiser, and its gradient at the fixed inputs is what their
+        multipliers balance.
+        """
+        N, r, q = self.N, self.r, self.q
+        fixed = factor.fixed
+        flat_side = side.ravel()
+        v_fixed = np.zeros(N * q)
+        v_fixed[fixed] = np.where(flat_side[fixed] > 0, self.du_max[fixed],
+                                  self.du_min[fixed])
+        drift = np.broadcast_to(self._residual, (N, r))
+        input_terms = None
+        if fixed.any():
+            inputs_fixed = v_fixed.reshape(N, q)
+            drift = drift + inputs_fixed @ self._B.T
+            input_terms = 2 * inputs_fixed @ self._R.T
+        lam = np.zeros(0)
+        state_terms = None
+        if factor.stage.size:
+            states, _ = factor.riccati.solve(dx0, input_terms=input_terms,
+                                             drift=drift)
+            bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
+                             -self.y_min[factor.pixel])
+            values = np.einsum("ar,ar->a", factor.normals,
+                               states[factor.stage])
+            lam = _cho_solve(factor.chol_S, values - bound)
+            state_terms = np.zeros((N, r))
+            np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
+        states, inputs, gradient = factor.riccati.solve(
+            dx0, state_terms=state_terms, input_terms=input_terms,
+            drift=drift, gradient=True)
+        v = inputs.ravel() + v_fixed
+        mu = -flat_side[fixed] * gradient.ravel()[fixed]
+        return v, lam, mu, states
+
     def _equality_solution(self, factor, side, g, base):
         """Minimiser with the active set as equalities, and its multipliers."""
         r = self.r
@@ -397,22 +624,29 @@ class _ActiveSetPredictor:
             return None
         side, rows = self.prediction
         side, rows = side.copy(), rows.copy()
-        base = self.Phi @ dx0 + self.D                        # X with v = 0
-        g = self.G @ base
+        if not self.riccati:
+            base = self.Phi @ dx0 + self.D                    # X with v = 0
+            g = self.G @ base
         tol = self.tolerance
         p = self.C.shape[0]
         # The last factor of any round (of this or an earlier step): the
         # shifted active set of the next step shares most of its rows.
         factor = self._recent
         for _ in range(rounds):
-            factor = self._factor(side, rows, reuse=factor)
+            if self.riccati:
+                factor = self._riccati_factor(side, rows, reuse=factor)
+            else:
+                factor = self._factor(side, rows, reuse=factor)
             if factor is None:
                 self.rejection = "singular active set"
                 return None
             self._recent = factor
-            v, lam, mu = self._equality_solution(factor, side, g, base)
-            X = base + self.Gamma @ v
-            states = X.reshape(self.N, self.r)
+            if self.riccati:
+                v, lam, mu, states = self._riccati_equality_solution(
+                    factor, side, dx0)
+            else:
+                v, lam, mu = self._equality_solution(factor, side, g, base)
+                states = (base + self.Gamma @ v).reshape(self.N, self.r)
             outputs, excess = self._excess(states)
             worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             low = v < self.du_min - tol

@@ -16,8 +16,6 @@ and a solve for ``m`` right-hand sides is one backward and one forward sweep
 of ``(r x r)(r x m)`` products.
 """
 
-import dataclasses
-
 import numpy as np
 import scipy.linalg
 
@@ -39,18 +37,6 @@ def _cholesky_solve(L, b):
     return x
 
 
-@dataclasses.dataclass(frozen=True)
-class _Stage:
-    """Stage ``k``'s factors: the free inputs, ``M_k = R_k + B_k' P_{k+1}
-    B_k`` (Cholesky), the gain ``K_k = M_k^-1 B_k' P_{k+1} A``."""
-
-    free: np.ndarray            # (q,) bool
-    B: np.ndarray               # (r, q_f): the free columns of B
-    chol: np.ndarray            # lower Cholesky factor of M_k (None: no free input)
-    gain: np.ndarray            # (q_f, r)
-    P_next: np.ndarray          # (r, r): P_{k+1}
-
-
 class RiccatiFactor:
     """The Riccati factorisation of one LQ problem (see the module docstring).
 
@@ -70,6 +56,15 @@ class RiccatiFactor:
     numpy.linalg.LinAlgError
         Some ``M_k`` is not positive definite (the LQ problem has no
         unique minimiser).
+
+    Notes
+    -----
+    The stage factors are kept stacked, ``(N, r, r)`` and ``(N, q, r)``,
+    with the rows of the fixed inputs zero in the gain: everything of a
+    solve that does not recurse (the feedforward, the inputs, the costates)
+    is one batched product over the stages, and each sweep's recursion is
+    one ``(r x r)(r x m)`` product and one addition per stage.  A vector
+    solve at ``N = 40``, ``r = 40``, ``q = 36`` takes about 0.3 ms.
     """
 
     def __init__(self, A, B, Q_stages, R_stages, free=None):
@@ -86,30 +81,71 @@ class RiccatiFactor:
                              f"{R_stages.shape}")
         if free.shape != (N, q):
             raise ValueError(f"free must be ({N}, {q}), got {free.shape}")
-        self.A, self.N, self.r, self.q = A, N, r, q
+        self.A, self.B, self.N, self.r, self.q = A, B, N, r, q
         self.free = free
-        stages = [None] * N
+        self._R = R_stages
+        # Per stage k: P_{k+1}; the gain K_k and the feedforward map
+        # M_k^-1 B_k' as (q, r) with zero rows at the fixed inputs; M_k^-1
+        # as (q, q) likewise (for input terms); the closed loop A - B K_k
+        # and its transpose.
+        self._P_next = np.empty((N, r, r))
+        self._gain = np.zeros((N, q, r))
+        self._feed = np.zeros((N, q, r))
+        self._inverse = np.zeros((N, q, q))
         P = Q_stages[N - 1]
         for k in range(N - 1, -1, -1):
             mask = free[k]
             B_k = B[:, mask]
+            self._P_next[k] = P
             PA = P @ A
             if B_k.shape[1]:
                 PB = P @ B_k
                 M = R_stages[k][np.ix_(mask, mask)] + B_k.T @ PB
                 chol = _cholesky(M)
-                gain = _cholesky_solve(chol, PB.T @ A)
-            else:
-                chol, gain, PB = None, np.zeros((0, r)), np.zeros((r, 0))
-            stages[k] = _Stage(free=mask, B=B_k, chol=chol, gain=gain,
-                               P_next=P)
+                inverse = _cholesky_solve(chol, np.eye(B_k.shape[1]))
+                gain = inverse @ (PB.T @ A)
+                self._gain[k, mask] = gain
+                self._feed[k, mask] = inverse @ B_k.T
+                self._inverse[k][np.ix_(mask, mask)] = inverse
             if k:
                 # P_k = Q_k + A' P A - (B'PA)' K, symmetrised against drift.
-                P = Q_stages[k - 1] + A.T @ PA - (PB.T @ A).T @ gain
+                P = Q_stages[k - 1] + A.T @ PA
+                if B_k.shape[1]:
+                    P -= (PB.T @ A).T @ gain
                 P = 0.5 * (P + P.T)
-        self._stages = stages
+        self._closed = A - B @ self._gain                       # (N, r, r)
+        self._closed_T = np.ascontiguousarray(self._closed.transpose(0, 2, 1))
+        self._gain_T = np.ascontiguousarray(self._gain.transpose(0, 2, 1))
+        # Per stage, Fortran order: a vector sweep is one BLAS gemv call a
+        # stage (no copies; a third of numpy's matmul-and-add per stage).
+        self._closed_fortran = [np.asfortranarray(M) for M in self._closed]
 
-    def solve(self, x0=None, state_terms=None, input_terms=None, drift=None):
+    def _sweep(self, terms, stages, backward):
+        """In place, for k in `stages`: ``terms[k - 1] += closed_k' terms[k]``
+        (backward) or ``terms[k] += closed_k terms[k - 1]`` (forward)."""
+        m = terms.shape[2]
+        if m == 1:
+            vectors = terms[:, :, 0]
+            gemv = scipy.linalg.blas.dgemv
+            for k in stages:
+                if backward:
+                    gemv(1.0, self._closed_fortran[k], vectors[k], 1.0,
+                         vectors[k - 1], trans=1, overwrite_y=1)
+                else:
+                    gemv(1.0, self._closed_fortran[k], vectors[k - 1], 1.0,
+                         vectors[k], overwrite_y=1)
+            return
+        product = np.empty(terms.shape[1:])
+        for k in stages:
+            if backward:
+                np.matmul(self._closed_T[k], terms[k], out=product)
+                terms[k - 1] += product
+            else:
+                np.matmul(self._closed[k], terms[k - 1], out=product)
+                terms[k] += product
+
+    def solve(self, x0=None, state_terms=None, input_terms=None, drift=None,
+              gradient=False):
         """The minimiser for ``m`` right-hand sides at once.
 
         Parameters
@@ -120,9 +156,14 @@ class RiccatiFactor:
             ``sigma_1 .. sigma_N`` (default 0).
         input_terms : (N, q) or (N, q, m) array, optional
             ``rho_0 .. rho_{N-1}`` (default 0; entries of fixed inputs are
-            ignored).
+            ignored by the minimiser but enter `gradient`).
         drift : (N, r) or (N, r, m) array, optional
             ``c_0 .. c_{N-1}`` (default 0).
+        gradient : bool, optional
+            Also return the objective's gradient with respect to the inputs
+            at the minimiser (through the dynamics: ``R_k u_k + rho_k + B'
+            lambda_{k+1}`` with the costate ``lambda``), at the fixed inputs,
+            where it is what their bounds' multipliers balance.
 
         Returns
         -------
@@ -130,6 +171,9 @@ class RiccatiFactor:
             ``x_1 .. x_N``.
         inputs : (N, q) or (N, q, m) array
             ``u_0 .. u_{N-1}`` (0 at the fixed inputs).
+        input_gradient : (N, q) or (N, q, m) array
+            With `gradient` only: the gradient at the fixed inputs, 0 at the
+            free ones (where the minimiser makes it vanish).
         """
         N, r, q = self.N, self.r, self.q
         given = [a for a in (x0, state_terms, input_terms, drift)
@@ -147,37 +191,62 @@ class RiccatiFactor:
         x = stacked(x0, 0, r)
         sigma, rho = stacked(state_terms, N, r), stacked(input_terms, N, q)
         c = stacked(drift, N, r)
-        A = self.A
-        # Backward sweep: the value function's linear part p_{k+1} and the
-        # feedforward k_k = M_k^-1 (B_k' (P_{k+1} c_k + p_{k+1}) + rho_k).
-        feedforward = [None] * N
-        p = sigma[N - 1] if sigma is not None else np.zeros((r, m))
-        for k in range(N - 1, -1, -1):
-            stage = self._stages[k]
-            w = p if c is None else p + stage.P_next @ c[k]
-            if stage.chol is not None:
-                e = stage.B.T @ w
-                if rho is not None:
-                    e = e + rho[k][stage.free]
-                feedforward[k] = _cholesky_solve(stage.chol, e)
-            if k:
-                p = A.T @ w
-                if stage.chol is not None:
-                    p = p - stage.gain.T @ e
-                if sigma is not None:
-                    p = p + sigma[k - 1]
-        states = np.empty((N, r, m))
-        inputs = np.zeros((N, q, m))
-        x = np.zeros((r, m)) if x is None else x
-        for k, stage in enumerate(self._stages):
-            nxt = A @ x
-            if stage.chol is not None:
-                u = -(stage.gain @ x) - feedforward[k]
-                inputs[k][stage.free] = u
-                nxt += stage.B @ u
-            if c is not None:
-                nxt += c[k]
-            states[k] = x = nxt
+        # Above the last stage with a term the value function's linear part
+        # is 0: the backward sweep starts there (a column of the active-set
+        # prediction has its one term at its row's stage).
+        last = -1
+        for terms in (sigma, rho, c):
+            if terms is not None:
+                nonzero = np.flatnonzero(terms.reshape(N, -1).any(axis=1))
+                if nonzero.size:
+                    last = max(last, int(nonzero[-1]))
+        # Backward sweep for w_k = p_{k+1} + P_{k+1} c_k, with p_{k+1} the
+        # value function's linear part at stage k + 1:
+        #   p_k = (A - B K_k)' w_k - K_k' rho_k + sigma_k.
+        w = np.zeros((N, r, m))
+        Pc = None
+        if c is not None:
+            Pc = self._P_next @ c
+        if last >= 0:
+            # w_{k-1} = (A - B K_k)' w_k + [sigma_k - K_k' rho_k + P_k c_{k-1}]:
+            # the bracket first, for every stage at once.
+            if Pc is not None:
+                w[:last + 1] = Pc[:last + 1]
+            if sigma is not None:
+                w[:last + 1] += sigma[:last + 1]
+            if rho is not None:
+                w[:last] -= self._gain_T[1:last + 1] @ rho[1:last + 1]
+            self._sweep(w, range(last, 0, -1), backward=True)
+        # Forward: u_k = -K_k x_k - M_k^-1 (B_k' w_k + rho_k), the
+        # feedforward batched over the stages; x_{k+1} = (A - B K_k) x_k +
+        # [c_k - B_k feedforward_k].
+        feedforward = self._feed @ w if last >= 0 else None
+        if rho is not None and feedforward is not None:
+            feedforward += self._inverse @ rho
+        states = (np.zeros((N, r, m)) if feedforward is None
+                  else -(self.B @ feedforward))
+        if c is not None:
+            states += c
+        if x is not None:
+            states[0] += self._closed[0] @ x
+        self._sweep(states, range(1, N), backward=False)
+        previous = np.concatenate([stacked(x0, 0, r)[None] if x0 is not None
+                                   else np.zeros((1, r, m)), states[:-1]])
+        inputs = -(self._gain @ previous)
+        if feedforward is not None:
+            inputs -= feedforward
+        input_gradient = None
+        if gradient:
+            # lambda_{k+1} = P_{k+1} x_{k+1} + p_{k+1}, p_{k+1} = w_k - P c_k.
+            costate = self._P_next @ states + w
+            if Pc is not None:
+                costate -= Pc
+            input_gradient = self.B.T @ costate + self._R @ inputs
+            if rho is not None:
+                input_gradient += rho
+            input_gradient[self.free] = 0.0
         if vector:
-            return states[..., 0], inputs[..., 0]
-        return states, inputs
+            states, inputs = states[..., 0], inputs[..., 0]
+            if gradient:
+                input_gradient = input_gradient[..., 0]
+        return (states, inputs, input_gradient) if gradient else (states, inputs)

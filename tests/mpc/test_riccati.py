@@ -105,3 +105,40 @@ def test_wrong_shapes_name_the_argument():
         RiccatiFactor(A, B, Q, R, free=np.ones((2, 2), bool))
     with pytest.raises(ValueError, match="R_stages"):
         RiccatiFactor(A, B, Q, R[:, :2, :2])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gradient_is_the_condensed_gradient_at_the_fixed_inputs(seed):
+    """The gradient of the objective through the dynamics, against the
+    condensed H v + g, at the minimiser: nonzero only at the fixed inputs."""
+    rng, A, B, Q, R = random_lq(seed)
+    N, r, q = Q.shape[0], A.shape[0], B.shape[1]
+    free = rng.random((N, q)) > 0.4
+    x0, sigma = rng.standard_normal(r), rng.standard_normal((N, r))
+    rho, c = rng.standard_normal((N, q)), rng.standard_normal((N, r))
+    states, inputs, gradient = RiccatiFactor(A, B, Q, R, free).solve(
+        x0, sigma, rho, c, gradient=True)
+    # Condensed: x = D + Gamma v, objective 1/2 v'Hv + g'v + const.
+    Gamma = np.zeros((N * r, N * q))
+    D = np.zeros(N * r)
+    x = x0.copy()
+    for k in range(N):
+        x = A @ x + c[k]
+        D[k * r:(k + 1) * r] = x
+        for j in range(k + 1):
+            Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = (
+                np.linalg.matrix_power(A, k - j) @ B)
+    Qbar, Rbar = scipy.linalg.block_diag(*Q), scipy.linalg.block_diag(*R)
+    H = Gamma.T @ Qbar @ Gamma + Rbar
+    g = Gamma.T @ (Qbar @ D + sigma.ravel()) + rho.ravel()
+    expected = H @ inputs.ravel() + g
+    np.testing.assert_allclose(gradient.ravel()[~free.ravel()],
+                               expected[~free.ravel()], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(expected[free.ravel()], 0, atol=1e-10)
+    assert np.all(gradient[free] == 0)
+    # Several right-hand sides: the columns' gradients.
+    stacked = np.stack([rho, 2 * rho], axis=-1)
+    _, _, both = RiccatiFactor(A, B, Q, R, free).solve(
+        np.stack([x0, x0], -1), np.stack([sigma] * 2, -1), stacked,
+        np.stack([c] * 2, -1), gradient=True)
+    np.testing.assert_allclose(both[..., 0], gradient, atol=1e-12)
