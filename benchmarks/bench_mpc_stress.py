@@ -42,6 +42,7 @@ An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
+(``--only "horizon 20,horizon 40"``: only the named default-size scenarios)
 """
 
 import argparse
@@ -186,6 +187,10 @@ def main():
                         "(default 100; --full 100,160,256; --quick none)")
     parser.add_argument("--large-only", action="store_true",
                         help="only the larger images")
+    parser.add_argument("--only", default=None,
+                        help="comma-separated default-size scenarios to run, "
+                        "e.g. 'horizon 20,horizon 40' (any mode; the larger "
+                        "images then only with --sides)")
     parser.add_argument("--peer-cap", type=float, default=60.0,
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
@@ -215,13 +220,23 @@ def main():
             ("noise 0.01", dict(reference=gaussian, noise=0.01)),
             ("noise 0.03", dict(reference=gaussian, noise=0.03)),
             ("horizon 20", dict(reference=gaussian, horizon=20))]
-    if not args.quick:
+    only = (None if args.only is None else
+            {name.strip() for name in args.only.split(",")})
+    if not args.quick or only is not None:
         runs.append(("horizon 40", dict(reference=gaussian, horizon=40)))
+    runs.append(("unstable", dict(model=unstable_model(model),
+                                  reference=gaussian.ravel())))
+    if only is not None:
+        unknown = only - {name for name, _ in runs}
+        if unknown:
+            parser.error(f"--only: unknown scenarios {sorted(unknown)}; "
+                         f"known: {[name for name, _ in runs]}")
+        runs = [(name, options) for name, options in runs if name in only]
     for name, options in runs if not args.large_only else ():
-        scenario(name, plant, model, args, **options)
-    if not args.large_only:
-        scenario("unstable", plant, unstable_model(model), args,
-                 reference=gaussian.ravel())
+        options = dict(options)
+        scenario(name, plant, options.pop("model", model), args, **options)
+    if only is not None and args.sides is None:
+        args.sides = ""
     sides = (args.sides if args.sides is not None else
              "" if args.quick else "100,160,256" if args.full else "100")
     for side in [int(text) for text in sides.split(",") if text]:

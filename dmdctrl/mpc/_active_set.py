@@ -26,7 +26,7 @@ _ACTIVE_ROWS_PER_ROUND = 3
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
-_RICCATI_FROM = 0
+_RICCATI_FROM = 180
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,14 +194,50 @@ class _ActiveSetPredictor:
     is ``(side, rows)``: per input -1/0/+1 (at the lower bound, free, at the
     upper bound), per stage a mask of the 2 p output rows.
 
+    Two backends solve the same equality QP (same rounds, checks and
+    certificate; results equal to ~1e-12 relative):
+
+    * ``'riccati'`` (``N q >= 180``): the free block of the condensed
+      Hessian ``H = 2 (Gamma' Qbar Gamma + Rbar)`` is never formed.  Its
+      solves are LQ solves by the Riccati recursion
+      (:class:`~dmdctrl.mpc._riccati.RiccatiFactor`, factored once per
+      free-input set, ``O(N (r^3 + r^2 q + q^3))``; a solve is one backward
+      and one forward sweep, ``O(N r (r + q))``).  An active row ``a_i'
+      x_{stage_i} <= b_i`` (``a_i = sign C_pixel'``) enters as a state term
+      ``a_i`` at its stage: the solve with that unit term has states
+      ``-Gamma H_ff^-1 E_i'``, so ``S = E_f H_ff^-1 E_f'`` is read off the
+      solves' states at the rows' stages.  A round is two LQ solves (without
+      the rows, for the rows' values and ``S lambda = E v - b``; with the
+      rows priced at ``lambda``, for the minimiser and the fixed inputs'
+      gradient) and the all-rows check.  The entries of ``S`` depend only on
+      the two rows and the free inputs: each free-input set keeps those of
+      every row it met (:class:`_FreeInputSet`, at most 1024 rows), so a
+      correction round or the next step's shifted set solves only the rows
+      new to it, whichever factor first met the others.
+    * ``'dense'`` (``N q < 180``): the Cholesky factor of ``H_ff`` per
+      free-input set and ``W = H_ff^-1 E_f'``; a new active set copies the
+      rows of ``E`` and the columns of ``W`` it shares with the last factor
+      (same free inputs).  ``Gamma``, ``H``, ``G`` are formed on first use
+      (the dual active-set method reads them too).
+
+    Measured on the README loop (reference plate, Gaussian target, zero
+    initial field, 40 steps; 2 cores shared with other jobs, load 2-3):
+    the dense path's median step grew from 1.45 ms at ``N = 10`` to 26 ms
+    at ``N = 40`` (18x; the steps with a new active set 20-120 ms, the
+    ``(N q)^2`` Cholesky factor and its solves); the Riccati path takes
+    about 1.8 / 3.9 / 7.5 ms at ``N = 10 / 20 / 40`` (4.2x for 4x the
+    horizon).  The crossover: at ``N q = 108`` (``N = 3``) the dense path
+    is as fast or slightly faster (0.8-1.0 against 0.9-1.8 ms, the sweeps'
+    per-stage overhead), at ``N q = 180`` both take 1.2-1.5 ms, at ``N q =
+    360`` the Riccati path is as fast or faster (1.7-1.9 against 1.9-2.4
+    ms).
+
     Factorizations depend only on the target and the active set, so they
-    are cached: a step whose active set repeats costs triangular solves and
-    one all-rows product.  A new active set copies the rows of ``E`` and
-    the columns of ``H_ff^-1 E_f'`` it shares with the last factor (the
-    shifted set of the next step mostly repeats it), so only its new rows
-    cost products and solves; the all-rows check is one ``(N x r)(r x p)``
-    product into the stage-major excess that the carried working set then
-    reads (no second pass over the ``p x N`` outputs).
+    are cached per active set: a step whose active set repeats costs two LQ
+    solves (dense: triangular solves) and one all-rows product per round.
+    The all-rows check is one ``(N x r)(r x p)`` product into the
+    stage-major excess that the carried working set then reads (no second
+    pass over the ``p x N`` outputs).
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
@@ -454,7 +490,9 @@ class _ActiveSetPredictor:
         factor; None if some stage's input Hessian is singular)."""
         key = side.tobytes()
         if key not in self._hessians:
-            if len(self._hessians) > 32:
+            # At most 8 free-input sets (each up to ~11 MB at N = 40: the
+            # factor and the stored Schur entries).
+            if len(self._hessians) >= 8:
                 self._hessians.clear()
             N = self.N
             try:

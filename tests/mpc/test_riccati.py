@@ -22,8 +22,9 @@ def random_lq(seed, N=5, r=4, q=3):
     return rng, A, B, np.array(Q), np.array(R)
 
 
-def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
-    """Condense x = Phi x0 + Gamma v + D and solve the normal equations."""
+def condensed(A, B, Q, R, x0, sigma, rho, c):
+    """x = D + Gamma v: the Hessian H and gradient g at v = 0 of the LQ
+    objective in the stacked inputs, and Gamma, D."""
     N, r, q = Q.shape[0], A.shape[0], B.shape[1]
     Gamma = np.zeros((N * r, N * q))
     D = np.zeros(N * r)
@@ -38,6 +39,13 @@ def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
     Rbar = scipy.linalg.block_diag(*R)
     H = Gamma.T @ Qbar @ Gamma + Rbar
     g = Gamma.T @ (Qbar @ D + sigma.ravel()) + rho.ravel()
+    return H, g, Gamma, D
+
+
+def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
+    """Condense x = Phi x0 + Gamma v + D and solve the normal equations."""
+    N, r, q = Q.shape[0], A.shape[0], B.shape[1]
+    H, g, Gamma, D = condensed(A, B, Q, R, x0, sigma, rho, c)
     mask = free.ravel()
     v = np.zeros(N * q)
     v[mask] = np.linalg.solve(H[np.ix_(mask, mask)], -g[mask])
@@ -118,19 +126,7 @@ def test_gradient_is_the_condensed_gradient_at_the_fixed_inputs(seed):
     rho, c = rng.standard_normal((N, q)), rng.standard_normal((N, r))
     states, inputs, gradient = RiccatiFactor(A, B, Q, R, free).solve(
         x0, sigma, rho, c, gradient=True)
-    # Condensed: x = D + Gamma v, objective 1/2 v'Hv + g'v + const.
-    Gamma = np.zeros((N * r, N * q))
-    D = np.zeros(N * r)
-    x = x0.copy()
-    for k in range(N):
-        x = A @ x + c[k]
-        D[k * r:(k + 1) * r] = x
-        for j in range(k + 1):
-            Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = (
-                np.linalg.matrix_power(A, k - j) @ B)
-    Qbar, Rbar = scipy.linalg.block_diag(*Q), scipy.linalg.block_diag(*R)
-    H = Gamma.T @ Qbar @ Gamma + Rbar
-    g = Gamma.T @ (Qbar @ D + sigma.ravel()) + rho.ravel()
+    H, g, _, _ = condensed(A, B, Q, R, x0, sigma, rho, c)
     expected = H @ inputs.ravel() + g
     np.testing.assert_allclose(gradient.ravel()[~free.ravel()],
                                expected[~free.ravel()], rtol=1e-10, atol=1e-10)
