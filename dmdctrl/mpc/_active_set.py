@@ -26,7 +26,7 @@ _ACTIVE_ROWS_PER_ROUND = 3
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
-_RICCATI_FROM = 180
+_RICCATI_FROM = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,70 +45,105 @@ class _ActiveFactor:
     index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
 
 
-class _FreeInputSet:
-    """The Riccati path's cache for one free-input set: the LQ factor and
-    the Schur complement entries ``S_ij = E_i H_ff^-1 E_j'`` of every row
-    met with it so far.
+class _ConstraintStore:
+    """The Riccati path's Schur complement entries ``S_ij = c_i' H^-1 c_j``
+    of every constraint met so far, on the one LQ factor with every input
+    free.
 
-    A row ``i`` (``a_i' x_{stage_i} <= b_i``) is one LQ solve with the unit
-    state term ``a_i`` at its stage, whose states are ``-Gamma H_ff^-1
-    E_i'``: ``S_ij = -a_j' x^(i)_{stage_j}``.  The entries depend only on
-    the two rows and the free inputs, so a correction round's set and the
-    next step's shifted set (mostly rows met before) solve only their new
-    rows; ``S`` of an active set is a sub-block of the stored one.
+    A constraint is an output row ``a' x_k <= b`` (``a = sign C_pixel'``;
+    ``c = Gamma_k' a``) or an input held at a bound, ``s u_j <= s
+    bound_j`` (``c = s e_j``, ``s`` = +1 at the upper bound, -1 at the
+    lower).  Its column is the LQ solve with the unit state term ``a`` at
+    stage ``k`` or the unit input term ``s e_j``: inputs ``-H^-1 c``,
+    states ``-Gamma H^-1 c``, so ``S_ij`` is minus the other constraint's
+    normal applied to it.  The entries depend only on the two
+    constraints, so a correction round's set and the next step's shifted
+    set (mostly constraints met before) solve only their new ones; ``S``
+    of an active set is a sub-block of the stored one.
     """
 
     def __init__(self, riccati, limit):
         self.riccati, self.limit = riccati, limit
         self.position = {}
+        self._stage = np.empty(0, dtype=np.int64)     # -1: an input
         self._normals = np.empty((0, riccati.r))
-        self._stage = np.empty(0, dtype=np.int64)
+        self._input = np.empty(0, dtype=np.int64)     # flat index (rows: -1)
+        self._sign = np.empty(0)
         self._S = np.empty((0, 0))
 
-    def schur(self, keys, stage, normals):
-        """Positions of the rows `keys` (unit state terms `normals` at
-        `stage`) and their ``S`` block."""
+    def schur(self, keys, stage, normals, input_index, sign):
+        """Positions of the constraints `keys` and their ``S`` block.
+
+        Per constraint: `stage` (-1 for an input), `normals` (rows: ``a``),
+        `input_index` (inputs: the flat index ``k q + j``; rows: -1),
+        `sign` (inputs: ``s``).
+        """
         position = self.position
         new = [i for i, key in enumerate(keys) if key not in position]
         if new:
             if len(position) + len(new) > self.limit:
                 position.clear()
                 new = list(range(len(keys)))
-            self._add(keys, stage, normals, new)
+            self._add(keys, np.asarray(new), stage, normals, input_index, sign)
         at = np.fromiter((position[key] for key in keys), dtype=np.int64,
                          count=len(keys))
         return at, self._S[np.ix_(at, at)]
 
-    def _add(self, keys, stage, normals, new):
-        N, r = self.riccati.N, self.riccati.r
-        start, count = len(self.position), len(new)
+    def _grow(self, start, end):
+        """Room for `end` constraints (geometrically: a step's few new
+        ones stay cheap)."""
+        if end <= self._S.shape[0]:
+            return
+        capacity = max(2 * end, 64)
+        S = np.empty((capacity, capacity))
+        S[:start, :start] = self._S[:start, :start]
+        self._S = S
+        for name in ("_stage", "_normals", "_input", "_sign"):
+            old = getattr(self, name)
+            grown = np.empty((capacity,) + old.shape[1:], dtype=old.dtype)
+            grown[:start] = old[:start]
+            setattr(self, name, grown)
+
+    def _add(self, keys, new, stage, normals, input_index, sign):
+        N, r, q = self.riccati.N, self.riccati.r, self.riccati.q
+        start, count = len(self.position), new.size
         end = start + count
-        if end > self._S.shape[0]:
-            # Grow geometrically: a step's few new rows stay cheap.
-            capacity = max(2 * end, 64)
-            S = np.empty((capacity, capacity))
-            S[:start, :start] = self._S[:start, :start]
-            normals_grown = np.empty((capacity, r))
-            normals_grown[:start] = self._normals[:start]
-            stage_grown = np.empty(capacity, dtype=np.int64)
-            stage_grown[:start] = self._stage[:start]
-            self._S, self._normals, self._stage = S, normals_grown, stage_grown
-        self._normals[start:end] = normals[new]
+        self._grow(start, end)
         self._stage[start:end] = stage[new]
-        for j, i in enumerate(new):
+        self._normals[start:end] = normals[new]
+        self._input[start:end] = input_index[new]
+        self._sign[start:end] = sign[new]
+        for j, i in enumerate(new.tolist()):
             self.position[keys[i]] = start + j
-        terms = np.zeros((N, r, count))
-        terms[stage[new], :, np.arange(count)] = normals[new]
-        states, _ = self.riccati.solve(state_terms=terms)
-        # Entries of every stored row with the new columns, stage by stage
-        # of the stored rows.
+        # The new columns in one stacked solve.
+        rows = stage[new] >= 0
+        state_terms = input_terms = None
+        if rows.any():
+            state_terms = np.zeros((N, r, count))
+            state_terms[stage[new][rows], :, np.flatnonzero(rows)] = (
+                normals[new][rows])
+        if not rows.all():
+            input_terms = np.zeros((N * q, count))
+            input_terms[input_index[new][~rows], np.flatnonzero(~rows)] = (
+                sign[new][~rows])
+            input_terms = input_terms.reshape(N, q, count)
+        states, inputs = self.riccati.solve(
+            x0=np.zeros((r, count)), state_terms=state_terms,
+            input_terms=input_terms)
+        inputs = inputs.reshape(N * q, count)
+        # Every stored constraint's entries with the new columns: rows stage
+        # by stage, inputs by index.
         block = np.empty((end, count))
         stored = self._stage[:end]
+        is_input = stored < 0
+        block[is_input] = -(self._sign[:end][is_input, None]
+                            * inputs[self._input[:end][is_input]])
         order = np.argsort(stored, kind="stable")
+        order = order[~is_input[order]]
         stages, starts = np.unique(stored[order], return_index=True)
-        for k, a, b in zip(stages, starts, [*starts[1:], end]):
-            rows = order[a:b]
-            block[rows] = -(self._normals[rows] @ states[k])
+        for k, a, b in zip(stages, starts, [*starts[1:], order.size]):
+            at = order[a:b]
+            block[at] = -(self._normals[at] @ states[k])
         self._S[:end, start:end] = block
         self._S[start:end, :end] = block.T
         new_block = block[start:end]
@@ -117,19 +152,21 @@ class _FreeInputSet:
 
 @dataclasses.dataclass(frozen=True)
 class _RiccatiActiveFactor:
-    """The Riccati path's factorisations for one active set: the
-    free-input set's LQ factor and the Cholesky factor of the rows' Schur
-    complement ``S`` (see :class:`_FreeInputSet`)."""
+    """The Riccati path's factorisation for one active set: the Cholesky
+    factor of the Schur complement of its kept constraints (the output
+    rows, then the fixed inputs; see :class:`_ConstraintStore`)."""
 
     fixed: np.ndarray
     free: np.ndarray
-    riccati: RiccatiFactor
     chol_S: object
-    stage: np.ndarray
+    stage: np.ndarray       # the kept rows
     pixel: np.ndarray
     sign: np.ndarray
     index: np.ndarray
     normals: np.ndarray     # (m, r): a_i = sign_i C_{pixel_i}'
+    inputs: np.ndarray      # the kept fixed inputs (flat indices)
+    input_sign: np.ndarray  # their s: +1 at the upper bound, -1 at the lower
+    input_slot: np.ndarray  # their positions among np.flatnonzero(fixed)
 
 
 def _cho_solve(chol, b):
@@ -265,9 +302,10 @@ class _ActiveSetPredictor:
         self.Q, self._QN, self._R = Q, QN, R
         self.riccati = (N * q >= _RICCATI_FROM if backend is None
                         else backend == "riccati")
-        # Rows whose Schur complement entries a free-input set keeps (an
-        # 8 MB matrix at most).
-        self._row_limit = 1024
+        # Constraints whose Schur complement entries the Riccati path keeps
+        # (an 18 MB matrix at most), and the store.
+        self._constraint_limit = 1536
+        self._store = None
         self.prediction = None
         self.rejection = None
         self._factors = {}
@@ -484,100 +522,123 @@ class _ActiveSetPredictor:
         self._factors[key] = factor
         return factor
 
-    def _riccati_hessian(self, side):
-        """The :class:`_FreeInputSet` of the LQ problem with the inputs of
-        `side` fixed (cached per free-input set like the dense Cholesky
-        factor; None if some stage's input Hessian is singular)."""
-        key = side.tobytes()
-        if key not in self._hessians:
-            # At most 8 free-input sets (each up to ~11 MB at N = 40: the
-            # factor and the stored Schur entries).
-            if len(self._hessians) >= 8:
-                self._hessians.clear()
+    def _constraint_store(self):
+        """The Riccati path's LQ factor (every input free) and its stored
+        Schur entries, formed on first use."""
+        if self._store is None:
             N = self.N
-            try:
-                self._hessians[key] = _FreeInputSet(RiccatiFactor(
-                    self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
-                    [2 * self._R] * N, free=(side == 0)), self._row_limit)
-            except np.linalg.LinAlgError:
-                self._hessians[key] = None
-        return self._hessians[key]
+            self._store = _ConstraintStore(RiccatiFactor(
+                self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
+                [2 * self._R] * N), self._constraint_limit)
+        return self._store
 
     def _riccati_factor(self, side, rows, reuse=None):
-        """:meth:`_factor` on the Riccati path (cached likewise): the rows'
-        Schur complement from the free-input set's stored entries (rows new
-        to it cost one stacked LQ solve).  `reuse` is not needed (the
-        stored entries serve every active set of the free inputs)."""
+        """:meth:`_factor` on the Riccati path (cached likewise).
+
+        The fixed inputs are equality constraints like the active rows
+        (not eliminated): the LQ factor never changes, and a new free-input
+        set costs only the columns of its newly fixed inputs.  The Schur
+        complement comes from the stored entries (constraints new to the
+        store cost one stacked LQ solve).  `reuse` is not needed (the
+        stored entries serve every active set).
+        """
         key = (side.tobytes(), np.flatnonzero(rows).tobytes())
         if key in self._factors:
             return self._factors[key]
         if len(self._factors) > 64:
             self._factors.clear()
-        free_set = self._riccati_hessian(side)
-        factor = None
-        if free_set is not None:
-            p = self.C.shape[0]
-            fixed = side.ravel() != 0
-            stage, index = self._stage_rows(rows)
-            sign = np.where(index < p, 1.0, -1.0)
-            pixel = index % p
-            normals = sign[:, None] * self.C[pixel]
-            _, S = free_set.schur((stage * 2 * p + index).tolist(), stage,
-                                  normals)
-            chol_S = _well_conditioned_cholesky(S)
-            if chol_S is False:
-                # Dependent rows (across stages, or more rows than free
-                # inputs): an independent subset carries the multipliers.
-                keep, chol_S = _independent_subset(S)
-                stage, index, sign, pixel, normals = (
-                    stage[keep], index[keep], sign[keep], pixel[keep],
-                    normals[keep])
-            factor = _RiccatiActiveFactor(
-                fixed=fixed, free=~fixed, riccati=free_set.riccati,
-                chol_S=chol_S, stage=stage, pixel=pixel, sign=sign,
-                index=index, normals=normals)
+        store = self._constraint_store()
+        p, width = self.C.shape[0], 2 * self.C.shape[0]
+        flat_side = side.ravel()
+        fixed = flat_side != 0
+        stage, index = self._stage_rows(rows)
+        sign = np.where(index < p, 1.0, -1.0)
+        pixel = index % p
+        normals = sign[:, None] * self.C[pixel]
+        inputs = np.flatnonzero(fixed)
+        input_sign = flat_side[inputs].astype(float)
+        m, n = stage.size, inputs.size
+        # Keys: rows by (stage, mask index), inputs below them by (index, s).
+        keys = (stage * width + index).tolist() + (
+            -1 - 2 * inputs - (input_sign > 0)).tolist()
+        _, S = store.schur(
+            keys, np.concatenate([stage, np.full(n, -1)]),
+            np.concatenate([normals, np.zeros((n, self.r))]),
+            np.concatenate([np.full(m, -1), inputs]),
+            np.concatenate([np.zeros(m), input_sign]))
+        chol_S = _well_conditioned_cholesky(S)
+        keep = np.arange(m + n)
+        if chol_S is False:
+            # Dependent constraints (rows of the same or other stages, or
+            # rows with the inputs that reach them fixed): an independent
+            # subset carries the multipliers, the others get 0.  Its factor
+            # again in the constraints' order (rows, then inputs).
+            keep = np.sort(_independent_subset(S)[0])
+            try:
+                chol_S = (scipy.linalg.cho_factor(S[np.ix_(keep, keep)],
+                                                  check_finite=False)
+                          if keep.size else None)
+            except np.linalg.LinAlgError:
+                self._factors[key] = None
+                return None
+        kept_rows, kept_inputs = keep[keep < m], keep[keep >= m] - m
+        factor = _RiccatiActiveFactor(
+            fixed=fixed, free=~fixed, chol_S=chol_S, stage=stage[kept_rows],
+            pixel=pixel[kept_rows], sign=sign[kept_rows],
+            index=index[kept_rows], normals=normals[kept_rows],
+            inputs=inputs[kept_inputs], input_sign=input_sign[kept_inputs],
+            input_slot=kept_inputs)
         self._factors[key] = factor
         return factor
 
-    def _riccati_equality_solution(self, factor, side, dx0):
+    def _riccati_unconstrained(self, dx0):
+        """The LQ minimiser without any active constraint (every input
+        free): the same for every round of a step."""
+        N, r = self.N, self.r
+        return self._constraint_store().riccati.solve(
+            dx0, drift=np.broadcast_to(self._residual, (N, r)))
+
+    def _riccati_equality_solution(self, factor, side, dx0, unconstrained):
         """:meth:`_equality_solution` on the Riccati path, with the states.
 
-        One LQ solve without the active rows (fixed inputs at their bounds,
-        moved into the drift and the input terms) gives the rows' values
-        and the multipliers, ``S lambda = E v - b``; a second solve with the
-        rows priced at ``lambda`` (state terms ``lambda_i a_i``) is the
-        minimiser, and its gradient at the fixed inputs is what their
-        multipliers balance.
+        With the constraints' values at the unconstrained minimiser (its
+        `unconstrained` states and inputs), ``S lambda = C v_0 - b``; one
+        LQ solve with the constraints priced at ``lambda`` (state terms
+        ``lambda_i a_i``, input terms ``lambda_j s_j``) is the minimiser.
+        The fixed inputs' multipliers are their ``lambda``.
         """
         N, r, q = self.N, self.r, self.q
-        fixed = factor.fixed
+        states0, inputs0 = unconstrained
+        n_fixed = int(factor.fixed.sum())
+        lam, mu = np.zeros(factor.stage.size), np.zeros(n_fixed)
+        if factor.chol_S is None:
+            return inputs0.ravel().copy(), lam, mu, states0
+        bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
+                         -self.y_min[factor.pixel])
+        row_values = np.einsum("ar,ar->a", factor.normals,
+                               states0[factor.stage]) - bound
+        limit = np.where(factor.input_sign > 0, self.du_max[factor.inputs],
+                         -self.du_min[factor.inputs])
+        input_values = (factor.input_sign * inputs0.ravel()[factor.inputs]
+                        - limit)
+        multipliers = _cho_solve(factor.chol_S,
+                                 np.concatenate([row_values, input_values]))
+        m = factor.stage.size
+        lam, mu_kept = multipliers[:m], multipliers[m:]
+        state_terms = np.zeros((N, r))
+        np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
+        input_terms = np.zeros(N * q)
+        input_terms[factor.inputs] = mu_kept * factor.input_sign
+        states, inputs = self._constraint_store().riccati.solve(
+            dx0, state_terms=state_terms, input_terms=input_terms.reshape(N, q),
+            drift=np.broadcast_to(self._residual, (N, r)))
+        v = inputs.ravel()
+        # Held exactly at their bounds (the equality to round-off).
         flat_side = side.ravel()
-        v_fixed = np.zeros(N * q)
-        v_fixed[fixed] = np.where(flat_side[fixed] > 0, self.du_max[fixed],
-                                  self.du_min[fixed])
-        drift = np.broadcast_to(self._residual, (N, r))
-        input_terms = None
-        if fixed.any():
-            inputs_fixed = v_fixed.reshape(N, q)
-            drift = drift + inputs_fixed @ self._B.T
-            input_terms = 2 * inputs_fixed @ self._R.T
-        lam = np.zeros(0)
-        state_terms = None
-        if factor.stage.size:
-            states, _ = factor.riccati.solve(dx0, input_terms=input_terms,
-                                             drift=drift)
-            bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
-                             -self.y_min[factor.pixel])
-            values = np.einsum("ar,ar->a", factor.normals,
-                               states[factor.stage])
-            lam = _cho_solve(factor.chol_S, values - bound)
-            state_terms = np.zeros((N, r))
-            np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
-        states, inputs, gradient = factor.riccati.solve(
-            dx0, state_terms=state_terms, input_terms=input_terms,
-            drift=drift, gradient=True)
-        v = inputs.ravel() + v_fixed
-        mu = -flat_side[fixed] * gradient.ravel()[fixed]
+        fixed = factor.fixed
+        v[fixed] = np.where(flat_side[fixed] > 0, self.du_max[fixed],
+                            self.du_min[fixed])
+        mu[factor.input_slot] = mu_kept
         return v, lam, mu, states
 
     def _equality_solution(self, factor, side, g, base):
@@ -662,7 +723,9 @@ class _ActiveSetPredictor:
             return None
         side, rows = self.prediction
         side, rows = side.copy(), rows.copy()
-        if not self.riccati:
+        if self.riccati:
+            unconstrained = self._riccati_unconstrained(dx0)
+        else:
             base = self.Phi @ dx0 + self.D                    # X with v = 0
             g = self.G @ base
         tol = self.tolerance
@@ -681,7 +744,7 @@ class _ActiveSetPredictor:
             self._recent = factor
             if self.riccati:
                 v, lam, mu, states = self._riccati_equality_solution(
-                    factor, side, dx0)
+                    factor, side, dx0, unconstrained)
             else:
                 v, lam, mu = self._equality_solution(factor, side, g, base)
                 states = (base + self.Gamma @ v).reshape(self.N, self.r)

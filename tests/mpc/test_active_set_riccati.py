@@ -112,7 +112,7 @@ def test_equality_solutions_agree_with_fixed_inputs(seed):
     v_d, lam_d, mu_d = dense._equality_solution(factor_dense, side,
                                                 dense.G @ base, base)
     v_r, lam_r, mu_r, states = riccati._riccati_equality_solution(
-        factor_riccati, side, dx0)
+        factor_riccati, side, dx0, riccati._riccati_unconstrained(dx0))
     np.testing.assert_allclose(v_r, v_d, rtol=1e-10, atol=1e-11)
     np.testing.assert_allclose(lam_r, lam_d, rtol=1e-9, atol=1e-10)
     np.testing.assert_allclose(mu_r, mu_d, rtol=1e-9, atol=1e-10)
@@ -128,9 +128,9 @@ def test_equality_solutions_agree_with_fixed_inputs(seed):
 
 
 def test_stored_schur_entries_equal_a_fresh_computation():
-    # The free-input set keeps the Schur entries of every row it met: an
-    # active set assembled from them equals E_f H_ff^-1 E_f' formed densely.
-    rng = np.random.default_rng(4)
+    # The store keeps the Schur entries of every constraint it met (rows
+    # and fixed inputs): an active set assembled from them equals C H^-1 C'
+    # formed densely, C the constraints' normals in the stacked inputs.
     r, q, p, N = 4, 2, 30, 6
     system = random_system(4, r=r, q=q, p=p)
     arguments = (system.A, system.B, system.C, np.eye(r), np.eye(r),
@@ -145,16 +145,26 @@ def test_stored_schur_entries_equal_a_fresh_computation():
     second[[0, 5], [p + 1, 11]] = True
     second[1, 2] = False
     predictor._riccati_factor(side, first)
-    free_set = predictor._riccati_hessian(side)
-    assert len(free_set.position) == 3
+    store = predictor._constraint_store()
+    assert len(store.position) == 4             # three rows, one input
+    side[4, 0] = 1
     stage, index = predictor._stage_rows(second)
     sign = np.where(index < p, 1.0, -1.0)
     normals = sign[:, None] * system.C[index % p]
-    _, S = free_set.schur((stage * 2 * p + index).tolist(), stage, normals)
-    assert len(free_set.position) == 5          # two rows new to the set
-    free = side.ravel() == 0
-    E = np.stack([normal @ predictor.Gamma[k * r:(k + 1) * r]
-                  for k, normal in zip(stage, normals)])[:, free]
-    H = predictor.H[np.ix_(free, free)]
-    np.testing.assert_allclose(S, E @ np.linalg.solve(H, E.T), rtol=1e-11,
-                               atol=1e-13)
+    inputs = np.flatnonzero(side.ravel())
+    input_sign = side.ravel()[inputs].astype(float)
+    m, n = stage.size, inputs.size
+    keys = (stage * 2 * p + index).tolist() + (
+        -1 - 2 * inputs - (input_sign > 0)).tolist()
+    _, S = store.schur(keys, np.concatenate([stage, np.full(n, -1)]),
+                       np.concatenate([normals, np.zeros((n, r))]),
+                       np.concatenate([np.full(m, -1), inputs]),
+                       np.concatenate([np.zeros(m), input_sign]))
+    assert len(store.position) == 7     # two rows and an input new to it
+    rows = [normal @ predictor.Gamma[k * r:(k + 1) * r]
+            for k, normal in zip(stage, normals)]
+    units = [s * np.eye(N * q)[j] for j, s in zip(inputs, input_sign)]
+    constraints = np.stack(rows + units)
+    np.testing.assert_allclose(
+        S, constraints @ np.linalg.solve(predictor.H, constraints.T),
+        rtol=1e-11, atol=1e-13)
