@@ -234,24 +234,29 @@ class _ActiveSetPredictor:
     Two backends solve the same equality QP (same rounds, checks and
     certificate; results equal to ~1e-12 relative):
 
-    * ``'riccati'`` (``N q >= 180``): the free block of the condensed
-      Hessian ``H = 2 (Gamma' Qbar Gamma + Rbar)`` is never formed.  Its
-      solves are LQ solves by the Riccati recursion
-      (:class:`~dmdctrl.mpc._riccati.RiccatiFactor`, factored once per
-      free-input set, ``O(N (r^3 + r^2 q + q^3))``; a solve is one backward
-      and one forward sweep, ``O(N r (r + q))``).  An active row ``a_i'
-      x_{stage_i} <= b_i`` (``a_i = sign C_pixel'``) enters as a state term
-      ``a_i`` at its stage: the solve with that unit term has states
-      ``-Gamma H_ff^-1 E_i'``, so ``S = E_f H_ff^-1 E_f'`` is read off the
-      solves' states at the rows' stages.  A round is two LQ solves (without
-      the rows, for the rows' values and ``S lambda = E v - b``; with the
-      rows priced at ``lambda``, for the minimiser and the fixed inputs'
-      gradient) and the all-rows check.  The entries of ``S`` depend only on
-      the two rows and the free inputs: each free-input set keeps those of
-      every row it met (:class:`_FreeInputSet`, at most 1024 rows), so a
-      correction round or the next step's shifted set solves only the rows
-      new to it, whichever factor first met the others.
-    * ``'dense'`` (``N q < 180``): the Cholesky factor of ``H_ff`` per
+    * ``'riccati'`` (``N q >= 200``): the condensed Hessian ``H = 2
+      (Gamma' Qbar Gamma + Rbar)`` is never formed.  Its solves are LQ
+      solves by the Riccati recursion
+      (:class:`~dmdctrl.mpc._riccati.RiccatiFactor`, factored once, every
+      input free, ``O(N (r^3 + r^2 q + q^3))``; a solve is one backward and
+      one forward sweep, ``O(N r (r + q))``).  The fixed inputs are
+      equality constraints ``s u_j = s bound_j`` like the active rows
+      ``a_i' x_{stage_i} = b_i`` (``a_i = sign C_pixel'``), so a new
+      free-input set needs no new factorisation.  A constraint's column is
+      the LQ solve with its unit term (state term ``a_i`` at its stage,
+      input term ``s e_j``): inputs ``-H^-1 c``, states ``-Gamma H^-1 c``,
+      so the Schur complement ``S = C H^-1 C'`` is read off the solves'
+      states and inputs.  Its entries depend only on two constraints:
+      :class:`_ConstraintStore` keeps those of every constraint met (at
+      most 1536), so a correction round or the next step's shifted set
+      solves only the constraints new to it.  A step is one LQ solve
+      without constraints (the constraints' values ``C v_0 - b``), and per
+      round ``S lambda = C v_0 - b``, one LQ solve with the constraints
+      priced at ``lambda`` (the minimiser; the fixed inputs' multipliers
+      are their ``lambda``) and the all-rows check.  Dependent constraints
+      (rows of one stage beyond ``r``, rows whose inputs are all fixed)
+      are reduced as on the dense path, the dropped ones with multiplier 0.
+    * ``'dense'`` (``N q < 200``): the Cholesky factor of ``H_ff`` per
       free-input set and ``W = H_ff^-1 E_f'``; a new active set copies the
       rows of ``E`` and the columns of ``W`` it shares with the last factor
       (same free inputs).  ``Gamma``, ``H``, ``G`` are formed on first use
@@ -262,15 +267,15 @@ class _ActiveSetPredictor:
     the dense path's median step grew from 1.45 ms at ``N = 10`` to 26 ms
     at ``N = 40`` (18x; the steps with a new active set 20-120 ms, the
     ``(N q)^2`` Cholesky factor and its solves); the Riccati path takes
-    about 1.8 / 3.9 / 7.5 ms at ``N = 10 / 20 / 40`` (4.2x for 4x the
-    horizon).  The crossover: at ``N q = 108`` (``N = 3``) the dense path
-    is as fast or slightly faster (0.8-1.0 against 0.9-1.8 ms, the sweeps'
-    per-stage overhead), at ``N q = 180`` both take 1.2-1.5 ms, at ``N q =
-    360`` the Riccati path is as fast or faster (1.7-1.9 against 1.9-2.4
-    ms).
+    about 1.6-2.0 / 4.0-4.3 / 7.5-11 ms at ``N = 10 / 20 / 40``, the
+    all-rows check (an ``(N x r)(r x p)`` product per round) now the
+    largest part.  The crossover, CPU median per step: at ``N q = 108``
+    and ``180`` the dense path is as fast or up to 10 % faster (the sweeps'
+    per-stage overhead against a small dense factor), at ``N q = 360`` the
+    Riccati path is 10-15 % faster (1.7 against 2.0 ms).
 
     Factorizations depend only on the target and the active set, so they
-    are cached per active set: a step whose active set repeats costs two LQ
+    are cached per active set: a step whose active set repeats costs LQ
     solves (dense: triangular solves) and one all-rows product per round.
     The all-rows check is one ``(N x r)(r x p)`` product into the
     stage-major excess that the carried working set then reads (no second
