@@ -23,6 +23,12 @@ _CONDENSED_LIMIT = 2000
 #: Most violated rows joining the predicted active set per stage and round.
 _ACTIVE_ROWS_PER_ROUND = 3
 
+#: Most fixed inputs the Riccati path treats as equality constraints on
+#: the factor with every input free; an active set with more has them
+#: eliminated (a factor per such free-input set: its Schur complement would
+#: otherwise outgrow the factorisation).
+_INPUT_CONSTRAINTS_UP_TO = 256
+
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
@@ -158,6 +164,8 @@ class _RiccatiActiveFactor:
 
     fixed: np.ndarray
     free: np.ndarray
+    store: _ConstraintStore
+    eliminated: np.ndarray  # the fixed inputs the store's factor eliminates
     chol_S: object
     stage: np.ndarray       # the kept rows
     pixel: np.ndarray
@@ -167,6 +175,7 @@ class _RiccatiActiveFactor:
     inputs: np.ndarray      # the kept fixed inputs (flat indices)
     input_sign: np.ndarray  # their s: +1 at the upper bound, -1 at the lower
     input_slot: np.ndarray  # their positions among np.flatnonzero(fixed)
+                            # (without elimination: all fixed are inputs)
 
 
 def _cho_solve(chol, b):
@@ -310,7 +319,7 @@ class _ActiveSetPredictor:
         # Constraints whose Schur complement entries the Riccati path keeps
         # (an 18 MB matrix at most), and the store.
         self._constraint_limit = 1536
-        self._store = None
+        self._stores = {}
         self.prediction = None
         self.rejection = None
         self._factors = {}
@@ -527,40 +536,59 @@ class _ActiveSetPredictor:
         self._factors[key] = factor
         return factor
 
-    def _constraint_store(self):
-        """The Riccati path's LQ factor (every input free) and its stored
-        Schur entries, formed on first use."""
-        if self._store is None:
+    def _constraint_store(self, eliminated=None):
+        """The Riccati path's LQ factor with the inputs `eliminated` (a flat
+        mask; default none: every input free) held fixed, and its stored
+        Schur entries (formed on first use; at most 8 kept)."""
+        if eliminated is None:
+            eliminated = np.zeros(self.N * self.q, dtype=bool)
+        key = eliminated.tobytes()
+        if key not in self._stores:
+            if len(self._stores) >= 8:
+                self._stores.clear()
             N = self.N
-            self._store = _ConstraintStore(RiccatiFactor(
-                self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
-                [2 * self._R] * N), self._constraint_limit)
-        return self._store
+            try:
+                riccati = RiccatiFactor(
+                    self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
+                    [2 * self._R] * N,
+                    free=~eliminated.reshape(N, self.q))
+            except np.linalg.LinAlgError:
+                self._stores[key] = None
+            else:
+                self._stores[key] = _ConstraintStore(riccati,
+                                                     self._constraint_limit)
+        return self._stores[key]
 
     def _riccati_factor(self, side, rows, reuse=None):
         """:meth:`_factor` on the Riccati path (cached likewise).
 
-        The fixed inputs are equality constraints like the active rows
-        (not eliminated): the LQ factor never changes, and a new free-input
-        set costs only the columns of its newly fixed inputs.  The Schur
-        complement comes from the stored entries (constraints new to the
-        store cost one stacked LQ solve).  `reuse` is not needed (the
-        stored entries serve every active set).
+        Up to ``_INPUT_CONSTRAINTS_UP_TO`` fixed inputs are equality
+        constraints like the active rows (on the factor with every input
+        free, which then never changes: a new free-input set costs only the
+        columns of its newly fixed inputs); more are eliminated (the factor
+        of that free-input set).  The Schur complement comes from the
+        store's entries (constraints new to it cost one stacked LQ solve).
+        `reuse` is not needed (the stored entries serve every active set).
         """
         key = (side.tobytes(), np.flatnonzero(rows).tobytes())
         if key in self._factors:
             return self._factors[key]
         if len(self._factors) > 64:
             self._factors.clear()
-        store = self._constraint_store()
         p, width = self.C.shape[0], 2 * self.C.shape[0]
         flat_side = side.ravel()
         fixed = flat_side != 0
+        eliminated = (fixed if fixed.sum() > _INPUT_CONSTRAINTS_UP_TO
+                      else np.zeros_like(fixed))
+        store = self._constraint_store(eliminated)
+        if store is None:
+            self._factors[key] = None
+            return None
         stage, index = self._stage_rows(rows)
         sign = np.where(index < p, 1.0, -1.0)
         pixel = index % p
         normals = sign[:, None] * self.C[pixel]
-        inputs = np.flatnonzero(fixed)
+        inputs = np.flatnonzero(fixed & ~eliminated)
         input_sign = flat_side[inputs].astype(float)
         m, n = stage.size, inputs.size
         # Keys: rows by (stage, mask index), inputs below them by (index, s).
@@ -588,7 +616,8 @@ class _ActiveSetPredictor:
                 return None
         kept_rows, kept_inputs = keep[keep < m], keep[keep >= m] - m
         factor = _RiccatiActiveFactor(
-            fixed=fixed, free=~fixed, chol_S=chol_S, stage=stage[kept_rows],
+            fixed=fixed, free=~fixed, store=store, eliminated=eliminated,
+            chol_S=chol_S, stage=stage[kept_rows],
             pixel=pixel[kept_rows], sign=sign[kept_rows],
             index=index[kept_rows], normals=normals[kept_rows],
             inputs=inputs[kept_inputs], input_sign=input_sign[kept_inputs],
@@ -596,54 +625,90 @@ class _ActiveSetPredictor:
         self._factors[key] = factor
         return factor
 
-    def _riccati_unconstrained(self, dx0):
-        """The LQ minimiser without any active constraint (every input
-        free): the same for every round of a step."""
-        N, r = self.N, self.r
-        return self._constraint_store().riccati.solve(
-            dx0, drift=np.broadcast_to(self._residual, (N, r)))
+    def _riccati_unconstrained(self, dx0, factor=None, side=None):
+        """The LQ minimiser without active constraints: every input free
+        (the same for every round of a step), or with the inputs the
+        `factor` eliminates held at their bounds of `side` (moved into the
+        drift and the input terms); and the drift and input terms."""
+        N, r, q = self.N, self.r, self.q
+        drift = np.broadcast_to(self._residual, (N, r))
+        input_terms = None
+        if factor is not None and factor.eliminated.any():
+            held = self._fixed_values(factor.eliminated, side).reshape(N, q)
+            drift = drift + held @ self._B.T
+            input_terms = 2 * held @ self._R.T
+            riccati = factor.store.riccati
+        else:
+            riccati = self._constraint_store().riccati
+        states, inputs = riccati.solve(dx0, input_terms=input_terms,
+                                       drift=drift)
+        return states, inputs, drift, input_terms
+
+    def _fixed_values(self, mask, side):
+        """The stacked inputs with those of `mask` at their bound of `side`,
+        0 elsewhere."""
+        flat_side = side.ravel()
+        values = np.zeros(self.N * self.q)
+        values[mask] = np.where(flat_side[mask] > 0, self.du_max[mask],
+                                self.du_min[mask])
+        return values
 
     def _riccati_equality_solution(self, factor, side, dx0, unconstrained):
         """:meth:`_equality_solution` on the Riccati path, with the states.
 
-        With the constraints' values at the unconstrained minimiser (its
-        `unconstrained` states and inputs), ``S lambda = C v_0 - b``; one
-        LQ solve with the constraints priced at ``lambda`` (state terms
-        ``lambda_i a_i``, input terms ``lambda_j s_j``) is the minimiser.
-        The fixed inputs' multipliers are their ``lambda``.
+        With the constraints' values at the unconstrained minimiser
+        (`unconstrained`, :meth:`_riccati_unconstrained`), ``S lambda = C
+        v_0 - b``; one LQ solve with the constraints priced at ``lambda``
+        (state terms ``lambda_i a_i``, input terms ``lambda_j s_j``) is the
+        minimiser.  The multipliers of fixed inputs that are constraints
+        are their ``lambda``; of eliminated ones, minus the side times the
+        objective's gradient there (what their bounds balance).
         """
         N, r, q = self.N, self.r, self.q
-        states0, inputs0 = unconstrained
-        n_fixed = int(factor.fixed.sum())
-        lam, mu = np.zeros(factor.stage.size), np.zeros(n_fixed)
-        if factor.chol_S is None:
-            return inputs0.ravel().copy(), lam, mu, states0
-        bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
-                         -self.y_min[factor.pixel])
-        row_values = np.einsum("ar,ar->a", factor.normals,
-                               states0[factor.stage]) - bound
-        limit = np.where(factor.input_sign > 0, self.du_max[factor.inputs],
-                         -self.du_min[factor.inputs])
-        input_values = (factor.input_sign * inputs0.ravel()[factor.inputs]
-                        - limit)
-        multipliers = _cho_solve(factor.chol_S,
-                                 np.concatenate([row_values, input_values]))
-        m = factor.stage.size
-        lam, mu_kept = multipliers[:m], multipliers[m:]
-        state_terms = np.zeros((N, r))
-        np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
-        input_terms = np.zeros(N * q)
-        input_terms[factor.inputs] = mu_kept * factor.input_sign
-        states, inputs = self._constraint_store().riccati.solve(
-            dx0, state_terms=state_terms, input_terms=input_terms.reshape(N, q),
-            drift=np.broadcast_to(self._residual, (N, r)))
+        if factor.eliminated.any():
+            unconstrained = self._riccati_unconstrained(dx0, factor, side)
+        states0, inputs0, drift, input_terms = unconstrained
+        riccati = factor.store.riccati
+        flat_side, fixed = side.ravel(), factor.fixed
+        lam = np.zeros(factor.stage.size)
+        mu = np.zeros(int(fixed.sum()))
+        state_terms = None
+        if factor.chol_S is not None:
+            bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
+                             -self.y_min[factor.pixel])
+            row_values = np.einsum("ar,ar->a", factor.normals,
+                                   states0[factor.stage]) - bound
+            limit = np.where(factor.input_sign > 0,
+                             self.du_max[factor.inputs],
+                             -self.du_min[factor.inputs])
+            input_values = (factor.input_sign * inputs0.ravel()[factor.inputs]
+                            - limit)
+            multipliers = _cho_solve(
+                factor.chol_S, np.concatenate([row_values, input_values]))
+            m = factor.stage.size
+            lam, mu_kept = multipliers[:m], multipliers[m:]
+            mu[factor.input_slot] = mu_kept
+            state_terms = np.zeros((N, r))
+            np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
+            priced = np.zeros(N * q)
+            priced[factor.inputs] = mu_kept * factor.input_sign
+            input_terms = (priced.reshape(N, q) if input_terms is None
+                           else input_terms + priced.reshape(N, q))
+        elif not factor.eliminated.any():
+            v = inputs0.ravel() + self._fixed_values(fixed, side)
+            return v, lam, mu, states0
+        eliminated = factor.eliminated.any()
+        solved = riccati.solve(dx0, state_terms=state_terms,
+                               input_terms=input_terms, drift=drift,
+                               gradient=eliminated)
+        states, inputs = solved[0], solved[1]
+        if eliminated:
+            # All fixed inputs are eliminated (never some of each).
+            mu = -flat_side[fixed] * solved[2].ravel()[fixed]
+        # The fixed inputs exactly at their bounds (the equality constraints
+        # hold them there to round-off).
         v = inputs.ravel()
-        # Held exactly at their bounds (the equality to round-off).
-        flat_side = side.ravel()
-        fixed = factor.fixed
-        v[fixed] = np.where(flat_side[fixed] > 0, self.du_max[fixed],
-                            self.du_min[fixed])
-        mu[factor.input_slot] = mu_kept
+        v[fixed] = self._fixed_values(fixed, side)[fixed]
         return v, lam, mu, states
 
     def _equality_solution(self, factor, side, g, base):

@@ -62,7 +62,12 @@ def test_backends_agree_on_the_reference_plate(monkeypatch, reference_model):
     assert "Gamma" not in vars(riccati._predictor)
 
 
-def test_backends_agree_on_a_small_system_over_a_closed_loop(monkeypatch):
+@pytest.mark.parametrize("input_constraints", [256, 0])
+def test_backends_agree_on_a_small_system_over_a_closed_loop(
+        monkeypatch, input_constraints):
+    # Fixed inputs as constraints, and (0) always eliminated.
+    monkeypatch.setattr(_active_set, "_INPUT_CONSTRAINTS_UP_TO",
+                        input_constraints)
     system = random_system(3)
     reference = system.C @ np.random.default_rng(7).uniform(
         0.5, 1.5, system.nstates) + 0.3
@@ -81,9 +86,15 @@ def test_backends_agree_on_a_small_system_over_a_closed_loop(monkeypatch):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_equality_solutions_agree_with_fixed_inputs(seed):
+@pytest.mark.parametrize("input_constraints", [256, 0])
+def test_equality_solutions_agree_with_fixed_inputs(seed, input_constraints,
+                                                    monkeypatch):
     # A non-diagonal input weight couples fixed and free inputs; rows at
-    # several stages, inputs fixed at both bounds.
+    # several stages, inputs fixed at both bounds: as equality constraints
+    # on the factor with every input free, and eliminated (a factor of the
+    # free inputs).
+    monkeypatch.setattr(_active_set, "_INPUT_CONSTRAINTS_UP_TO",
+                        input_constraints)
     rng = np.random.default_rng(seed)
     r, q, p, N = 5, 3, 40, 7
     system = random_system(seed, r=r, q=q, p=p)
@@ -111,6 +122,7 @@ def test_equality_solutions_agree_with_fixed_inputs(seed):
     np.testing.assert_array_equal(factor_riccati.index, factor_dense.index)
     v_d, lam_d, mu_d = dense._equality_solution(factor_dense, side,
                                                 dense.G @ base, base)
+    assert factor_riccati.eliminated.any() == (input_constraints == 0)
     v_r, lam_r, mu_r, states = riccati._riccati_equality_solution(
         factor_riccati, side, dx0, riccati._riccati_unconstrained(dx0))
     np.testing.assert_allclose(v_r, v_d, rtol=1e-10, atol=1e-11)
