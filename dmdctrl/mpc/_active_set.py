@@ -265,6 +265,10 @@ class _ActiveSetPredictor:
       are their ``lambda``) and the all-rows check.  Dependent constraints
       (rows of one stage beyond ``r``, rows whose inputs are all fixed)
       are reduced as on the dense path, the dropped ones with multiplier 0.
+      An active set with more than 256 fixed inputs (heaters saturated
+      over much of the horizon) has them eliminated instead: the factor of
+      that free-input set (at most 8 kept, each with its own store), whose
+      Schur complement then holds the rows only.
     * ``'dense'`` (``N q < 200``): the Cholesky factor of ``H_ff`` per
       free-input set and ``W = H_ff^-1 E_f'``; a new active set copies the
       rows of ``E`` and the columns of ``W`` it shares with the last factor
