@@ -53,8 +53,8 @@ class _ActiveFactor:
 
 class _ConstraintStore:
     """The Riccati path's Schur complement entries ``S_ij = c_i' H^-1 c_j``
-    of every constraint met so far, on the one LQ factor with every input
-    free.
+    of every constraint met so far, on one LQ factor (every input free, or
+    those of many fixed inputs eliminated).
 
     A constraint is an output row ``a' x_k <= b`` (``a = sign C_pixel'``;
     ``c = Gamma_k' a``) or an input held at a bound, ``s u_j <= s
