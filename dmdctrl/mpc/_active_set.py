@@ -100,7 +100,7 @@ class _ConstraintStore:
         ones stay cheap)."""
         if end <= self._S.shape[0]:
             return
-        capacity = max(2 * end, 64)
+        capacity = max(end, min(max(2 * end, 64), self.limit))
         S = np.empty((capacity, capacity))
         S[:start, :start] = self._S[:start, :start]
         self._S = S
