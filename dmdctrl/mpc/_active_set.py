@@ -7,12 +7,14 @@ certify it (theory page, :ref:`mpc-active-set`).
 """
 
 import dataclasses
+import functools
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
 from ._results import CertifiedSolution
+from ._riccati import RiccatiFactor
 
 #: Largest N q for the active-set prediction, whose condensed Hessian is a
 #: dense (N q) x (N q) matrix factorised per active input set.
@@ -20,6 +22,17 @@ _CONDENSED_LIMIT = 2000
 
 #: Most violated rows joining the predicted active set per stage and round.
 _ACTIVE_ROWS_PER_ROUND = 3
+
+#: Most fixed inputs the Riccati path treats as equality constraints on
+#: the factor with every input free; an active set with more has them
+#: eliminated (a factor per such free-input set: its Schur complement would
+#: otherwise outgrow the factorisation).
+_INPUT_CONSTRAINTS_UP_TO = 256
+
+#: Smallest N q for which the prediction's linear algebra is the Riccati
+#: recursion (linear in the horizon) rather than the dense condensed
+#: Hessian (see `_ActiveSetPredictor`: the measured crossover).
+_RICCATI_FROM = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +49,133 @@ class _ActiveFactor:
     pixel: np.ndarray
     sign: np.ndarray
     index: np.ndarray       # the rows' columns in the (N, 2 p) row mask
+
+
+class _ConstraintStore:
+    """The Riccati path's Schur complement entries ``S_ij = c_i' H^-1 c_j``
+    of every constraint met so far, on one LQ factor (every input free, or
+    those of many fixed inputs eliminated).
+
+    A constraint is an output row ``a' x_k <= b`` (``a = sign C_pixel'``;
+    ``c = Gamma_k' a``) or an input held at a bound, ``s u_j <= s
+    bound_j`` (``c = s e_j``, ``s`` = +1 at the upper bound, -1 at the
+    lower).  Its column is the LQ solve with the unit state term ``a`` at
+    stage ``k`` or the unit input term ``s e_j``: inputs ``-H^-1 c``,
+    states ``-Gamma H^-1 c``, so ``S_ij`` is minus the other constraint's
+    normal applied to it.  The entries depend only on the two
+    constraints, so a correction round's set and the next step's shifted
+    set (mostly constraints met before) solve only their new ones; ``S``
+    of an active set is a sub-block of the stored one.
+    """
+
+    def __init__(self, riccati, limit):
+        self.riccati, self.limit = riccati, limit
+        self.position = {}
+        self._stage = np.empty(0, dtype=np.int64)     # -1: an input
+        self._normals = np.empty((0, riccati.r))
+        self._input = np.empty(0, dtype=np.int64)     # flat index (rows: -1)
+        self._sign = np.empty(0)
+        self._S = np.empty((0, 0))
+
+    def schur(self, keys, stage, normals, input_index, sign):
+        """Positions of the constraints `keys` and their ``S`` block.
+
+        Per constraint: `stage` (-1 for an input), `normals` (rows: ``a``),
+        `input_index` (inputs: the flat index ``k q + j``; rows: -1),
+        `sign` (inputs: ``s``).
+        """
+        position = self.position
+        new = [i for i, key in enumerate(keys) if key not in position]
+        if new:
+            if len(position) + len(new) > self.limit:
+                position.clear()
+                new = list(range(len(keys)))
+            self._add(keys, np.asarray(new), stage, normals, input_index, sign)
+        at = np.fromiter((position[key] for key in keys), dtype=np.int64,
+                         count=len(keys))
+        return at, self._S[np.ix_(at, at)]
+
+    def _grow(self, start, end):
+        """Room for `end` constraints (geometrically: a step's few new
+        ones stay cheap)."""
+        if end <= self._S.shape[0]:
+            return
+        capacity = max(end, min(max(2 * end, 64), self.limit))
+        S = np.empty((capacity, capacity))
+        S[:start, :start] = self._S[:start, :start]
+        self._S = S
+        for name in ("_stage", "_normals", "_input", "_sign"):
+            old = getattr(self, name)
+            grown = np.empty((capacity,) + old.shape[1:], dtype=old.dtype)
+            grown[:start] = old[:start]
+            setattr(self, name, grown)
+
+    def _add(self, keys, new, stage, normals, input_index, sign):
+        N, r, q = self.riccati.N, self.riccati.r, self.riccati.q
+        start, count = len(self.position), new.size
+        end = start + count
+        self._grow(start, end)
+        self._stage[start:end] = stage[new]
+        self._normals[start:end] = normals[new]
+        self._input[start:end] = input_index[new]
+        self._sign[start:end] = sign[new]
+        for j, i in enumerate(new.tolist()):
+            self.position[keys[i]] = start + j
+        # The new columns in one stacked solve.
+        rows = stage[new] >= 0
+        state_terms = input_terms = None
+        if rows.any():
+            state_terms = np.zeros((N, r, count))
+            state_terms[stage[new][rows], :, np.flatnonzero(rows)] = (
+                normals[new][rows])
+        if not rows.all():
+            input_terms = np.zeros((N * q, count))
+            input_terms[input_index[new][~rows], np.flatnonzero(~rows)] = (
+                sign[new][~rows])
+            input_terms = input_terms.reshape(N, q, count)
+        states, inputs = self.riccati.solve(
+            x0=np.zeros((r, count)), state_terms=state_terms,
+            input_terms=input_terms)
+        inputs = inputs.reshape(N * q, count)
+        # Every stored constraint's entries with the new columns: rows stage
+        # by stage, inputs by index.
+        block = np.empty((end, count))
+        stored = self._stage[:end]
+        is_input = stored < 0
+        block[is_input] = -(self._sign[:end][is_input, None]
+                            * inputs[self._input[:end][is_input]])
+        order = np.argsort(stored, kind="stable")
+        order = order[~is_input[order]]
+        stages, starts = np.unique(stored[order], return_index=True)
+        for k, a, b in zip(stages, starts, [*starts[1:], order.size]):
+            at = order[a:b]
+            block[at] = -(self._normals[at] @ states[k])
+        self._S[:end, start:end] = block
+        self._S[start:end, :end] = block.T
+        new_block = block[start:end]
+        self._S[start:end, start:end] = 0.5 * (new_block + new_block.T)
+
+
+@dataclasses.dataclass(frozen=True)
+class _RiccatiActiveFactor:
+    """The Riccati path's factorisation for one active set: the Cholesky
+    factor of the Schur complement of its kept constraints (the output
+    rows, then the fixed inputs; see :class:`_ConstraintStore`)."""
+
+    fixed: np.ndarray
+    free: np.ndarray
+    store: _ConstraintStore
+    eliminated: np.ndarray  # the fixed inputs the store's factor eliminates
+    chol_S: object
+    stage: np.ndarray       # the kept rows
+    pixel: np.ndarray
+    sign: np.ndarray
+    index: np.ndarray
+    normals: np.ndarray     # (m, r): a_i = sign_i C_{pixel_i}'
+    inputs: np.ndarray      # the kept fixed inputs (flat indices)
+    input_sign: np.ndarray  # their s: +1 at the upper bound, -1 at the lower
+    input_slot: np.ndarray  # their positions among np.flatnonzero(fixed)
+                            # (without elimination: all fixed are inputs)
 
 
 def _cho_solve(chol, b):
@@ -100,19 +240,67 @@ class _ActiveSetPredictor:
     is ``(side, rows)``: per input -1/0/+1 (at the lower bound, free, at the
     upper bound), per stage a mask of the 2 p output rows.
 
+    Two backends solve the same equality QP (same rounds, checks and
+    certificate; results equal to ~1e-12 relative):
+
+    * ``'riccati'`` (``N q >= 200``): the condensed Hessian ``H = 2
+      (Gamma' Qbar Gamma + Rbar)`` is never formed.  Its solves are LQ
+      solves by the Riccati recursion
+      (:class:`~dmdctrl.mpc._riccati.RiccatiFactor`, factored once, every
+      input free, ``O(N (r^3 + r^2 q + q^3))``; a solve is one backward and
+      one forward sweep, ``O(N r (r + q))``).  The fixed inputs are
+      equality constraints ``s u_j = s bound_j`` like the active rows
+      ``a_i' x_{stage_i} = b_i`` (``a_i = sign C_pixel'``), so a new
+      free-input set needs no new factorisation.  A constraint's column is
+      the LQ solve with its unit term (state term ``a_i`` at its stage,
+      input term ``s e_j``): inputs ``-H^-1 c``, states ``-Gamma H^-1 c``,
+      so the Schur complement ``S = C H^-1 C'`` is read off the solves'
+      states and inputs.  Its entries depend only on two constraints:
+      :class:`_ConstraintStore` keeps those of every constraint met (at
+      most 1536), so a correction round or the next step's shifted set
+      solves only the constraints new to it.  A step is one LQ solve
+      without constraints (the constraints' values ``C v_0 - b``), and per
+      round ``S lambda = C v_0 - b``, one LQ solve with the constraints
+      priced at ``lambda`` (the minimiser; the fixed inputs' multipliers
+      are their ``lambda``) and the all-rows check.  Dependent constraints
+      (rows of one stage beyond ``r``, rows whose inputs are all fixed)
+      are reduced as on the dense path, the dropped ones with multiplier 0.
+      An active set with more than 256 fixed inputs (heaters saturated
+      over much of the horizon) has them eliminated instead: the factor of
+      that free-input set (at most 8 kept, each with its own store), whose
+      Schur complement then holds the rows only.
+    * ``'dense'`` (``N q < 200``): the Cholesky factor of ``H_ff`` per
+      free-input set and ``W = H_ff^-1 E_f'``; a new active set copies the
+      rows of ``E`` and the columns of ``W`` it shares with the last factor
+      (same free inputs).  ``Gamma``, ``H``, ``G`` are formed on first use
+      (the dual active-set method reads them too).
+
+    Measured on the README loop (reference plate, Gaussian target, zero
+    initial field, 40 steps; 2 cores shared with other jobs, load 2-3):
+    the dense path's median step grew from 1.45 ms at ``N = 10`` to 26 ms
+    at ``N = 40`` (18x; the steps with a new active set 20-120 ms, the
+    ``(N q)^2`` Cholesky factor and its solves); the Riccati path takes
+    about 1.6-2.0 / 4.0-4.3 / 7.5-11 ms at ``N = 10 / 20 / 40``, the
+    all-rows check (an ``(N x r)(r x p)`` product per round) now the
+    largest part.  The crossover, CPU median per step: at ``N q = 108``
+    and ``180`` the dense path is as fast or up to 10 % faster (the sweeps'
+    per-stage overhead against a small dense factor), at ``N q = 360`` the
+    Riccati path is 10-15 % faster (1.7 against 2.0 ms).
+
     Factorizations depend only on the target and the active set, so they
-    are cached: a step whose active set repeats costs triangular solves and
-    one all-rows product.  A new active set copies the rows of ``E`` and
-    the columns of ``H_ff^-1 E_f'`` it shares with the last factor (the
-    shifted set of the next step mostly repeats it), so only its new rows
-    cost products and solves; the all-rows check is one ``(N x r)(r x p)``
-    product into the stage-major excess that the carried working set then
-    reads (no second pass over the ``p x N`` outputs).
+    are cached per active set: a step whose active set repeats costs LQ
+    solves (dense: triangular solves) and one all-rows product per round.
+    The all-rows check is one ``(N x r)(r x p)`` product into the
+    stage-major excess that the carried working set then reads (no second
+    pass over the ``p x N`` outputs).
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
-                 residual, tolerance):
+                 residual, tolerance, backend=None):
         r, q, N = A.shape[0], B.shape[1], horizon
+        if backend not in (None, "riccati", "dense"):
+            raise ValueError(f"backend must be None, 'riccati' or 'dense', "
+                             f"got {backend!r}")
         self.r, self.q, self.N, self.C = r, q, N, C
         # C' contiguous: the all-rows check X' C' is a plain (N x r)(r x p)
         # product (half the time of the transposed operand's).
@@ -120,27 +308,68 @@ class _ActiveSetPredictor:
         self.du_min, self.du_max = np.tile(du_min, N), np.tile(du_max, N)
         self.y_min, self.y_max = y_min, y_max
         self.tolerance = tolerance
+        self._A, self._B = A, B
         powers = [np.eye(r)]
         for _ in range(N):
             powers.append(A @ powers[-1])
+        self._powers = powers
         self.Phi = np.vstack(powers[1:])                           # (N r, r)
-        self.Gamma = np.zeros((N * r, N * q))
-        drift = np.zeros(N * r)
-        for k in range(N):
-            for j in range(k + 1):
-                self.Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = powers[k - j] @ B
-            drift[k * r:(k + 1) * r] = sum(powers[i] for i in range(k + 1)) @ residual
-        self.D = drift
-        self.Qbar = sp.block_diag([Q] * (N - 1) + [QN]).toarray()
-        self.Rbar = np.kron(np.eye(N), R)
-        self.H = 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
-        self.G = 2 * self.Gamma.T @ self.Qbar
+        self.D = np.zeros(N * r)
+        self._residual = None
+        self._set_drift(residual)
         self.Q, self._QN, self._R = Q, QN, R
+        self.riccati = (N * q >= _RICCATI_FROM if backend is None
+                        else backend == "riccati")
+        # Constraints whose Schur complement entries the Riccati path keeps
+        # (an 18 MB matrix at most), and the store.
+        self._constraint_limit = 1536
+        self._stores = {}
         self.prediction = None
         self.rejection = None
         self._factors = {}
         self._hessians = {}
         self._recent = None     # the last factor, whose W columns may be reused
+
+    # The condensed matrices: the dense path and the dual active-set method
+    # read them; the Riccati path never forms them (O(N^2 r q) memory and
+    # time), so they are formed on first use.
+    @functools.cached_property
+    def Gamma(self):
+        """``(N r, N q)``: the states' response to the stacked inputs."""
+        r, q, N = self.r, self.q, self.N
+        Gamma = np.zeros((N * r, N * q))
+        for k in range(N):
+            for j in range(k + 1):
+                Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = (
+                    self._powers[k - j] @ self._B)
+        return Gamma
+
+    @functools.cached_property
+    def Qbar(self):
+        return sp.block_diag([self.Q] * (self.N - 1) + [self._QN]).toarray()
+
+    @functools.cached_property
+    def Rbar(self):
+        return np.kron(np.eye(self.N), self._R)
+
+    @functools.cached_property
+    def H(self):
+        """The condensed Hessian ``2 (Gamma' Qbar Gamma + Rbar)``."""
+        return 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
+
+    @functools.cached_property
+    def G(self):
+        """``2 Gamma' Qbar``: the gradient is ``G (Phi dx_0 + D)`` at v = 0."""
+        return 2 * self.Gamma.T @ self.Qbar
+
+    def _set_drift(self, residual):
+        """``D = [sum_{i <= k} A^i residual]_k`` (in place: readers keep it)."""
+        self._residual = np.asarray(residual, dtype=float).copy()
+        A = self._A
+        accumulated = np.zeros(self.r)
+        for k in range(self.N):
+            accumulated = A @ accumulated + self._residual
+            self.D[k * self.r:(k + 1) * self.r] = accumulated
 
     def move_bounds(self, du_min, du_max, y_min, y_max, residual):
         """Re-centre on a new target: new deviation bounds and drift.
@@ -150,11 +379,7 @@ class _ActiveSetPredictor:
         """
         self.du_min, self.du_max = np.tile(du_min, self.N), np.tile(du_max, self.N)
         self.y_min, self.y_max = y_min, y_max
-        A = self.Phi[:self.r]
-        accumulated = np.zeros(self.r)
-        for k in range(self.N):
-            accumulated = A @ accumulated + residual
-            self.D[k * self.r:(k + 1) * self.r] = accumulated
+        self._set_drift(residual)
 
     def predict_from(self, inputs, outputs, shift=True, candidates=None,
                      crowded_only=False):
@@ -315,6 +540,181 @@ class _ActiveSetPredictor:
         self._factors[key] = factor
         return factor
 
+    def _constraint_store(self, eliminated=None):
+        """The Riccati path's LQ factor with the inputs `eliminated` (a flat
+        mask; default none: every input free) held fixed, and its stored
+        Schur entries (formed on first use; at most 8 kept)."""
+        if eliminated is None:
+            eliminated = np.zeros(self.N * self.q, dtype=bool)
+        key = eliminated.tobytes()
+        if key not in self._stores:
+            if len(self._stores) >= 8:
+                self._stores.clear()
+            N = self.N
+            try:
+                riccati = RiccatiFactor(
+                    self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
+                    [2 * self._R] * N,
+                    free=~eliminated.reshape(N, self.q))
+            except np.linalg.LinAlgError:
+                self._stores[key] = None
+            else:
+                self._stores[key] = _ConstraintStore(riccati,
+                                                     self._constraint_limit)
+        return self._stores[key]
+
+    def _riccati_factor(self, side, rows, reuse=None):
+        """:meth:`_factor` on the Riccati path (cached likewise).
+
+        Up to ``_INPUT_CONSTRAINTS_UP_TO`` fixed inputs are equality
+        constraints like the active rows (on the factor with every input
+        free, which then never changes: a new free-input set costs only the
+        columns of its newly fixed inputs); more are eliminated (the factor
+        of that free-input set).  The Schur complement comes from the
+        store's entries (constraints new to it cost one stacked LQ solve).
+        `reuse` is not needed (the stored entries serve every active set).
+        """
+        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
+        if key in self._factors:
+            return self._factors[key]
+        if len(self._factors) > 64:
+            self._factors.clear()
+        p, width = self.C.shape[0], 2 * self.C.shape[0]
+        flat_side = side.ravel()
+        fixed = flat_side != 0
+        eliminated = (fixed if fixed.sum() > _INPUT_CONSTRAINTS_UP_TO
+                      else np.zeros_like(fixed))
+        store = self._constraint_store(eliminated)
+        if store is None:
+            self._factors[key] = None
+            return None
+        stage, index = self._stage_rows(rows)
+        sign = np.where(index < p, 1.0, -1.0)
+        pixel = index % p
+        normals = sign[:, None] * self.C[pixel]
+        inputs = np.flatnonzero(fixed & ~eliminated)
+        input_sign = flat_side[inputs].astype(float)
+        m, n = stage.size, inputs.size
+        # Keys: rows by (stage, mask index), inputs below them by (index, s).
+        keys = (stage * width + index).tolist() + (
+            -1 - 2 * inputs - (input_sign > 0)).tolist()
+        _, S = store.schur(
+            keys, np.concatenate([stage, np.full(n, -1)]),
+            np.concatenate([normals, np.zeros((n, self.r))]),
+            np.concatenate([np.full(m, -1), inputs]),
+            np.concatenate([np.zeros(m), input_sign]))
+        chol_S = _well_conditioned_cholesky(S)
+        keep = np.arange(m + n)
+        if chol_S is False:
+            # Dependent constraints (rows of the same or other stages, or
+            # rows with the inputs that reach them fixed): an independent
+            # subset carries the multipliers, the others get 0.  Its factor
+            # again in the constraints' order (rows, then inputs).
+            keep = np.sort(_independent_subset(S)[0])
+            try:
+                chol_S = (scipy.linalg.cho_factor(S[np.ix_(keep, keep)],
+                                                  check_finite=False)
+                          if keep.size else None)
+            except np.linalg.LinAlgError:
+                self._factors[key] = None
+                return None
+        kept_rows, kept_inputs = keep[keep < m], keep[keep >= m] - m
+        factor = _RiccatiActiveFactor(
+            fixed=fixed, free=~fixed, store=store, eliminated=eliminated,
+            chol_S=chol_S, stage=stage[kept_rows],
+            pixel=pixel[kept_rows], sign=sign[kept_rows],
+            index=index[kept_rows], normals=normals[kept_rows],
+            inputs=inputs[kept_inputs], input_sign=input_sign[kept_inputs],
+            input_slot=kept_inputs)
+        self._factors[key] = factor
+        return factor
+
+    def _riccati_unconstrained(self, dx0, factor=None, side=None):
+        """The LQ minimiser without active constraints: every input free
+        (the same for every round of a step), or with the inputs the
+        `factor` eliminates held at their bounds of `side` (moved into the
+        drift and the input terms); and the drift and input terms."""
+        N, r, q = self.N, self.r, self.q
+        drift = np.broadcast_to(self._residual, (N, r))
+        input_terms = None
+        if factor is not None and factor.eliminated.any():
+            held = self._fixed_values(factor.eliminated, side).reshape(N, q)
+            drift = drift + held @ self._B.T
+            input_terms = 2 * held @ self._R.T
+            riccati = factor.store.riccati
+        else:
+            riccati = self._constraint_store().riccati
+        states, inputs = riccati.solve(dx0, input_terms=input_terms,
+                                       drift=drift)
+        return states, inputs, drift, input_terms
+
+    def _fixed_values(self, mask, side):
+        """The stacked inputs with those of `mask` at their bound of `side`,
+        0 elsewhere."""
+        flat_side = side.ravel()
+        values = np.zeros(self.N * self.q)
+        values[mask] = np.where(flat_side[mask] > 0, self.du_max[mask],
+                                self.du_min[mask])
+        return values
+
+    def _riccati_equality_solution(self, factor, side, dx0, unconstrained):
+        """:meth:`_equality_solution` on the Riccati path, with the states.
+
+        With the constraints' values at the unconstrained minimiser
+        (`unconstrained`, :meth:`_riccati_unconstrained`), ``S lambda = C
+        v_0 - b``; one LQ solve with the constraints priced at ``lambda``
+        (state terms ``lambda_i a_i``, input terms ``lambda_j s_j``) is the
+        minimiser.  The multipliers of fixed inputs that are constraints
+        are their ``lambda``; of eliminated ones, minus the side times the
+        objective's gradient there (what their bounds balance).
+        """
+        N, r, q = self.N, self.r, self.q
+        if factor.eliminated.any():
+            unconstrained = self._riccati_unconstrained(dx0, factor, side)
+        states0, inputs0, drift, input_terms = unconstrained
+        riccati = factor.store.riccati
+        flat_side, fixed = side.ravel(), factor.fixed
+        lam = np.zeros(factor.stage.size)
+        mu = np.zeros(int(fixed.sum()))
+        state_terms = None
+        if factor.chol_S is not None:
+            bound = np.where(factor.sign > 0, self.y_max[factor.pixel],
+                             -self.y_min[factor.pixel])
+            row_values = np.einsum("ar,ar->a", factor.normals,
+                                   states0[factor.stage]) - bound
+            limit = np.where(factor.input_sign > 0,
+                             self.du_max[factor.inputs],
+                             -self.du_min[factor.inputs])
+            input_values = (factor.input_sign * inputs0.ravel()[factor.inputs]
+                            - limit)
+            multipliers = _cho_solve(
+                factor.chol_S, np.concatenate([row_values, input_values]))
+            m = factor.stage.size
+            lam, mu_kept = multipliers[:m], multipliers[m:]
+            mu[factor.input_slot] = mu_kept
+            state_terms = np.zeros((N, r))
+            np.add.at(state_terms, factor.stage, lam[:, None] * factor.normals)
+            priced = np.zeros(N * q)
+            priced[factor.inputs] = mu_kept * factor.input_sign
+            input_terms = (priced.reshape(N, q) if input_terms is None
+                           else input_terms + priced.reshape(N, q))
+        elif not factor.eliminated.any():
+            v = inputs0.ravel() + self._fixed_values(fixed, side)
+            return v, lam, mu, states0
+        eliminated = factor.eliminated.any()
+        solved = riccati.solve(dx0, state_terms=state_terms,
+                               input_terms=input_terms, drift=drift,
+                               gradient=eliminated)
+        states, inputs = solved[0], solved[1]
+        if eliminated:
+            # All fixed inputs are eliminated (never some of each).
+            mu = -flat_side[fixed] * solved[2].ravel()[fixed]
+        # The fixed inputs exactly at their bounds (the equality constraints
+        # hold them there to round-off).
+        v = inputs.ravel()
+        v[fixed] = self._fixed_values(fixed, side)[fixed]
+        return v, lam, mu, states
+
     def _equality_solution(self, factor, side, g, base):
         """Minimiser with the active set as equalities, and its multipliers."""
         r = self.r
@@ -397,22 +797,31 @@ class _ActiveSetPredictor:
             return None
         side, rows = self.prediction
         side, rows = side.copy(), rows.copy()
-        base = self.Phi @ dx0 + self.D                        # X with v = 0
-        g = self.G @ base
+        if self.riccati:
+            unconstrained = self._riccati_unconstrained(dx0)
+        else:
+            base = self.Phi @ dx0 + self.D                    # X with v = 0
+            g = self.G @ base
         tol = self.tolerance
         p = self.C.shape[0]
         # The last factor of any round (of this or an earlier step): the
         # shifted active set of the next step shares most of its rows.
         factor = self._recent
         for _ in range(rounds):
-            factor = self._factor(side, rows, reuse=factor)
+            if self.riccati:
+                factor = self._riccati_factor(side, rows, reuse=factor)
+            else:
+                factor = self._factor(side, rows, reuse=factor)
             if factor is None:
                 self.rejection = "singular active set"
                 return None
             self._recent = factor
-            v, lam, mu = self._equality_solution(factor, side, g, base)
-            X = base + self.Gamma @ v
-            states = X.reshape(self.N, self.r)
+            if self.riccati:
+                v, lam, mu, states = self._riccati_equality_solution(
+                    factor, side, dx0, unconstrained)
+            else:
+                v, lam, mu = self._equality_solution(factor, side, g, base)
+                states = (base + self.Gamma @ v).reshape(self.N, self.r)
             outputs, excess = self._excess(states)
             worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             low = v < self.du_min - tol

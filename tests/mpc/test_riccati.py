@@ -22,8 +22,9 @@ def random_lq(seed, N=5, r=4, q=3):
     return rng, A, B, np.array(Q), np.array(R)
 
 
-def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
-    """Condense x = Phi x0 + Gamma v + D and solve the normal equations."""
+def condensed(A, B, Q, R, x0, sigma, rho, c):
+    """x = D + Gamma v: the Hessian H and gradient g at v = 0 of the LQ
+    objective in the stacked inputs, and Gamma, D."""
     N, r, q = Q.shape[0], A.shape[0], B.shape[1]
     Gamma = np.zeros((N * r, N * q))
     D = np.zeros(N * r)
@@ -38,6 +39,13 @@ def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
     Rbar = scipy.linalg.block_diag(*R)
     H = Gamma.T @ Qbar @ Gamma + Rbar
     g = Gamma.T @ (Qbar @ D + sigma.ravel()) + rho.ravel()
+    return H, g, Gamma, D
+
+
+def dense_minimiser(A, B, Q, R, free, x0, sigma, rho, c):
+    """Condense x = Phi x0 + Gamma v + D and solve the normal equations."""
+    N, r, q = Q.shape[0], A.shape[0], B.shape[1]
+    H, g, Gamma, D = condensed(A, B, Q, R, x0, sigma, rho, c)
     mask = free.ravel()
     v = np.zeros(N * q)
     v[mask] = np.linalg.solve(H[np.ix_(mask, mask)], -g[mask])
@@ -105,3 +113,28 @@ def test_wrong_shapes_name_the_argument():
         RiccatiFactor(A, B, Q, R, free=np.ones((2, 2), bool))
     with pytest.raises(ValueError, match="R_stages"):
         RiccatiFactor(A, B, Q, R[:, :2, :2])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gradient_is_the_condensed_gradient_at_the_fixed_inputs(seed):
+    """The gradient of the objective through the dynamics, against the
+    condensed H v + g, at the minimiser: nonzero only at the fixed inputs."""
+    rng, A, B, Q, R = random_lq(seed)
+    N, r, q = Q.shape[0], A.shape[0], B.shape[1]
+    free = rng.random((N, q)) > 0.4
+    x0, sigma = rng.standard_normal(r), rng.standard_normal((N, r))
+    rho, c = rng.standard_normal((N, q)), rng.standard_normal((N, r))
+    states, inputs, gradient = RiccatiFactor(A, B, Q, R, free).solve(
+        x0, sigma, rho, c, gradient=True)
+    H, g, _, _ = condensed(A, B, Q, R, x0, sigma, rho, c)
+    expected = H @ inputs.ravel() + g
+    np.testing.assert_allclose(gradient.ravel()[~free.ravel()],
+                               expected[~free.ravel()], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(expected[free.ravel()], 0, atol=1e-10)
+    assert np.all(gradient[free] == 0)
+    # Several right-hand sides: the columns' gradients.
+    stacked = np.stack([rho, 2 * rho], axis=-1)
+    _, _, both = RiccatiFactor(A, B, Q, R, free).solve(
+        np.stack([x0, x0], -1), np.stack([sigma] * 2, -1), stacked,
+        np.stack([c] * 2, -1), gradient=True)
+    np.testing.assert_allclose(both[..., 0], gradient, atol=1e-12)
