@@ -415,6 +415,35 @@ class _ActiveSetPredictor:
             rows = np.concatenate([rows[1:], rows[-1:]])
         self.prediction = (side, rows)
 
+    def _predict_from_multipliers(self, factor, side, lam, mu, scale):
+        """Set the next step's prediction from a certified solution: the
+        constraints with a significant positive multiplier.
+
+        Only those bind (``lam``, ``mu`` above ``1e3 * tolerance * scale``,
+        relative to the largest multiplier); the rows that merely touch their
+        bound with multiplier 0 are left out.  Predicted as equalities they
+        would get negative multipliers and cost a correction round each
+        (measured on the README loop at ``N = 40``: the near-terminal stages
+        touch 4-5 rows each, of which none bind, every step).  A row of stage
+        ``k + 1`` is predicted at stage ``k`` (the plan one step on) and also
+        at its own stage ``k``: near the end of the horizon the binding
+        pattern is fixed relative to the horizon's end rather than moving
+        with it, and a row predicted twice is reduced like any dependent
+        row.  Inputs are predicted shifted only (an input has one side).
+        """
+        significant = 1e3 * self.tolerance * scale
+        rows = np.zeros((self.N, 2 * self.C.shape[0]), dtype=bool)
+        binding = lam > significant
+        rows[factor.stage[binding], factor.index[binding]] = True
+        held = np.flatnonzero(factor.fixed)[mu > significant]
+        input_side = np.zeros(self.N * self.q, dtype=np.int8)
+        input_side[held] = side.ravel()[held]
+        input_side = input_side.reshape(self.N, self.q)
+        shifted_rows = np.concatenate([rows[1:], rows[-1:]])
+        shifted_rows |= rows
+        self.prediction = (np.concatenate([input_side[1:], input_side[-1:]]),
+                           shifted_rows)
+
     def forget(self):
         """Drop the prediction (the factorisations stay cached)."""
         self.prediction = None
@@ -834,10 +863,7 @@ class _ActiveSetPredictor:
                     or negative_rows.any() or negative_inputs.any()):
                 inputs = v.reshape(self.N, self.q)
                 cost = self._cost(dx0, states, inputs)
-                needed = np.zeros_like(rows)
-                needed[factor.stage, factor.index] = True
-                self.predict_from(inputs, outputs.T, candidates=needed,
-                                  crowded_only=True)
+                self._predict_from_multipliers(factor, side, lam, mu, scale)
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
