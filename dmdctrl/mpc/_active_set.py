@@ -325,6 +325,9 @@ class _ActiveSetPredictor:
         self._constraint_limit = 1536
         self._stores = {}
         self.prediction = None
+        # Rows the last certified solution touched without binding: checked
+        # first (cheaply) when the prediction's first round is not certified.
+        self._candidates = None
         self.rejection = None
         self._factors = {}
         self._hessians = {}
@@ -414,8 +417,9 @@ class _ActiveSetPredictor:
             side = np.concatenate([side[1:], side[-1:]])
             rows = np.concatenate([rows[1:], rows[-1:]])
         self.prediction = (side, rows)
+        self._candidates = None
 
-    def _predict_from_multipliers(self, factor, side, lam, mu, scale):
+    def _predict_from_multipliers(self, factor, side, lam, mu, scale, excess):
         """Set the next step's prediction from a certified solution: the
         constraints with a significant positive multiplier.
 
@@ -443,10 +447,15 @@ class _ActiveSetPredictor:
         shifted_rows |= rows
         self.prediction = (np.concatenate([input_side[1:], input_side[-1:]]),
                            shifted_rows)
+        touching = excess >= -1e3 * self.tolerance
+        touching |= np.concatenate([touching[1:], touching[-1:]])
+        touching &= ~shifted_rows
+        self._candidates = np.flatnonzero(touching)
 
     def forget(self):
         """Drop the prediction (the factorisations stay cached)."""
         self.prediction = None
+        self._candidates = None
 
     def _hessian_factor(self, side):
         """Cholesky factor of the free-input block of the condensed Hessian."""
@@ -836,7 +845,9 @@ class _ActiveSetPredictor:
         # The last factor of any round (of this or an earlier step): the
         # shifted active set of the next step shares most of its rows.
         factor = self._recent
-        for _ in range(rounds):
+        candidates = self._candidates
+        checks = 0
+        while checks < rounds:
             if self.riccati:
                 factor = self._riccati_factor(side, rows, reuse=factor)
             else:
@@ -851,6 +862,33 @@ class _ActiveSetPredictor:
             else:
                 v, lam, mu = self._equality_solution(factor, side, g, base)
                 states = (base + self.Gamma @ v).reshape(self.N, self.r)
+            if candidates is not None and candidates.size:
+                # The rows the last solution touched: a few hundred products
+                # of length r instead of the all-rows check.  Violated ones
+                # join the set and the equality QP is solved again; the
+                # all-rows check follows once they hold.
+                stage, index = np.divmod(candidates, 2 * p)
+                sign = np.where(index < p, 1.0, -1.0)
+                pixel = index % p
+                bound = np.where(sign > 0, self.y_max[pixel], -self.y_min[pixel])
+                values = sign * np.einsum("ar,ar->a", self.C[pixel],
+                                          states[stage]) - bound
+                joining = values > tol
+                if joining.any():
+                    scale = max(1.0, np.abs(lam).max(initial=0.0),
+                                np.abs(mu).max(initial=0.0))
+                    rows[factor.stage[lam < -tol * scale],
+                         factor.index[lam < -tol * scale]] = False
+                    rows[stage[joining], index[joining]] = True
+                    flat = side.ravel()
+                    flat[v < self.du_min - tol] = -1
+                    flat[v > self.du_max + tol] = 1
+                    flat[np.flatnonzero(factor.fixed)[mu < -tol * scale]] = 0
+                    side = flat.reshape(side.shape)
+                    candidates = None
+                    continue
+                candidates = None
+            checks += 1
             outputs, excess = self._excess(states)
             worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             low = v < self.du_min - tol
@@ -863,7 +901,8 @@ class _ActiveSetPredictor:
                     or negative_rows.any() or negative_inputs.any()):
                 inputs = v.reshape(self.N, self.q)
                 cost = self._cost(dx0, states, inputs)
-                self._predict_from_multipliers(factor, side, lam, mu, scale)
+                self._predict_from_multipliers(factor, side, lam, mu, scale,
+                                               excess)
                 self.rejection = None
                 return CertifiedSolution(
                     states=states, inputs=inputs, objective=float(cost),
