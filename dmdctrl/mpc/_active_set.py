@@ -282,7 +282,10 @@ class _ActiveSetPredictor:
     ``(N q)^2`` Cholesky factor and its solves); the Riccati path takes
     about 1.6-2.0 / 4.0-4.3 / 7.5-11 ms at ``N = 10 / 20 / 40``, the
     all-rows check (an ``(N x r)(r x p)`` product per round) now the
-    largest part.  The crossover, CPU median per step: at ``N q = 108``
+    largest part (with every touching row predicted; predicting the
+    binding rows only, :meth:`_predict_from_multipliers`, the certified
+    step needs 1.4-1.5 instead of 1.7-3.3 rounds and the median falls to
+    1.3 / 1.9 / 4.8 ms).  The crossover, CPU median per step: at ``N q = 108``
     and ``180`` the dense path is as fast or up to 10 % faster (the sweeps'
     per-stage overhead against a small dense factor), at ``N q = 360`` the
     Riccati path is 10-15 % faster (1.7 against 2.0 ms).
@@ -450,7 +453,12 @@ class _ActiveSetPredictor:
         touching = excess >= -1e3 * self.tolerance
         touching |= np.concatenate([touching[1:], touching[-1:]])
         touching &= ~shifted_rows
-        self._candidates = np.flatnonzero(touching)
+        candidates = np.flatnonzero(touching)
+        # A field held on its bound touches thousands of (dependent) rows:
+        # checking them costs more than it can save (at most N r of them
+        # could join independently), so there are no candidates then.
+        self._candidates = (candidates if candidates.size <= self.N * self.r
+                            else None)
 
     def forget(self):
         """Drop the prediction (the factorisations stay cached)."""
@@ -828,7 +836,11 @@ class _ActiveSetPredictor:
 
         A few primal-dual active-set corrections are tried: the most violated
         output row of each stage (and any violated input bound) joins the
-        set, constraints with negative multipliers leave it.
+        set, constraints with negative multipliers leave it.  In the first
+        round the rows the last certified solution touched without binding
+        are checked before all rows; violated ones join the set and the
+        round is repeated (it does not count among `rounds`, the all-rows
+        checks).
         """
         self.rejection = "no prediction"
         if self.prediction is None:
