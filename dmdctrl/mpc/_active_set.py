@@ -831,6 +831,30 @@ class _ActiveSetPredictor:
             rows[np.repeat(stages, kth + 1)[picked.ravel()],
                  part * p + top[picked]] = True
 
+    def _violated_rows(self, candidates, states):
+        """The flat (N, 2 p) indices among `candidates` of the rows that
+        `states` violate by more than the tolerance."""
+        p = self.C.shape[0]
+        stage, index = np.divmod(candidates, 2 * p)
+        upper = index < p
+        pixel = index % p
+        values = np.einsum("ar,ar->a", self.C[pixel], states[stage])
+        excess = np.where(upper, values - self.y_max[pixel],
+                          self.y_min[pixel] - values)
+        return candidates[excess > self.tolerance]
+
+    @staticmethod
+    def _correct(side, rows, factor, low, high, negative_rows,
+                 negative_inputs):
+        """One primal-dual correction of the active set `side`, `rows` (in
+        place): inputs beyond a bound are fixed at it, constraints with a
+        negative multiplier leave."""
+        flat = side.reshape(-1)             # a view: side is contiguous
+        flat[low] = -1
+        flat[high] = 1
+        flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
+        rows[factor.stage[negative_rows], factor.index[negative_rows]] = False
+
     def solve(self, dx0, rounds=6):
         """Certified optimum near the predicted active set, or None.
 
@@ -874,40 +898,26 @@ class _ActiveSetPredictor:
             else:
                 v, lam, mu = self._equality_solution(factor, side, g, base)
                 states = (base + self.Gamma @ v).reshape(self.N, self.r)
-            if candidates is not None and candidates.size:
-                # The rows the last solution touched: a few hundred products
-                # of length r instead of the all-rows check.  Violated ones
-                # join the set and the equality QP is solved again; the
-                # all-rows check follows once they hold.
-                stage, index = np.divmod(candidates, 2 * p)
-                sign = np.where(index < p, 1.0, -1.0)
-                pixel = index % p
-                bound = np.where(sign > 0, self.y_max[pixel], -self.y_min[pixel])
-                values = sign * np.einsum("ar,ar->a", self.C[pixel],
-                                          states[stage]) - bound
-                joining = values > tol
-                if joining.any():
-                    scale = max(1.0, np.abs(lam).max(initial=0.0),
-                                np.abs(mu).max(initial=0.0))
-                    rows[factor.stage[lam < -tol * scale],
-                         factor.index[lam < -tol * scale]] = False
-                    rows[stage[joining], index[joining]] = True
-                    flat = side.ravel()
-                    flat[v < self.du_min - tol] = -1
-                    flat[v > self.du_max + tol] = 1
-                    flat[np.flatnonzero(factor.fixed)[mu < -tol * scale]] = 0
-                    side = flat.reshape(side.shape)
-                    candidates = None
-                    continue
-                candidates = None
-            checks += 1
-            outputs, excess = self._excess(states)
-            worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             low = v < self.du_min - tol
             high = v > self.du_max + tol
             scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
             negative_rows = lam < -tol * scale
             negative_inputs = mu < -tol * scale
+            if candidates is not None:
+                # The rows the last solution touched: a few hundred products
+                # of length r instead of the all-rows check.  Violated ones
+                # join the set and the equality QP is solved again; the
+                # all-rows check follows once they hold.
+                joining = self._violated_rows(candidates, states)
+                candidates = None
+                if joining.size:
+                    self._correct(side, rows, factor, low, high,
+                                  negative_rows, negative_inputs)
+                    rows.reshape(-1)[joining] = True     # a view
+                    continue
+            checks += 1
+            outputs, excess = self._excess(states)
+            worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             violated = worst > tol
             if not (low.any() or high.any() or violated.any()
                     or negative_rows.any() or negative_inputs.any()):
@@ -920,14 +930,9 @@ class _ActiveSetPredictor:
                     states=states, inputs=inputs, objective=float(cost),
                     rows=int(np.count_nonzero(rows)), outputs=outputs.T,
                     max_violation=float(max(worst.max(), 0.0)), excess=excess)
-            flat = side.ravel()
-            flat[low] = -1
-            flat[high] = 1
-            flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
-            rows[factor.stage[negative_rows],
-                 factor.index[negative_rows]] = False
+            self._correct(side, rows, factor, low, high, negative_rows,
+                          negative_inputs)
             # The most violated rows of each stage and side join the set.
             self._add_most_violated(rows, excess, violated)
-            side = flat.reshape(side.shape)
         self.rejection = "active set not found"
         return None
