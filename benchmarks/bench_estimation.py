@@ -15,7 +15,9 @@
    (``disturbance='input'``) and both together.  The steady-state limit of
    the true plant is the nominal limit with ``u_max`` scaled by the gain.
 3. Each disturbance model (``'input'``, ``'input_gain'``, ``'output'``,
-   ``'combined'``, with constraint adaptation and the adapted margins): one
+   ``'combined'``, with constraint adaptation and the adapted margins; and
+   ``'combined'`` with its uncertainty back-off, the robustness study's
+   controller): one
    filter update and the median / worst MPC step on the nominal plate,
    each as a ratio to the plain MPC's median step in the same run
    (``--rounds`` interleaved rounds: the ratio's range over them shows the
@@ -130,11 +132,17 @@ def bench_models(model, images, inputs, steps, repeats, rounds=3):
                                     adapted=True)
     nominal = dc.HeatPlant2D()
     y, y_next = images[3099].ravel(), images[3100].ravel()
-    names = ("input", "input_gain", "output", "combined")
+    # 'combined + back-off': the study's default filter, its output bounds
+    # tightened by its own disturbance uncertainty (uncertainty_backoff).
+    models = {"input": {}, "input_gain": {}, "output": {}, "combined": {},
+              "combined + back-off": dict(
+                  uncertainty_backoff=dc.robustness.UNCERTAINTY_BACKOFF)}
+    names = tuple(models)
     filters, updates = {}, {}
     for name in names:
-        kf = dc.KalmanFilter(model, disturbance=name,
-                             residual_std=dc.estimation.residual_walk_std(2.5e-3, 0.01))
+        kf = dc.KalmanFilter(model, disturbance=name.split()[0],
+                             residual_std=dc.estimation.residual_walk_std(2.5e-3, 0.01),
+                             **models[name])
         kf.update(y)
         start = (kf.state.copy(), kf.covariance.copy())
 
@@ -156,7 +164,7 @@ def bench_models(model, images, inputs, steps, repeats, rounds=3):
             times[name].append(dc.closed_loop(nominal, mpc, steps=steps).solve_times)
     base = np.median(np.concatenate(times["plain"]))
     base_rounds = [np.median(t) for t in times["plain"]]
-    print(f"  {'model':11s} {'states':>6s} {'update':>9s} {'median step':>12s} "
+    print(f"  {'model':19s} {'states':>6s} {'update':>9s} {'median step':>12s} "
           f"{'/ plain':>8s} {'(rounds)':>13s} {'worst':>8s}")
     for name in ("plain",) + names:
         steps_all = np.concatenate(times[name])
@@ -165,7 +173,7 @@ def bench_models(model, images, inputs, steps, repeats, rounds=3):
         states = (model.A.shape[0] if name == "plain"
                   else filters[name].A_aug.shape[0])
         update = "" if name == "plain" else f"{1e3 * updates[name]:6.3f} ms"
-        print(f"  {name:11s} {states:6d} {update:>9s} {1e3 * median:9.2f} ms "
+        print(f"  {name:19s} {states:6d} {update:>9s} {1e3 * median:9.2f} ms "
               f"{median / base:7.2f}x  {min(ratios):5.2f}-{max(ratios):4.2f}x "
               f"{1e3 * steps_all.max():6.1f}ms")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -66,6 +66,19 @@ residual does not feed back into ``[x; d]``).  An MPC with such an
 estimator bounds ``C x_k + rho`` instead of ``C x_k`` (constraint
 adaptation): the true pixels, not the model's, meet ``y_max`` at steady
 state (:ref:`constraint-adaptation`).
+
+The uncertainty back-off (``uncertainty_backoff``): at a constant input
+``u`` the model with the disturbance ``d`` settles at ``G u + J(u) d`` in
+the measured coordinates, so the error of the estimate ``d`` (covariance
+``P_dd``) moves the steady pixels by ``C J(u) e``, of per-pixel variance
+``C_i J P_dd J' C_i'`` -- an ``r x r`` matrix ``S = J P_dd J'`` and a
+row-wise product with ``C``, never a ``p x p`` matrix
+(:meth:`KalmanFilter.steady_output_std`).  Minus the steady filter's own
+``P_dd`` it is the uncertainty the filter has not yet shed: for
+``'combined'`` the split between a heater's gain and its offset before
+the input has changed.  An MPC with such an estimator lowers its upper
+output bounds by ``uncertainty_backoff`` times that std at its target's
+input: tight while the filter is learning, free once it has converged.
 """
 
 import dataclasses
@@ -78,7 +91,8 @@ from ._disturbance import (COMBINED_OFFSET_WALK, COMBINED_OUTPUT_WALK,  # noqa: 
                            INITIAL_OFFSET_STD, _RANK_TOL, _std_vector,
                            check_detectable, default_disturbance_std,
                            disturbance_matrices, random_walk_gain,
-                           residual_walk_std, unreachable_directions)
+                           residual_walk_std, steady_state_map,
+                           unreachable_directions)
 from ._estimator_swap import carried_filter
 from ._threads import blas_threads_argument, limited_blas
 from ._validation import real_scalar, signal_names, system_name
@@ -240,6 +254,16 @@ class KalmanFilter:
         ``INITIAL_GAIN_STD`` (0.2) for its gains -- also the bound of their
         variance (module docstring) -- and ``INITIAL_OFFSET_STD`` (0.3, in
         input units) for its heater offsets.
+    uncertainty_backoff : float or None, optional
+        An MPC with this filter lowers its upper output bounds by this
+        factor times :meth:`steady_output_std` at its target's input: the
+        part of the predicted steady pixels' std that the filter has not
+        yet shed (module docstring).  Large while the disturbance is
+        still being learnt, about 0 once the filter has converged.
+        Default None: no back-off; needs a disturbance model and a
+        time-varying filter.  The robustness study uses 2
+        (``dmdctrl.robustness.UNCERTAINTY_BACKOFF``,
+        :ref:`constraint-adaptation`).
 
     Attributes
     ----------
@@ -265,6 +289,8 @@ class KalmanFilter:
         `residual_std`); a missing pixel keeps its last value.
     residual_gain, output_residual_std : numpy.ndarray, shape (p,) or None
         Its steady-state gain ``g`` and posterior std ``sigma sqrt(g)``.
+    uncertainty_backoff : float or None
+        The back-off factor (:meth:`output_backoff`).
 
     Examples
     --------
@@ -323,7 +349,7 @@ class KalmanFilter:
     def __init__(self, model, measurement_std=0.01, process_std=0.01, *,
                  disturbance=None, disturbance_std=None, residual_std=None,
                  steady_state=None, x0=None, blas_threads=1,
-                 initial_disturbance_std=None):
+                 initial_disturbance_std=None, uncertainty_backoff=None):
         parts = dense_model(model)
         # The settings as given: for_model builds a filter of the same ones.
         self._settings = dict(
@@ -331,7 +357,8 @@ class KalmanFilter:
             disturbance=disturbance, disturbance_std=disturbance_std,
             residual_std=residual_std, steady_state=steady_state,
             blas_threads=blas_threads,
-            initial_disturbance_std=initial_disturbance_std)
+            initial_disturbance_std=initial_disturbance_std,
+            uncertainty_backoff=uncertainty_backoff)
         A, B, C = parts.A, parts.B, parts.C
         self.A, self.B, self.C, self.image_shape = A, B, C, parts.image_shape
         p, r = C.shape
@@ -402,12 +429,29 @@ class KalmanFilter:
             self.residual_gain = random_walk_gain(
                 _std_vector(residual_std, p, "residual_std"), self._sigma)
             self.output_residual_std = self._sigma * np.sqrt(self.residual_gain)
+        self.uncertainty_backoff = self._backoff_argument(uncertainty_backoff)
+        self._steady_response = self._single_basis = None
         self._x0 = None if x0 is None else self._initial_state(x0)
         self._dt = parts.dt
         self._signal_names = parts.signal_names
         self.reset()
 
     # ----------------------------------------------------------- set-up
+    def _backoff_argument(self, value):
+        """The checked ``uncertainty_backoff`` (None: no back-off)."""
+        if value is None:
+            return None
+        if (isinstance(value, bool) or not np.isscalar(value)
+                or not np.isfinite(value) or value < 0):
+            raise ValueError("uncertainty_backoff must be None or a non-negative "
+                             f"finite number, got {value!r}")
+        if self.n_disturbances == 0 or self.steady_state:
+            raise ValueError(
+                "uncertainty_backoff needs a disturbance model and a time-varying "
+                "filter (steady_state=False): a steady-state filter's covariance "
+                "is its steady value, so the back-off would always be 0")
+        return float(value)
+
     def _walking_disturbances(self):
         """Indices of the disturbances that are random walks (all but the
         gains ``theta`` of 'combined', which are constant parameters)."""
@@ -642,6 +686,132 @@ class KalmanFilter:
     def measured_state(self):
         """``x + C_d d``: the reduced state the image shows (x for 'input')."""
         return None if self.state is None else self.H @ self.state
+
+    def steady_output_std(self, u, excess=True):
+        """Per-pixel std of the steady state that the disturbance estimate
+        predicts at input `u`.
+
+        At a constant input ``u`` the model with the disturbance ``d`` settles
+        at the measured reduced state ``G u + J(u) d`` (``G = (I - A)^-1 B``,
+        ``J(u) = (I - A)^-1 B_d(u) + C_d``, with ``B_d(u) = B diag(u)`` for
+        the gains of 'input_gain' and 'combined'), so the error ``e`` of
+        the estimate ``d`` moves the steady pixels by ``C J(u) e``: the std
+        of pixel ``i`` is ``sqrt(C_i J P_dd J' C_i')`` with ``P_dd`` the
+        disturbance block of :attr:`covariance`.  With `excess` the steady
+        filter's own posterior ``P_dd`` (from :attr:`steady_covariance`) is
+        subtracted first and negative variances count as 0: what is left is
+        the uncertainty the filter has not yet shed -- large while it is
+        still learning the disturbance (the gains of 'combined' before the
+        input has changed), 0 once it has converged to the steady filter.
+
+        Cost per call: an ``r x n_d`` product with ``P_dd``, then ``C S``
+        and a row-wise product (``p r^2 + p r``); no ``p x p`` matrix.
+
+        Parameters
+        ----------
+        u : array_like, shape (q,)
+            The input the prediction is for (for the gain models the gains'
+            error acts through it).
+        excess : bool, optional
+            Subtract the steady filter's covariance (default True).
+
+        Returns
+        -------
+        numpy.ndarray, shape (p,)
+
+        Examples
+        --------
+        An input-offset filter on one state seen by two pixels (``C = [0.6,
+        0.8]'``): the steady state per unit offset is ``1 / (1 - 0.5) = 2``,
+        so its pixels move by ``2 C`` per unit offset error:
+
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> sys = control.ss([[0.5]], [[1.0]], [[0.6], [0.8]], 0, 1.0)
+        >>> kf = dc.KalmanFilter(sys, disturbance="input", steady_state=False,
+        ...                      initial_disturbance_std=0.1, x0=[0.0])
+        >>> std = kf.steady_output_std([1.0], excess=False)
+        >>> bool(np.allclose(std, 2 * np.array([0.6, 0.8])
+        ...                  * np.sqrt(kf.covariance[1, 1])))
+        True
+
+        The excess is what the prior adds to the steady filter's posterior:
+
+        >>> excess = kf.covariance[1, 1] - kf.steady_posterior[1, 1]
+        >>> bool(np.allclose(kf.steady_output_std([1.0]),
+        ...                  2 * np.array([0.6, 0.8]) * np.sqrt(excess)))
+        True
+        """
+        S = self._steady_excess(u, excess)
+        variance = np.einsum("ij,ij->i", self.C @ S, self.C)
+        return np.sqrt(np.maximum(variance, 0.0))
+
+    def _steady_excess(self, u, excess=True):
+        """``S = J(u) P_dd J(u)'`` (``r x r``) of :meth:`steady_output_std`."""
+        r, q = self.n_states, self.n_inputs
+        u = np.asarray(u, dtype=float)
+        if u.shape != (q,) or not np.all(np.isfinite(u)):
+            raise ValueError(f"u must be {q} finite inputs, got {u!r}")
+        response, reference, posterior = self._steady_response_terms()
+        J = response.copy()
+        if self._gain_model:
+            J[:, :q] *= u
+        P = (posterior if self.steady_state else self.covariance)[r:, r:]
+        if excess:
+            P = P - reference
+        S = J @ P @ J.T
+        return 0.5 * (S + S.T)
+
+    def output_backoff(self, u):
+        """The tightening of an MPC's upper output bounds:
+        ``uncertainty_backoff`` times :meth:`steady_output_std`, or None
+        without it.
+
+        The pixel products (``p r^2``, most of the cost) in single
+        precision: half the time of :meth:`steady_output_std`, and a
+        relative error of about ``1e-7`` of the largest variance is far
+        below what a margin needs.
+
+        Parameters
+        ----------
+        u : array_like, shape (q,)
+            The input of the MPC's current steady-state target.
+
+        Returns
+        -------
+        numpy.ndarray, shape (p,), or None
+        """
+        kappa = self.uncertainty_backoff
+        if kappa is None:
+            return None
+        if self._single_basis is None:
+            self._single_basis = np.ascontiguousarray(self.C.T, dtype=np.float32)
+        CT = self._single_basis
+        M = self._steady_excess(u).astype(np.float32) @ CT
+        M *= CT
+        variance = M.sum(axis=0, dtype=np.float64)
+        return kappa * np.sqrt(np.maximum(variance, 0.0))
+
+    @property
+    def steady_posterior(self):
+        """Posterior covariance of the steady filter: :attr:`steady_covariance`
+        after one correction with every pixel (computed once)."""
+        return self._steady_response_terms()[2]
+
+    def _steady_response_terms(self):
+        """``(I - A)^-1 B_d + C_d`` (gain columns at ``u = 1``), the steady
+        posterior's disturbance block and the steady posterior (once)."""
+        if self._steady_response is None:
+            r = self.n_states
+            response = steady_state_map(self.A, self.disturbance_input)
+            response = response + self.disturbance_output
+            prior = self.steady_covariance
+            gain = self._reduced_gain(prior, self._information)
+            HP, _ = self._row_products(prior)
+            posterior = prior - gain @ (self._information @ HP)
+            posterior = 0.5 * (posterior + posterior.T)
+            self._steady_response = (response, posterior[r:, r:].copy(), posterior)
+        return self._steady_response
 
     @property
     def gain(self):

@@ -11,8 +11,10 @@ about 0 for a failed one).
 (nominal, camera noise, a heater gain error, a heat load, dead pixels), each
 with the paper's MPC and with the offset-free, tightened MPC
 (``MPC(model, estimator=KalmanFilter(model, disturbance='combined',
-residual_std=...), output_margin=constraint_margins(..., adapted=True))``:
-constraint adaptation, :ref:`constraint-adaptation`), and measures every run against the *true* plant's steady-state limit.
+residual_std=..., uncertainty_backoff=UNCERTAINTY_BACKOFF),
+output_margin=constraint_margins(..., adapted=True))``: constraint
+adaptation and a back-off from the filter's own uncertainty,
+:ref:`constraint-adaptation`), and measures every run against the *true* plant's steady-state limit.
 ``ALL_SCENARIOS`` adds the other mismatches of the issue's targets (heater
 gains x1.2, plate conductivity 5.0 and 7.0, the boundary 0.1 warmer or
 colder), each a plate of its own (``HeatPlant2D(alpha=..., boundary=...)``).
@@ -144,6 +146,11 @@ ALL_SCENARIOS = SCENARIOS[:4] + ("gain 1.2", "alpha 5.0", "alpha 7.0",
                                  "heat load", "ambient +0.1", "ambient -0.1",
                                  "dead pixels")
 CONTROLLERS = ("paper MPC", "offset-free + tightened")
+#: Default ``uncertainty_backoff`` of the study's Kalman filter: its output
+#: bounds are tightened by twice the predicted std of the steady pixels
+#: that the filter's disturbance uncertainty leaves
+#: (:ref:`constraint-adaptation`).
+UNCERTAINTY_BACKOFF = 2.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,6 +197,15 @@ class RobustnessConfig:
         estimated residual and uses ``constraint_margins(..., adapted=True)``;
         None: no adaptation, the plain steady margins
         (:ref:`constraint-adaptation`).
+    uncertainty_backoff : float or None
+        ``KalmanFilter(uncertainty_backoff=...)`` of the offset-free MPC
+        (default ``UNCERTAINTY_BACKOFF``, 2): its upper output bounds are
+        lowered by this many predicted stds of the steady pixels that the
+        filter's disturbance uncertainty leaves, which removes the
+        overshoot of the first approach under the conductivity 7.0
+        (:ref:`constraint-adaptation`).  Only for the time-varying filters
+        of 'combined' and 'input_gain' (the steady-state filters of
+        'input' and 'output' have a fixed covariance); None: no back-off.
 
     Examples
     --------
@@ -213,6 +229,7 @@ class RobustnessConfig:
     seed: int = 0
     disturbance: str = "combined"
     residual_accuracy: float = 2.5e-3
+    uncertainty_backoff: float = UNCERTAINTY_BACKOFF
 
     def __post_init__(self):
         from .estimation import DISTURBANCE_MODELS
@@ -237,6 +254,13 @@ class RobustnessConfig:
             raise ValueError("residual_accuracy must be None or a number in "
                              "(0, 0.01) (below the filter's camera noise), got "
                              f"{self.residual_accuracy!r}")
+        if self.uncertainty_backoff is not None and not (
+                isinstance(self.uncertainty_backoff, (int, float))
+                and not isinstance(self.uncertainty_backoff, bool)
+                and np.isfinite(self.uncertainty_backoff)
+                and self.uncertainty_backoff >= 0):
+            raise ValueError("uncertainty_backoff must be None or a non-negative "
+                             f"number, got {self.uncertainty_backoff!r}")
 
     @classmethod
     def quick(cls, **changes):
@@ -459,8 +483,9 @@ def _scenario(name, plant, config):
                                              row * width + col + 1])), 1.0
 
 
-def _controllers(model, margins, noise, disturbance, residual_accuracy):
-    from .estimation import KalmanFilter, residual_walk_std
+def _controllers(model, margins, noise, disturbance, residual_accuracy,
+                 uncertainty_backoff=None):
+    from .estimation import GAIN_MODELS, KalmanFilter, residual_walk_std
     from .mpc import MPC
 
     def paper(horizon):
@@ -471,7 +496,11 @@ def _controllers(model, margins, noise, disturbance, residual_accuracy):
         estimator = KalmanFilter(
             model, measurement_std=sigma, disturbance=disturbance,
             residual_std=(None if residual_accuracy is None
-                          else residual_walk_std(residual_accuracy, sigma)))
+                          else residual_walk_std(residual_accuracy, sigma)),
+            # The steady-state filters ('input', 'output') have a fixed
+            # covariance: nothing to back off from.
+            uncertainty_backoff=(uncertainty_backoff if disturbance in GAIN_MODELS
+                                 else None))
         return MPC(model, horizon=horizon, estimator=estimator,
                    output_margin=margins)
     return dict(zip(CONTROLLERS, (paper, offset_free)))
@@ -578,7 +607,8 @@ def run_robustness_study(config=None, *, quick=False, progress=False):
         noise = keywords.get("measurement_noise", 0.0)
         for label, build in _controllers(model, margins, noise,
                                           config.disturbance,
-                                          config.residual_accuracy).items():
+                                          config.residual_accuracy,
+                                          config.uncertainty_backoff).items():
             error, row = _run_row(true_plant, build, keywords, reference,
                                   limit, config)
             rows.append(dict(scenario=name, controller=label, **row))

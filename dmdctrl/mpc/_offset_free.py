@@ -39,6 +39,14 @@ With an estimator that tracks the per-pixel output residual ``rho``
 bounds of the target and tracking QPs to ``y_min - rho <= C xt <= y_max -
 rho`` (constraint adaptation): again vectors only.
 
+With ``KalmanFilter(uncertainty_backoff=k)`` the upper output bounds of
+both QPs are also lowered by ``k`` times the filter's
+:meth:`~dmdctrl.KalmanFilter.steady_output_std` at the previous target's
+input (the steady pixels' std that the disturbance estimate's excess
+covariance leaves): large while the filter is still learning the
+disturbance, about 0 once it has converged.  Vectors only, as the
+adaptation; the back-off of the last step is ``mpc._offset_free.backoff``.
+
 Without an estimator none of this runs and the MPC is unchanged.
 """
 
@@ -100,6 +108,8 @@ class OffsetFreeTracking:
         self._active_set = _TargetActiveSet(mpc)
         # The bounds before adaptation (tightened by any output margin).
         self._fixed_bounds = mpc._y_bounds
+        # The last output back-off (KalmanFilter(uncertainty_backoff=...)).
+        self.backoff = None
 
     def drift(self):
         """``e = B_d d + (I - A) C_d d`` of the current disturbance estimate."""
@@ -117,12 +127,17 @@ class OffsetFreeTracking:
             gain = self.delivered_gain()
             mpc._u_bounds = (gain * mpc.u_min, gain * mpc.u_max)
         rho = self.estimator.output_residual
-        if rho is not None:
+        backoff = self._backoff(mpc)
+        if rho is not None or backoff is not None:
             low, high = self._fixed_bounds
-            mpc._y_bounds = (low - rho, high - rho)
+            if rho is not None:
+                low, high = low - rho, high - rho
+            if backoff is not None:
+                high = high - backoff
+            mpc._y_bounds = (low, high)
         found = self._active_set.solve(x_ref, mpc._drift)
         if found is None:
-            if self._gain_model or rho is not None:
+            if self._gain_model or rho is not None or backoff is not None:
                 self._adapt_bounds(mpc, y_ref)
             target = mpc._solve_target(mpc._target_qp, x_ref, mpc.y_ref, start)
             self._active_set.predict_from(target, x_ref)
@@ -136,6 +151,26 @@ class OffsetFreeTracking:
         mpc.target = target
         recenter(mpc)
         return self.estimator.measured_state
+
+    def _backoff(self, mpc):
+        """The estimator's upper-bound back-off at the current target's input
+        (None without one), at most the gap between the adapted bounds so
+        that they keep their order.
+
+        Only ``y_max`` moves: the loop starts from a cold plate far below
+        ``y_max`` but at ``y_min``, where a raised lower bound would make
+        the first stages infeasible on thousands of pixels (measured on
+        the reference plate with the back-off on both sides: a first step
+        of 24 s of soft-bound iterations instead of 0.06 s at ``k = 2``,
+        an overshoot of 0.0053 instead of 1e-5 at ``k = 1``).
+        """
+        if self.estimator.uncertainty_backoff is None:
+            return None
+        u_s = self.command(mpc.target.u)
+        low, high = self._fixed_bounds
+        self.backoff = np.minimum(self.estimator.output_backoff(u_s),
+                                  np.maximum(high - low, 0.0))
+        return self.backoff
 
     def _reference(self, mpc):
         """``x_ref = C^+ y_ref`` and ``C x_ref`` of the current reference
