@@ -425,3 +425,103 @@ def test_detectability_error_names_a_rank_deficient_identified_b():
     with pytest.raises(ValueError, match=rf"B has numerical rank {rank} < q = 4 "
                                          r".*fewer input changes than heaters"):
         dc.KalmanFilter(model, disturbance="input")
+
+
+# -------------------------------------------- the uncertainty back-off
+def _dense_steady_output_std(kf, sys, u, disturbance, posterior_of_steady):
+    """Per-pixel std of the steady output, written out on p x p matrices:
+    J(u) from its definition, P_dd from the filter's covariance (or the
+    steady posterior from the pixel innovation covariance)."""
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    r, q = B.shape
+    G = np.linalg.solve(np.eye(r) - A, B)
+    if disturbance == "input":
+        J = G
+    else:                                   # combined: [G diag(u), G, N]
+        N = kf.disturbance_output[:, 2 * q:]
+        J = np.hstack([G * u, G, N])
+    P_dd = kf.covariance[r:, r:]
+    if posterior_of_steady:
+        P = kf.steady_covariance
+        C_aug = C @ kf.H
+        innovation = C_aug @ P @ C_aug.T + np.diag(kf._sigma ** 2)
+        gain = P @ C_aug.T @ np.linalg.inv(innovation)
+        P_dd = P_dd - (P - gain @ C_aug @ P)[r:, r:]
+    pixels = C @ J @ P_dd @ J.T @ C.T
+    return np.sqrt(np.maximum(np.diag(pixels), 0.0))
+
+
+@pytest.mark.parametrize("disturbance", ["input", "combined"])
+def test_steady_output_std_matches_the_dense_pixel_covariance(disturbance):
+    sys = _system(seed=5)
+    options = (dict(disturbance_std=[0.0, 0.0, 0.004, 0.004, 0.002])
+               if disturbance == "combined"
+               else dict(steady_state=False, initial_disturbance_std=0.2))
+    kf = dc.KalmanFilter(sys, measurement_std=0.02, process_std=0.01,
+                         disturbance=disturbance, uncertainty_backoff=2.0,
+                         **options)
+    rng = np.random.default_rng(6)
+    x = np.zeros(3)
+    kf.update(np.asarray(sys.C) @ x)
+    for _ in range(4):
+        u = rng.uniform(0.5, 2.0, 2)
+        x = np.asarray(sys.A) @ x + np.asarray(sys.B) @ (0.9 * u)
+        kf.update(np.asarray(sys.C) @ x, u)
+    u_s = np.array([1.5, 0.7])
+    for excess in (False, True):
+        expected = _dense_steady_output_std(kf, sys, u_s, disturbance, excess)
+        np.testing.assert_allclose(kf.steady_output_std(u_s, excess=excess),
+                                   expected, rtol=1e-9, atol=1e-12)
+    # The MPC's back-off: the factor times the excess std, in single
+    # precision (relative error about 1e-7 of the largest variance).
+    expected = 2.0 * _dense_steady_output_std(kf, sys, u_s, disturbance, True)
+    np.testing.assert_allclose(kf.output_backoff(u_s), expected,
+                               rtol=1e-5, atol=1e-6 * expected.max())
+    assert np.all(kf.steady_output_std(u_s) > 0)
+
+
+def test_backoff_shrinks_to_the_steady_value_as_the_filter_converges():
+    # A time-varying input-offset filter started with a prior converges to
+    # the steady filter: its excess std falls from the prior's to 0.
+    sys = _system(seed=7)
+    kf = dc.KalmanFilter(sys, measurement_std=0.02, process_std=0.01,
+                         disturbance="input", steady_state=False,
+                         initial_disturbance_std=0.3, uncertainty_backoff=1.0)
+    A, B, C = (np.asarray(M) for M in (sys.A, sys.B, sys.C))
+    u, x = np.array([1.0, -0.5]), np.zeros(3)
+    kf.update(C @ x)
+    largest = [kf.output_backoff(u).max()]
+    for _ in range(200):
+        x = A @ x + B @ (u + 0.2)
+        kf.update(C @ x, u)
+        largest.append(kf.output_backoff(u).max())
+    largest = np.array(largest)
+    # Non-increasing (up to the single precision of the pixel products).
+    assert np.all(np.diff(largest) <= 1e-6 * largest[0])
+    assert largest[-1] < 1e-4 * largest[0]
+    # ... the covariance it converged to is the steady filter's posterior.
+    np.testing.assert_allclose(kf.covariance, kf.steady_posterior,
+                               rtol=1e-6, atol=1e-12)
+    # Without the excess the std is the steady filter's own (not 0).
+    steady = dc.KalmanFilter(sys, measurement_std=0.02, process_std=0.01,
+                             disturbance="input")
+    assert np.all(kf.steady_output_std(u, excess=False) > 0)
+    np.testing.assert_allclose(kf.steady_output_std(u, excess=False),
+                               steady.steady_output_std(u, excess=False),
+                               rtol=1e-6)
+
+
+def test_uncertainty_backoff_argument_checks():
+    sys = _system()
+    for value in (-1.0, np.nan, True, [1.0]):
+        with pytest.raises(ValueError, match="uncertainty_backoff"):
+            dc.KalmanFilter(sys, disturbance="combined", uncertainty_backoff=value)
+    # A steady-state filter (or none) has nothing to back off from.
+    for options in (dict(disturbance="input"), dict(disturbance=None,
+                                                    steady_state=False)):
+        with pytest.raises(ValueError, match="uncertainty_backoff needs"):
+            dc.KalmanFilter(sys, uncertainty_backoff=1.0, **options)
+    kf = dc.KalmanFilter(sys, disturbance="combined")
+    assert kf.uncertainty_backoff is None and kf.output_backoff([1.0, 1.0]) is None
+    with pytest.raises(ValueError, match="u must be 2"):
+        kf.steady_output_std([1.0])

@@ -246,3 +246,29 @@ def test_missed_targets_reads_each_threshold(small_study):
     assert len(result.missed_targets()) == 4
     assert "heat load: ratio 2.0000 > 1.01" in result.missed_targets(
         controller=robustness.CONTROLLERS[0])
+
+
+@pytest.mark.slow
+def test_uncertainty_backoff_removes_the_first_approach_overshoot_at_alpha_7():
+    # The reference plate (the study's model), conductivity 7.0 against the
+    # fitted 5.95, no noise: the 'combined' loop overshoots y_max during its
+    # first approach (steps 12-28 of 100, 0.0018) unless its bounds back
+    # off by the filter's own uncertainty.  30 steps hold the approach.
+    from dmdctrl.closedloop import closed_loop
+
+    config = robustness.RobustnessConfig(scenarios=("alpha 7.0",), steps=30)
+    plant = dc.HeatPlant2D()
+    model, margins = robustness._identify(plant, config)
+    true_plant, keywords, _ = robustness._scenario("alpha 7.0", plant, config)
+    reference = dc.gaussian_field(shape=plant.image_shape)
+    overshoot = {}
+    for backoff in (None, robustness.UNCERTAINTY_BACKOFF):
+        build = robustness._controllers(model, margins, 0.0, "combined",
+                                        config.residual_accuracy,
+                                        backoff)[robustness.CONTROLLERS[1]]
+        mpc = build(config.horizon)
+        mpc.set_target(reference)
+        result = closed_loop(true_plant, mpc, steps=config.steps, **keywords)
+        overshoot[backoff] = float((result.images - 1.0).max())
+    assert overshoot[None] > 1e-3
+    assert overshoot[robustness.UNCERTAINTY_BACKOFF] <= 1e-9

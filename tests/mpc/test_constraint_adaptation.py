@@ -155,3 +155,59 @@ def test_last_step_carries_the_estimate_behind_it():
     plain.set_target([0.5, 0.5])
     plain.control(np.array([0.1, 0.2]))
     assert plain.last.disturbance is None and plain.last.output_residual is None
+
+
+def _backoff_loop(backoff, steps=25):
+    """The two-pixel plant with a heater offset of 0.3 under an MPC whose
+    time-varying filter starts uncertain about it; per step: the back-off,
+    the target input before the step, the bounds and target outputs."""
+    sys, C = _two_pixel_model()
+    kf = dc.KalmanFilter(sys, measurement_std=0.01, process_std=1e-3,
+                         disturbance="input", steady_state=False,
+                         initial_disturbance_std=0.5,
+                         uncertainty_backoff=backoff)
+    mpc = dc.MPC(sys, horizon=5, u_max=10.0, y_max=1.0, estimator=kf)
+    mpc.set_target(np.array([2.0, 2.0]))
+    x, records, inputs = 0.0, [], []
+    for _ in range(steps):
+        previous_target = mpc.target.u.copy()
+        u = mpc.control(C[:, 0] * x)
+        inputs.append(u)
+        records.append((mpc._offset_free.backoff, previous_target,
+                        mpc._y_bounds, mpc.target.y, kf))
+        x = 0.5 * x + u[0] + 0.3
+    return records, np.array(inputs), C[:, 0] * x
+
+
+def test_uncertainty_backoff_lowers_the_upper_bounds_by_the_filter_std():
+    records, _, y_final = _backoff_loop(2.0)
+    kf = records[-1][-1]
+    largest = []
+    for backoff, previous_target, (low, high), y_s, _ in records:
+        largest.append(backoff.max())
+        # Only y_max moves; the target meets the lowered bound.
+        np.testing.assert_array_equal(low, 0.0)
+        np.testing.assert_allclose(high, 1.0 - backoff, rtol=0, atol=1e-15)
+        assert np.all(y_s <= high + 1e-6)
+    # The last step's back-off is the filter's for the target it started from.
+    np.testing.assert_allclose(records[-1][0], kf.output_backoff(records[-1][1]),
+                               rtol=1e-12)
+    np.testing.assert_allclose(
+        records[-1][0], 2.0 * kf.steady_output_std(records[-1][1]), rtol=1e-5)
+    # Tight while the filter learns the offset, about 0 once it has.
+    assert largest[0] > 0.1 and largest[-1] < 1e-3 * largest[0]
+    assert np.isclose(y_final.max(), 1.0, atol=1e-3)
+
+
+def test_zero_uncertainty_backoff_is_the_adaptation_without_it():
+    _, with_zero, _ = _backoff_loop(0.0, steps=10)
+    _, without, _ = _backoff_loop(None, steps=10)
+    np.testing.assert_allclose(with_zero, without, rtol=0, atol=1e-9)
+
+
+def test_robustness_config_checks_uncertainty_backoff():
+    for bad in (-1.0, np.inf, True, "2"):
+        with pytest.raises(ValueError, match="uncertainty_backoff"):
+            dc.RobustnessConfig(uncertainty_backoff=bad)
+    assert dc.RobustnessConfig().uncertainty_backoff == 2.0
+    assert dc.RobustnessConfig(uncertainty_backoff=None).uncertainty_backoff is None
