@@ -478,6 +478,13 @@ def test_steady_output_std_matches_the_dense_pixel_covariance(disturbance):
     np.testing.assert_allclose(kf.output_backoff(u_s), expected,
                                rtol=1e-5, atol=1e-6 * expected.max())
     assert np.all(kf.steady_output_std(u_s) > 0)
+    # A larger input: for 'combined' its gains' error grows the std.
+    u_large = 3.0 * u_s
+    larger = 2.0 * _dense_steady_output_std(kf, sys, u_large, disturbance, True)
+    np.testing.assert_allclose(kf.output_backoff(u_large), larger,
+                               rtol=1e-5, atol=1e-6 * larger.max())
+    if disturbance == "combined":
+        assert larger.max() > expected.max()
 
 
 def test_backoff_shrinks_to_the_steady_value_as_the_filter_converges():
