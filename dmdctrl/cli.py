@@ -227,6 +227,13 @@ def _run_robustness(args, parser):
         options["scenarios"] = ALL_SCENARIOS
     if args.disturbance is not None:
         options["disturbance"] = args.disturbance
+    if args.uncertainty_backoff is not None:
+        text = args.uncertainty_backoff.strip().lower()
+        try:
+            options["uncertainty_backoff"] = None if text == "none" else float(text)
+        except ValueError:
+            parser.error("--uncertainty-backoff must be a non-negative number "
+                         f"or 'none', got {args.uncertainty_backoff!r}")
     try:
         config = (RobustnessConfig.quick(**options) if args.quick
                   else RobustnessConfig(**options))
@@ -330,6 +337,10 @@ def build_parser():
                              "filter: combined (the default), input, "
                              "input_gain or output (checked by RobustnessConfig "
                              "against estimation.DISTURBANCE_MODELS)")
+    robust.add_argument("--uncertainty-backoff", default=None, metavar="K",
+                        help="the filter's uncertainty back-off factor "
+                             "(KalmanFilter(uncertainty_backoff=K); default "
+                             "RobustnessConfig's, 'none' for no back-off)")
     robust.set_defaults(run=_run_robustness)
     return parser
 

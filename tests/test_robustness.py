@@ -272,3 +272,37 @@ def test_uncertainty_backoff_removes_the_first_approach_overshoot_at_alpha_7():
         overshoot[backoff] = float((result.images - 1.0).max())
     assert overshoot[None] > 1e-3
     assert overshoot[robustness.UNCERTAINTY_BACKOFF] <= 1e-9
+
+
+@pytest.mark.parametrize("value, message", [
+    ("-1", "uncertainty_backoff must be None or a non-negative"),
+    ("lots", "--uncertainty-backoff must be a non-negative number"),
+])
+def test_cli_robustness_refuses_a_bad_uncertainty_backoff(tmp_path, capsys,
+                                                          value, message):
+    from dmdctrl import cli
+
+    with pytest.raises(SystemExit):
+        cli.main(["robustness", "--quick", "--uncertainty-backoff", value,
+                  "--out", str(tmp_path)])
+    assert message in capsys.readouterr().err
+
+
+def test_cli_robustness_passes_the_uncertainty_backoff(tmp_path, monkeypatch):
+    from dmdctrl import cli
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def stop(config, progress):
+        seen.append(config.uncertainty_backoff)
+        raise Stop
+
+    monkeypatch.setattr(robustness, "run_robustness_study", stop)
+    for value in ("none", "1.5"):
+        with pytest.raises(Stop):
+            cli.main(["robustness", "--quick", "--uncertainty-backoff", value,
+                      "--out", str(tmp_path)])
+    assert seen == [None, 1.5]
