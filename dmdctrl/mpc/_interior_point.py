@@ -1,0 +1,673 @@
+"""A primal-dual interior-point method for the multistage tracking QP.
+
+The tracking QP in deviation variables (the ``dmdctrl.mpc`` package
+docstring) is solved in its stage form, not condensed:
+
+    min  dx_0' Q dx_0 + sum_{k=1}^{N} x_k' Q_k x_k + sum_{k<N} u_k' R u_k
+         + rho * sum_rows max(0, a_i' x_k(i) - b_i)
+    s.t. x_{k+1} = A x_k + B u_k + e,   du_min <= u_k <= du_max
+
+with one output row per pixel, stage and side (``a_i = +-C_pixel``);
+``rho = inf`` is the hard QP.  Why and how: the theory page,
+:ref:`mpc-interior-point`.  In short:
+
+* Mehrotra's predictor-corrector over *every* output row of the horizon:
+  each row's slack and multipliers are vectors of ``2 N p`` entries, its
+  value for all rows one ``(N x r)(r x p)`` product, so every iterate is
+  checked against every pixel (the per-pixel guarantee) and there is no
+  working-set loop.
+* The Newton system is the LQ problem of the stage weights ``2 Q_k + C'
+  D_k C`` and ``2 R + diag(input-box weights)`` (``D_k`` the barrier
+  weights of stage ``k``'s pixels, upper and lower rows added; a soft
+  row's slack eliminated analytically, weight ``d_1 d_2 / (d_1 + d_2)``),
+  factored by the Riccati recursion of :mod:`dmdctrl.mpc._riccati`: linear
+  in the horizon and in the pixels (``C' D_k C`` is one ``(r x p)(p x r)``
+  product a stage, the Riccati factor ``O(r^3 + r^2 q + q^3)`` a stage).
+* Soft rows that are violated whatever the inputs do (a hot start: every
+  pixel above its bound) are no barrier rows: their L1 price is the
+  linear term ``rho a_i`` (their multiplier is ``rho`` at the optimum).
+
+Memory per step: ``O(N p)`` for the row vectors (slacks, multipliers),
+``O(p r)`` for ``C`` and one scaled copy, ``O(N (r^2 + q^2))`` for the
+factors; never rows x rows.
+"""
+
+import dataclasses
+
+import numpy as np
+
+from ._results import MPCError, MPCInfeasibleError
+from ._riccati import RiccatiFactor
+
+
+#: The complementarity products of a start (times rho for the soft QP).
+_START_MU = 0.1
+
+#: Fraction of the distance to the boundary a step may go.
+_STEP_FRACTION = 0.995
+
+#: Relative accuracy of a converged solve (residuals, duality measure).
+_ACCURACY = 1e-11
+
+#: Iterations of the hard attempt of a soft QP before the soft QP is solved
+#: (a hard QP without a solution is found by its diverging multipliers;
+#: feasible ones converged in 10-50 iterations on the reference plate).
+_HARD_ATTEMPT = 60
+
+#: The penalty of the feasibility probe after a hard solve failed.
+_PROBE_PENALTY = 1e8
+
+
+@dataclasses.dataclass(frozen=True)
+class InteriorPointSolution:
+    """The optimum found by :class:`_InteriorPointQP` (deviation variables)."""
+
+    inputs: np.ndarray        # (N, q)
+    states: np.ndarray        # (N, r)
+    outputs: np.ndarray       # (p, N)
+    objective: float          # with the initial stage's cost and the L1 price
+    max_violation: float
+    slack: float              # largest row violation paid for (soft)
+    relaxed: bool
+    rows: int                 # rows at their bound (active)
+    priced: int               # rows priced linearly
+    iterations: int           # Newton iterations
+    candidates: np.ndarray    # (N, 2 p) bool: the active rows (for a polish)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Trajectory:
+    states: np.ndarray
+    inputs: np.ndarray
+
+
+@dataclasses.dataclass
+class _Iterate:
+    """Primal-dual point: the trajectory, and per output row the slack
+    ``t`` of ``a'x + t = b (+ s)``, multiplier ``lam``, soft slack ``s``
+    and its multiplier ``nu``; per input bound ``t`` and ``lam``."""
+
+    states: np.ndarray
+    inputs: np.ndarray
+    t: np.ndarray
+    lam: np.ndarray
+    s: np.ndarray
+    nu: np.ndarray
+    t_low: np.ndarray
+    lam_low: np.ndarray
+    t_high: np.ndarray
+    lam_high: np.ndarray
+
+
+class _RowSet:
+    """The output rows of one solve, as flat indices into the stage-major
+    ``(N, 2 p)`` layout ``[upper rows | lower rows]``: values, gradients and
+    pixel weights for all of them by products with ``C``."""
+
+    def __init__(self, qp, mask, y_low, y_high):
+        N, p = qp.N, qp.p
+        self.qp, self.N, self.p = qp, N, p
+        self.flat = np.flatnonzero(mask)
+        self.stage = self.flat // (2 * p)
+        bound = np.concatenate([y_high, -y_low])
+        self.bound = np.broadcast_to(bound, (N, 2 * p)).ravel()[self.flat]
+        self.size = self.flat.size
+        self._all = self.size == 2 * N * p
+
+    def values(self, states):
+        """``a_i' x_k`` of every row (one ``(N x r)(r x p)`` product)."""
+        outputs = states @ self.qp._C_rows
+        full = np.concatenate([outputs, -outputs], axis=1).ravel()
+        return full if self._all else full[self.flat]
+
+    def _scattered(self, z):
+        if self._all:
+            return z.reshape(self.N, 2 * self.p)
+        full = np.zeros(2 * self.N * self.p)
+        full[self.flat] = z
+        return full.reshape(self.N, 2 * self.p)
+
+    def gradient(self, z):
+        """``sum_i z_i a_i`` per stage, (N, r)."""
+        full = self._scattered(z)
+        p = self.p
+        return (full[:, :p] - full[:, p:]) @ self.qp.C
+
+    def pixel_weights(self, w):
+        """Per stage and pixel the weights of its two rows added, (N, p)."""
+        full = self._scattered(w)
+        return full[:, :self.p] + full[:, self.p:]
+
+
+class _InteriorPointQP:
+    """The tracking QP's interior-point solver for one model and weights.
+
+    Parameters
+    ----------
+    A, B, C : arrays (r, r), (r, q), (p, r)
+    Q, QN, R : arrays (r, r), (r, r), (q, q)
+        The cost weights (no factor 1/2, as in the package docstring).
+    horizon : int
+    tolerance : float
+        A row counts as violated beyond this excess (output units).
+    max_iterations : int, optional
+        Newton iterations per solve before :class:`MPCError`.
+    """
+
+    def __init__(self, A, B, C, Q, QN, R, horizon, tolerance,
+                 max_iterations=150):
+        self.A, self.B, self.C = A, B, C
+        self.r, self.q, self.N = A.shape[0], B.shape[1], horizon
+        self.p = C.shape[0]
+        self.Q, self.QN, self.R = Q, QN, R
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        # C' contiguous: the all-rows products X C' are plain products.
+        self._C_rows = np.ascontiguousarray(C.T)
+        self._state_weights = np.array([2.0 * Q] * (horizon - 1) + [2.0 * QN])
+        self._input_weight = 2.0 * R
+        self._reach = None                             # (key, low, high)
+        self._free_factor = None        # the Riccati factor without rows
+
+    def forget(self):
+        """Nothing is carried between steps (kept for the controller's
+        uniform reset)."""
+
+    def _excess(self, states, y_low, y_high):
+        """Outputs (N, p) and every row's excess (N, 2 p), ``[C x - y_high |
+        y_low - C x]`` per stage: one ``(N x r)(r x p)`` product."""
+        outputs = states @ self._C_rows
+        p = self.p
+        excess = np.empty((self.N, 2 * p))
+        np.subtract(outputs, y_high, out=excess[:, :p])
+        np.subtract(y_low, outputs, out=excess[:, p:])
+        return outputs, excess
+
+    # ------------------------------------------------------------ rows
+    def _stage_reach(self, du_min, du_max):
+        """Per stage, the least and largest input contribution to every
+        output: ``sum_{m<k} min/max over the box of C A^m B u`` (N, p) each.
+
+        A row whose free response plus this extreme still misses its
+        bound is violated whatever the inputs do.  Cached per box: it
+        costs ``N`` products ``(p x r)(r x q)``.
+        """
+        key = (du_min.tobytes(), du_max.tobytes())
+        if self._reach is not None and self._reach[0] == key:
+            return self._reach[1], self._reach[2]
+        low = np.zeros((self.N, self.p))
+        high = np.zeros((self.N, self.p))
+        power_B = self.B
+        total_low = np.zeros(self.p)
+        total_high = np.zeros(self.p)
+        finite = np.isfinite(du_min) & np.isfinite(du_max)
+        for k in range(self.N):
+            gain = self.C @ power_B                       # (p, q)
+            if finite.all():
+                positive, negative = np.maximum(gain, 0.0), np.minimum(gain, 0.0)
+                total_low = total_low + positive @ du_min + negative @ du_max
+                total_high = total_high + positive @ du_max + negative @ du_min
+            else:
+                with np.errstate(invalid="ignore"):
+                    ends = np.stack([gain * du_min, gain * du_max])
+                ends = np.where(gain == 0.0, 0.0, ends)
+                total_low = total_low + ends.min(axis=0).sum(axis=1)
+                total_high = total_high + ends.max(axis=0).sum(axis=1)
+            low[k], high[k] = total_low, total_high
+            power_B = self.A @ power_B
+        self._reach = (key, low, high)
+        return low, high
+
+    def _simulated(self, dx0, inputs, residual):
+        states = np.empty((self.N, self.r))
+        x = dx0
+        pushed = inputs @ self.B.T + residual
+        for k in range(self.N):
+            x = self.A @ x + pushed[k]
+            states[k] = x
+        return states
+
+    def _free_response(self, dx0, residual):
+        states = np.empty((self.N, self.r))
+        x = dx0
+        for k in range(self.N):
+            x = self.A @ x + residual
+            states[k] = x
+        return states
+
+    def unavoidable_rows(self, dx0, du_min, du_max, y_low, y_high, residual):
+        """(N, 2 p) mask of the rows violated (by more than ``1e3``
+        tolerances) whatever the inputs in the box do."""
+        _, excess = self._excess(self._free_response(dx0, residual), y_low,
+                                 y_high)
+        margin = 1e3 * self.tolerance
+        if not (excess > margin).any():
+            return np.zeros_like(excess, dtype=bool)
+        low, high = self._stage_reach(du_min, du_max)
+        p = self.p
+        with np.errstate(invalid="ignore"):
+            unavoidable = np.concatenate(
+                [excess[:, :p] + low > margin, excess[:, p:] - high > margin],
+                axis=1)
+        return unavoidable
+
+    # --------------------------------------------------------- solving
+    # --------------------------------------------------------- solving
+    def solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty):
+        """The optimum of the tracking QP with every pixel row.
+
+        Parameters
+        ----------
+        dx0 : (r,) array
+            The initial state's deviation from the target.
+        du_min, du_max : (q,) arrays
+            Input-deviation bounds (may be infinite).
+        y_low, y_high : (p,) arrays
+            Output-deviation bounds (may be infinite).
+        residual : (r,) array
+            The deviation dynamics' constant ``e``.
+        penalty : float or None
+            ``rho`` of the soft QP; None: the hard QP.  The soft QP is
+            tried hard first (as PIQP's soft fallback): without slacks,
+            and its result can be polished by the active-set predictor.
+
+        Returns
+        -------
+        InteriorPointSolution
+
+        Raises
+        ------
+        MPCInfeasibleError
+            ``penalty`` is None and no input sequence meets every row.
+        MPCError
+            The iteration cap was reached.
+        """
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            unavoidable = self.unavoidable_rows(dx0, du_min, du_max, y_low,
+                                                y_high, residual)
+            if penalty is not None and not unavoidable.any():
+                try:
+                    return self._solve(dx0, du_min, du_max, y_low, y_high,
+                                       residual, None, unavoidable,
+                                       min(_HARD_ATTEMPT, self.max_iterations))
+                except (_NotConverged, MPCInfeasibleError):
+                    pass
+            try:
+                return self._solve(dx0, du_min, du_max, y_low, y_high,
+                                   residual, penalty, unavoidable)
+            except _NotConverged as failure:
+                if penalty is not None:
+                    raise MPCError(str(failure)) from None
+                message = str(failure)
+            # A hard solve that fails is tested by the exact-penalty probe:
+            # with a large rho, a slack-free optimum is the hard optimum;
+            # slack that stays means no input sequence meets every row.
+            try:
+                probe = self._solve(dx0, du_min, du_max, y_low, y_high,
+                                    residual, _PROBE_PENALTY, unavoidable)
+            except _NotConverged:
+                raise MPCError(message) from None
+        if probe.relaxed:
+            raise MPCInfeasibleError(
+                "the hard-constrained QP is infeasible: the exact-penalty "
+                f"solve leaves output rows violated by up to "
+                f"{probe.slack:.3g}")
+        return probe
+
+    def _solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty,
+               unavoidable, max_iterations=None):
+        N, p = self.N, self.p
+        soft = penalty is not None
+        if not soft and unavoidable.any():
+            stage, index = np.divmod(np.flatnonzero(unavoidable)[0], 2 * p)
+            raise MPCInfeasibleError(
+                "the hard-constrained QP is infeasible: output "
+                f"{index % p} misses its {'upper' if index < p else 'lower'} "
+                f"bound at stage {stage + 1} whatever the inputs do")
+        priced = unavoidable if soft else np.zeros_like(unavoidable)
+        finite = np.concatenate([np.isfinite(y_high), np.isfinite(y_low)])
+        rows = _RowSet(self, finite[None, :] & ~priced, y_low, y_high)
+        linear = self._priced_terms(priced, penalty)
+        start = self._unconstrained(dx0, linear, residual)
+        iterate, iterations = self._interior_point(
+            rows, linear, dx0, du_min, du_max, residual, penalty, start,
+            max_iterations or self.max_iterations)
+        outputs, excess = self._excess(iterate.states, y_low, y_high)
+        if (excess[priced] <= self.tolerance).any():
+            # Cannot happen (a priced row misses its bound whatever the
+            # inputs do); checked since the price would be wrong.
+            raise _NotConverged("a priced output row holds its bound")
+        return self._solution(dx0, iterate, rows, priced, outputs, excess,
+                              penalty, iterations)
+
+    def _priced_terms(self, priced, penalty):
+        """Linear state terms ``rho sum_P a_i`` per stage (N, r)."""
+        if penalty is None or not priced.any():
+            return None
+        p = self.p
+        weights = priced[:, :p].astype(float) - priced[:, p:]
+        return penalty * (weights @ self.C)
+
+    def _solution(self, dx0, iterate, rows, priced, outputs, excess, penalty,
+                  iterations):
+        states, inputs = iterate.states, iterate.inputs
+        cost = float(dx0 @ self.Q @ dx0
+                     + np.sum((states[:-1] @ self.Q) * states[:-1])
+                     + states[-1] @ self.QN @ states[-1]
+                     + np.sum((inputs @ self.R) * inputs))
+        positive = np.maximum(excess, 0.0)
+        positive[~np.isfinite(positive)] = 0.0
+        paid = np.where(positive > self.tolerance, positive, 0.0)
+        slack = float(paid.max(initial=0.0))
+        if penalty is not None:
+            cost += penalty * float(paid.sum())
+        # Active: the rows at their bound (within 1e3 tolerances); the
+        # predictor keeps an independent subset of them.
+        candidates = np.abs(excess) <= 1e3 * self.tolerance
+        return InteriorPointSolution(
+            inputs=inputs, states=states, outputs=outputs.T, objective=cost,
+            max_violation=float(positive.max(initial=0.0)), slack=slack,
+            relaxed=slack > 0.0, rows=int(np.count_nonzero(candidates)),
+            priced=int(np.count_nonzero(priced)), iterations=iterations,
+            candidates=candidates)
+
+    # ------------------------------------------------ the Newton steps
+    def _start(self, rows, dx0, du_min, du_max, residual, penalty, previous,
+               linear=None):
+        """A strictly positive starting point from the trajectory
+        `previous`, centred at products ``mu`` (see ``_START_MU``)."""
+        # The inputs moved into the box (a margin inside) and the states
+        # simulated from them: a start far outside the box makes the first
+        # Newton steps so long that every slack blocks them.
+        width = np.where(np.isfinite(du_max - du_min), du_max - du_min, 1.0)
+        margin = 1e-2 * width
+        inputs = np.clip(previous.inputs, du_min + margin, du_max - margin)
+        inputs = np.where(du_min + margin > du_max - margin,
+                          0.5 * (du_min + du_max), inputs)
+        states = self._simulated(dx0, inputs, residual)
+        # The start's products on the scale of the multipliers to come (a
+        # soft row's reach rho): a start too close to the boundary crawls.
+        mu = _START_MU * (1.0 if penalty is None else penalty)
+        t, lam, s, nu = self._row_start(rows.bound - rows.values(states), mu,
+                                        penalty)
+        low, high = self._box(du_min, du_max)
+        input_floor = np.maximum(1e-2 * width, 1e-2)
+        # A violated bound's slack starts at the size of its violation: a
+        # small slack would block the step that removes the violation.
+        t_low = np.where(low, np.maximum(np.abs(inputs - du_min),
+                                         input_floor), 1.0)
+        t_high = np.where(high, np.maximum(np.abs(du_max - inputs),
+                                           input_floor), 1.0)
+        lam_low = np.where(low, mu / t_low, 0.0)
+        lam_high = np.where(high, mu / t_high, 0.0)
+        # The input bounds take up the start's dual residual (the reduced
+        # gradient, e.g. the price of thousands of violated rows on the
+        # heaters): a start far from dual feasible crawls (on the hot start
+        # of the reference plate 69 iterations without this, 46 with it).
+        trial = _Iterate(states=states, inputs=inputs, t=t, lam=lam, s=s,
+                         nu=nu, t_low=t_low, lam_low=lam_low, t_high=t_high,
+                         lam_high=lam_high)
+        reduced = self._dual_residual(*self._gradients(trial, rows, linear))
+        lam_low = np.where(low, np.maximum(lam_low, lam_low + reduced), 0.0)
+        lam_high = np.where(high, np.maximum(lam_high, lam_high - reduced), 0.0)
+        return _Iterate(states=states, inputs=inputs, t=t, lam=lam, s=s, nu=nu,
+                        t_low=t_low, lam_low=lam_low, t_high=t_high,
+                        lam_high=lam_high)
+
+    def _gradients(self, it, rows, linear):
+        """Gradient of the Lagrangian without the dynamics: per stage of
+        the states (N, r) and of the inputs (N, q)."""
+        g_x = np.einsum("kij,kj->ki", self._state_weights, it.states)
+        if linear is not None:
+            g_x += linear
+        if rows.size:
+            g_x += rows.gradient(it.lam)
+        g_u = 2.0 * it.inputs @ self.R + it.lam_high - it.lam_low
+        return g_x, g_u
+
+    def _newton_weights(self, rows, weight):
+        """The stage matrices ``2 Q_k + C' D_k C`` (``D_k`` the pixels'
+        weights, upper and lower rows added): one ``(r x p)(p x r)``
+        product a stage."""
+        Q_stages = self._state_weights.copy()
+        if rows.size:
+            pixels = rows.pixel_weights(weight)                  # (N, p)
+            for k in range(self.N):
+                Q_stages[k] += (self._C_rows * pixels[k]) @ self.C
+        return Q_stages
+
+    def _interior_point(self, rows, linear, dx0, du_min, du_max, residual,
+                        penalty, previous, max_iterations):
+        """Mehrotra's predictor-corrector; returns the converged iterate
+        and the iterations used."""
+        N, q = self.N, self.q
+        soft = penalty is not None
+        it = self._start(rows, dx0, du_min, du_max, residual, penalty,
+                         previous, linear)
+        low, high = self._box(du_min, du_max)
+        count = max((2 if soft else 1) * rows.size
+                    + int(low.sum() + high.sum()), 1)
+        du_min_k = np.broadcast_to(du_min, (N, q))
+        du_max_k = np.broadcast_to(du_max, (N, q))
+        bound_scale = 1.0 + max(
+            np.abs(rows.bound).max(initial=0.0),
+            np.abs(du_min[np.isfinite(du_min)]).max(initial=0.0),
+            np.abs(du_max[np.isfinite(du_max)]).max(initial=0.0))
+        values = rows.values(it.states)
+        for iteration in range(1, max_iterations + 1):
+            # Primal residuals of a x (- s) + t = b and of the box rows.
+            r_rows = values + it.t - rows.bound
+            if soft:
+                r_rows -= it.s
+                r_soft = penalty - it.lam - it.nu
+            r_low = np.where(low, du_min_k - it.inputs + it.t_low, 0.0)
+            r_high = np.where(high, it.inputs + it.t_high - du_max_k, 0.0)
+            g_x, g_u = self._gradients(it, rows, linear)
+            complementarity = (it.t @ it.lam + (it.s @ it.nu if soft else 0.0)
+                               + np.sum(it.t_low * it.lam_low)
+                               + np.sum(it.t_high * it.lam_high))
+            mu = complementarity / count
+            primal = max(np.abs(r_rows).max(initial=0.0),
+                         np.abs(r_low).max(initial=0.0),
+                         np.abs(r_high).max(initial=0.0))
+            dual = np.abs(self._dual_residual(g_x, g_u)).max(initial=0.0)
+            scale = 1.0 + max(np.abs(g_x).max(initial=0.0),
+                              np.abs(g_u).max(initial=0.0))
+            objective = 1.0 + self._magnitude(it, linear)
+            if (primal <= _ACCURACY * bound_scale
+                    and dual <= _ACCURACY * scale
+                    and (not soft or np.abs(r_soft).max(initial=0.0)
+                         <= _ACCURACY * penalty)
+                    and complementarity <= 10 * _ACCURACY * objective):
+                return it, iteration - 1
+            if not np.isfinite(complementarity) or (
+                    not soft and it.lam.max(initial=0.0) > 1e14 * scale):
+                break
+            # Barrier weights of the rows and of the input bounds.
+            if soft:
+                weight = 1.0 / (it.t / it.lam + it.s / it.nu)
+            else:
+                weight = it.lam / it.t
+            if not np.all(np.isfinite(weight)):
+                break
+            weight_low = np.where(low, it.lam_low / it.t_low, 0.0)
+            weight_high = np.where(high, it.lam_high / it.t_high, 0.0)
+            R_stages = np.broadcast_to(self._input_weight, (N, q, q)).copy()
+            R_stages[:, np.arange(q), np.arange(q)] += weight_low + weight_high
+            try:
+                factor = RiccatiFactor(self.A, self.B,
+                                       self._newton_weights(rows, weight),
+                                       R_stages)
+            except np.linalg.LinAlgError:
+                # Weights beyond double range: a hard QP without a solution
+                # drives its multipliers to infinity (decided by the probe).
+                break
+
+            def direction(c_rows, c_soft, c_low, c_high):
+                # Row shift e: d lam = D (a' dx + e).
+                shift = r_rows - c_rows / it.lam
+                if soft:
+                    shift = shift + (c_soft + it.s * r_soft) / it.nu
+                shift_low = np.where(low, r_low - np.divide(
+                    c_low, it.lam_low, out=np.zeros_like(c_low),
+                    where=low), 0.0)
+                shift_high = np.where(high, r_high - np.divide(
+                    c_high, it.lam_high, out=np.zeros_like(c_high),
+                    where=high), 0.0)
+                state_terms = g_x + rows.gradient(weight * shift)
+                input_terms = (g_u - weight_low * shift_low
+                               + weight_high * shift_high)
+                d_states, d_inputs = factor.solve(None, state_terms,
+                                                  input_terms, None)
+                d_values = rows.values(d_states)
+                d_lam = weight * (d_values + shift)
+                d_t = -(c_rows + it.t * d_lam) / it.lam
+                if soft:
+                    d_nu = r_soft - d_lam
+                    d_s = -(c_soft + it.s * d_nu) / it.nu
+                else:
+                    d_nu = d_s = np.zeros(0)
+                d_lam_low = weight_low * (shift_low - d_inputs)
+                d_lam_high = weight_high * (shift_high + d_inputs)
+                d_t_low = np.where(low, -(c_low + it.t_low * d_lam_low)
+                                   / np.where(low, it.lam_low, 1.0), 0.0)
+                d_t_high = np.where(high, -(c_high + it.t_high * d_lam_high)
+                                    / np.where(high, it.lam_high, 1.0), 0.0)
+                return _Iterate(states=d_states, inputs=d_inputs, t=d_t,
+                                lam=d_lam, s=d_s, nu=d_nu, t_low=d_t_low,
+                                lam_low=d_lam_low, t_high=d_t_high,
+                                lam_high=d_lam_high), d_values
+
+            products = (it.t * it.lam, it.s * it.nu if soft else None,
+                        it.t_low * it.lam_low, it.t_high * it.lam_high)
+            affine, _ = direction(*products)
+            alpha = self._step_length(it, affine, low, high)
+            predicted = self._complementarity(it, affine, alpha)
+            sigma = (predicted / max(complementarity, 1e-300)) ** 3
+            target = sigma * mu
+            corrected = (
+                products[0] + affine.t * affine.lam - target,
+                (products[1] + affine.s * affine.nu - target) if soft else None,
+                np.where(low, products[2] + affine.t_low * affine.lam_low
+                         - target, 0.0),
+                np.where(high, products[3] + affine.t_high * affine.lam_high
+                         - target, 0.0))
+            step, d_values = direction(*corrected)
+            alpha = min(1.0, _STEP_FRACTION
+                        * self._step_length(it, step, low, high, fraction=1.0))
+            it = self._moved(it, step, alpha)
+            values = values + alpha * d_values
+        else:
+            raise _NotConverged(
+                f"the interior-point method did not converge in "
+                f"{max_iterations} iterations ({rows.size} rows)")
+        raise _NotConverged(
+            f"the interior-point method broke down after {iteration} "
+            f"iterations ({rows.size} rows): its multipliers diverge")
+
+    @staticmethod
+    def _row_start(gap, mu, penalty):
+        """Slack and multipliers of rows with the given gaps ``b - a'x``
+        whose products are `mu`."""
+        if penalty is None:
+            # A violated row's slack starts at the size of its violation:
+            # a small slack would block the step that removes it.
+            t = np.maximum(np.abs(gap), 1e-1)
+            return t, mu / t, np.zeros(0), np.zeros(0)
+        # Each soft row on the central path of its own gap: t lam = s nu
+        # = mu, lam + nu = rho, t - s = gap (the positive root of rho s^2 +
+        # (rho gap - 2 mu) s - mu gap = 0), so the start is centred and
+        # primal feasible whatever the rows' violations.
+        b = penalty * gap - 2.0 * mu
+        root = np.sqrt((penalty * gap) ** 2 + 4.0 * mu * mu)
+        # s = (root - b) / (2 rho); for b >= 0 (then gap > 0) the same
+        # root as 2 mu gap / (root + b), without the cancellation.
+        s = np.where(b < 0, (root - b) / (2.0 * penalty),
+                     2.0 * mu * gap / np.where(b < 0, 1.0, root + b))
+        s = np.maximum(s, 1e-300)
+        t = s + gap
+        nu = mu / s
+        lam = penalty - nu
+        bad = (t <= 0) | (lam <= 0)
+        if bad.any():
+            # Round-off at extreme gaps: the nearest interior point.
+            t[bad] = np.maximum(gap[bad], 0.0) + mu / penalty
+            s[bad] = t[bad] - gap[bad]
+            lam[bad] = nu[bad] = 0.5 * penalty
+        return t, lam, s, nu
+
+    def _unconstrained(self, dx0, linear, residual):
+        """The LQ optimum without inequality rows (a trajectory only)."""
+        if self._free_factor is None:
+            self._free_factor = RiccatiFactor(
+                self.A, self.B, self._state_weights,
+                np.broadcast_to(self._input_weight, (self.N, self.q, self.q)))
+        states, inputs = self._free_factor.solve(
+            dx0, linear, None, np.broadcast_to(residual, (self.N, self.r)))
+        return _Trajectory(states=states, inputs=inputs)
+
+    def _box(self, du_min, du_max):
+        low = np.broadcast_to(np.isfinite(du_min), (self.N, self.q))
+        high = np.broadcast_to(np.isfinite(du_max), (self.N, self.q))
+        return low, high
+
+    def _dual_residual(self, g_x, g_u):
+        """The reduced gradient ``g_u - B' pi_k`` with the costates of the
+        dynamics from the backward sweep (zero at a stationary point)."""
+        residual = np.empty_like(g_u)
+        pi = np.zeros(self.r)
+        for k in range(self.N - 1, -1, -1):
+            pi = self.A.T @ pi - g_x[k]
+            residual[k] = g_u[k] - self.B.T @ pi
+        return residual
+
+    def _magnitude(self, it, linear):
+        """Size of the objective's terms: the scale of the duality gap."""
+        states, inputs = it.states, it.inputs
+        value = (np.sum((states[:-1] @ self.Q) * states[:-1])
+                 + states[-1] @ self.QN @ states[-1]
+                 + np.sum((inputs @ self.R) * inputs))
+        if linear is not None:
+            value += abs(np.sum(linear * states))
+        return float(value)
+
+    @staticmethod
+    def _largest_step(value, change):
+        """Largest alpha in (0, 1] with ``value + alpha change >= 0``."""
+        falling = change < 0
+        if not falling.any():
+            return np.inf
+        return float(np.min(-value[falling] / change[falling]))
+
+    def _step_length(self, it, d, low, high, fraction=None):
+        alpha = min(self._largest_step(it.t, d.t),
+                    self._largest_step(it.lam, d.lam),
+                    self._largest_step(it.t_low[low], d.t_low[low]),
+                    self._largest_step(it.lam_low[low], d.lam_low[low]),
+                    self._largest_step(it.t_high[high], d.t_high[high]),
+                    self._largest_step(it.lam_high[high], d.lam_high[high]))
+        if it.s.size:
+            alpha = min(alpha, self._largest_step(it.s, d.s),
+                        self._largest_step(it.nu, d.nu))
+        return alpha if fraction is not None else min(1.0, alpha)
+
+    @staticmethod
+    def _complementarity(it, d, alpha):
+        total = (it.t + alpha * d.t) @ (it.lam + alpha * d.lam)
+        if it.s.size:
+            total += (it.s + alpha * d.s) @ (it.nu + alpha * d.nu)
+        total += np.sum((it.t_low + alpha * d.t_low)
+                        * (it.lam_low + alpha * d.lam_low))
+        total += np.sum((it.t_high + alpha * d.t_high)
+                        * (it.lam_high + alpha * d.lam_high))
+        return total
+
+    @staticmethod
+    def _moved(it, d, alpha):
+        return _Iterate(**{field.name: getattr(it, field.name)
+                           + alpha * getattr(d, field.name)
+                           for field in dataclasses.fields(_Iterate)})
+
+
+class _NotConverged(Exception):
+    """An iteration cap or a breakdown (message for :class:`MPCError`)."""
