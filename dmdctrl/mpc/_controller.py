@@ -12,6 +12,7 @@ from .._validation import magnitude_within, real_array
 from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._dual_active_set import _DualActiveSetQP
+from ._interior_point import _InteriorPointQP
 from ._layout import _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
@@ -94,9 +95,10 @@ class MPC:
     solver_settings, max_rounds, active_set_prediction, blas_threads : optional
         Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
         one BLAS thread inside the step, None keeps the caller's setting).
-    method : {'working_set', 'dual_active_set'}, optional
+    method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
-        active-set method is for large images and hot starts).
+        active-set and the interior-point method are for large images and
+        hot starts, the interior-point method also for long horizons).
     hot_start_method : {'piqp', 'dual_active_set'}, optional
         Field of :class:`MPCSolverOptions` (default 'dual_active_set'): the
         working set's steps from a hot start by the dual active-set method
@@ -235,6 +237,7 @@ class MPC:
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
+        self._interior = None
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -413,6 +416,11 @@ class MPC:
         self._hot = None
         if dual:
             self._dual = self._new_dual()
+        self._interior = None
+        if self.method == "interior_point":
+            self._interior = _InteriorPointQP(
+                self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
+                self.tolerance)
 
     def _new_dual(self):
         """A dual active-set QP on the predictor."""
@@ -499,6 +507,49 @@ class MPC:
             rows=solution.rows, max_violation=solution.max_violation,
             slack=solution.slack, relaxed=solution.relaxed, polished=False,
             states=solution.states, inputs=solution.inputs)
+
+    def _interior_point_step(self, dx0):
+        """The certified prediction, else the interior-point method.
+
+        A step whose first stage misses a bound whatever ``u_0`` does (a
+        hot start) has no hard solution: it goes to the interior-point
+        method's soft QP directly.  A hard-QP (or slack-free soft) result
+        hands its working rows to the predictor, which polishes it to the
+        exact active-set solution and predicts the next step.
+        """
+        hot = self._first_stage_infeasible(dx0)
+        if not hot:
+            step = self._predicted_step(dx0)
+            if step is not None:
+                return step
+        u_s, y_s = self.target.u, self.target.y
+        (u_low, u_high), (y_low, y_high) = self._u_bounds, self._y_bounds
+        solution = self._interior.solve(
+            dx0, u_low - u_s, u_high - u_s, y_low - y_s, y_high - y_s,
+            self._residual, self.penalty if self.soft else None)
+        states, inputs = solution.states, solution.inputs
+        objective, max_violation = solution.objective, solution.max_violation
+        polished = None
+        if self._predictor is not None:
+            self._predictor.forget()
+            if not solution.relaxed:
+                self._predictor.predict_from(
+                    inputs, solution.outputs, shift=False,
+                    candidates=solution.candidates)
+                polished = self._predictor.solve(dx0, rounds=2)
+                if polished is None:
+                    self._predictor.predict_from(
+                        inputs, solution.outputs,
+                        candidates=solution.candidates)
+        if polished is not None:
+            states, inputs = polished.states, polished.inputs
+            objective, max_violation = polished.objective, polished.max_violation
+        return StepResult(
+            status="INTERIOR_POINT", iterations=solution.iterations,
+            objective=objective, solves=1, setups=0,
+            rows=solution.rows, max_violation=max_violation,
+            slack=solution.slack, relaxed=solution.relaxed,
+            polished=polished is not None, states=states, inputs=inputs)
 
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
@@ -599,9 +650,12 @@ class MPC:
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
                                    0).max(initial=0.0))
         dx0 = x0 - self.target.x
-        step = (self._dual_step(dx0) if self._dual is not None else
-                self._hot_step(dx0) or self._predicted_step(dx0))
-        step = step or self._piqp_step(dx0, b, initial_cost)
+        if self._interior is not None:
+            step = self._interior_point_step(dx0)
+        else:
+            step = (self._dual_step(dx0) if self._dual is not None else
+                    self._hot_step(dx0) or self._predicted_step(dx0))
+            step = step or self._piqp_step(dx0, b, initial_cost)
         return self._record(step, x0, self.target.x, self.target.u, initial,
                             start)
 
@@ -614,7 +668,7 @@ class MPC:
             self._tracking.reset()
         if self._predictor is not None:
             self._predictor.forget()
-        for qp in (self._dual, self._hot):
+        for qp in (self._dual, self._hot, self._interior):
             if qp is not None:
                 qp.forget()
 

@@ -158,14 +158,20 @@ class MPCSolverOptions:
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
         (default 1; None keeps the caller's setting).  Why: the ``dmdctrl.mpc``
         package docstring, "BLAS threads".
-    method : {'working_set', 'dual_active_set'}, optional
+    method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         How the tracking QP is solved: PIQP on a working set of the pixel
         rows with the certified active-set prediction (default), or the
         dual active-set (Goldfarb-Idnani) method on the condensed QP, whose
         active set stays linearly independent however many pixels touch
         their bounds (:ref:`mpc-dual-active-set`; for large images and hot
         starts; needs ``horizon * q <= 2000``; PIQP on the working set
-        remains its fallback).  Both give the same optimum.
+        remains its fallback).  ``'interior_point'``: the certified
+        prediction first, the steps it cannot certify by a primal-dual
+        interior-point method on the multistage QP (Riccati recursion,
+        linear in the horizon; a working set of pixel rows checked against
+        every row, soft rows violated whatever the inputs do priced
+        linearly; :ref:`mpc-interior-point`; for large images, hot starts
+        and long horizons, no PIQP fallback).  All give the same optimum.
     hot_start_method : {'piqp', 'dual_active_set'}, optional
         With ``method='working_set'``: how a step whose first stage misses
         an output bound whatever ``u_0`` does (a hot start; only the soft
@@ -204,9 +210,11 @@ class MPCSolverOptions:
         if self.constraints not in ("lazy", "all"):
             raise ValueError("constraints must be 'lazy' or 'all', got "
                              f"{self.constraints!r}")
-        if self.method not in ("working_set", "dual_active_set"):
-            raise ValueError("method must be 'working_set' or "
-                             f"'dual_active_set', got {self.method!r}")
+        if self.method not in ("working_set", "dual_active_set",
+                               "interior_point"):
+            raise ValueError("method must be 'working_set', "
+                             "'dual_active_set' or 'interior_point', got "
+                             f"{self.method!r}")
         if self.hot_start_method not in ("piqp", "dual_active_set"):
             raise ValueError("hot_start_method must be 'piqp' or "
                              f"'dual_active_set', got {self.hot_start_method!r}")
