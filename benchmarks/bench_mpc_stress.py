@@ -20,8 +20,10 @@ closed loop on the reference plate under the README's controller
   160 x 160 and 256 x 256 with ``--full`` (or ``--sides 100,160,256``).
 
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
-``--method dual_active_set`` (default: the dual active-set method) or
-``working_set`` (PIQP on a working set, the default of ``MPC``), with
+``--method dual_active_set`` (default: the dual active-set method),
+``interior_point`` (the certified prediction, else a primal-dual
+interior-point method on the multistage QP) or ``working_set`` (PIQP on a
+working set, the default of ``MPC``), with
 ``--hot-start-method`` ``dual_active_set`` (default, as ``MPC``) or ``piqp``
 for the working set's hot-start steps (``MPC(hot_start_method=...)``).
 
@@ -40,6 +42,9 @@ larger images the peer is checked on the first and last step only
 
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
+
+``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
+the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
 
 Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
 """
@@ -121,6 +126,8 @@ def agreement(make_peer, measurements, infos, which):
 
 def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
              noise=0.0, large=False):
+    if args.only and not any(text in name for text in args.only.split(",")):
+        return
     def make(**options):
         mpc = dc.MPC(model, horizon=horizon, **options)
         mpc.set_target(reference)
@@ -176,7 +183,8 @@ def main():
     parser.add_argument("--memory-cap", type=float, default=8.0,
                         help="address-space cap in GB (0: none)")
     parser.add_argument("--method", default="dual_active_set",
-                        choices=["dual_active_set", "working_set"])
+                        choices=["dual_active_set", "working_set",
+                                 "interior_point"])
     parser.add_argument("--hot-start-method", default="dual_active_set",
                         choices=["piqp", "dual_active_set"],
                         help="the working set's hot-start steps (MPC's "
@@ -186,6 +194,9 @@ def main():
                         "(default 100; --full 100,160,256; --quick none)")
     parser.add_argument("--large-only", action="store_true",
                         help="only the larger images")
+    parser.add_argument("--only", default=None,
+                        help="comma-separated texts: run only the scenarios "
+                        "whose name contains one of them")
     parser.add_argument("--peer-cap", type=float, default=60.0,
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
@@ -225,6 +236,10 @@ def main():
     sides = (args.sides if args.sides is not None else
              "" if args.quick else "100,160,256" if args.full else "100")
     for side in [int(text) for text in sides.split(",") if text]:
+        label = f"{side * side:,} px"
+        if args.only and not any(text in label for text in
+                                 args.only.split(",")):
+            continue                      # (the fit alone takes seconds)
         big = larger_plant(side)
         big_model = reference_model(big)
         big_hot = np.zeros(big.grid_shape)
@@ -232,7 +247,6 @@ def main():
         # The reference's Gaussian, its width scaled with the image.
         big_target = dc.gaussian_field((side, side),
                                        decay=1e-3 * (50 / side) ** 2)
-        label = f"{side * side:,} px"
         scenario(label, big, big_model, args, reference=big_target, large=True)
         scenario(label + " hot", big, big_model, args, reference=big_target,
                  x0=big_hot, large=True)
