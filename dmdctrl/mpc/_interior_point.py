@@ -168,10 +168,11 @@ class _InteriorPointQP:
         self._input_weight = 2.0 * R
         self._reach = None                             # (key, low, high)
         self._free_factor = None        # the Riccati factor without rows
+        self._previous = None
 
     def forget(self):
-        """Nothing is carried between steps (kept for the controller's
-        uniform reset)."""
+        """Drop the last step's inputs (the next start's guess)."""
+        self._previous = None
 
     def _excess(self, states, y_low, y_high):
         """Outputs (N, p) and every row's excess (N, 2 p), ``[C x - y_high |
@@ -329,6 +330,11 @@ class _InteriorPointQP:
         rows = _RowSet(self, finite[None, :] & ~priced, y_low, y_high)
         linear = self._priced_terms(priced, penalty)
         start = self._unconstrained(dx0, linear, residual)
+        if self._previous is not None:
+            # The last step's inputs, one stage on: a start near the
+            # optimum (about a tenth fewer iterations on a hot start).
+            inputs = np.concatenate([self._previous[1:], self._previous[-1:]])
+            start = _Trajectory(states=None, inputs=inputs)
         iterate, iterations = self._interior_point(
             rows, linear, dx0, du_min, du_max, residual, penalty, start,
             max_iterations or self.max_iterations)
@@ -337,6 +343,7 @@ class _InteriorPointQP:
             # Cannot happen (a priced row misses its bound whatever the
             # inputs do); checked since the price would be wrong.
             raise _NotConverged("a priced output row holds its bound")
+        self._previous = iterate.inputs
         return self._solution(dx0, iterate, rows, priced, outputs, excess,
                               penalty, iterations)
 
@@ -361,9 +368,22 @@ class _InteriorPointQP:
         slack = float(paid.max(initial=0.0))
         if penalty is not None:
             cost += penalty * float(paid.sum())
-        # Active: the rows at their bound (within 1e3 tolerances); the
-        # predictor keeps an independent subset of them.
+        # Active: the rows at their bound (within 1e3 tolerances) with the
+        # largest multipliers, at most 2 r a stage: held on its bound, a
+        # field has thousands of dependent rows at the bound, whose
+        # multipliers the interior point spreads over all of them; the
+        # predictor certifies an independent subset of the candidates.
         candidates = np.abs(excess) <= 1e3 * self.tolerance
+        multipliers = np.zeros(excess.size)
+        multipliers[rows.flat] = iterate.lam
+        multipliers = multipliers.reshape(excess.shape)
+        count = min(2 * self.r, multipliers.shape[1])
+        kth = np.partition(multipliers, -count, axis=1)[:, -count]
+        # A touching row with a negligible multiplier does not bind (a field
+        # held exactly on its bound by u = u_s): no candidate.
+        significant = max(1e-7, 1e-3 * float(multipliers.max(initial=0.0)))
+        candidates &= ((multipliers >= kth[:, None])
+                       & (multipliers > significant))
         return InteriorPointSolution(
             inputs=inputs, states=states, outputs=outputs.T, objective=cost,
             max_violation=float(positive.max(initial=0.0)), slack=slack,
@@ -484,10 +504,13 @@ class _InteriorPointQP:
                     not soft and it.lam.max(initial=0.0) > 1e14 * scale):
                 break
             # Barrier weights of the rows and of the input bounds.
+            # (Capped: a row at its kink or bound to round-off has t/lam
+            # and s/nu below 1e-300.)
             if soft:
-                weight = 1.0 / (it.t / it.lam + it.s / it.nu)
+                weight = 1.0 / np.maximum(it.t / it.lam + it.s / it.nu,
+                                          1e-250)
             else:
-                weight = it.lam / it.t
+                weight = it.lam / np.maximum(it.t, 1e-250 * it.lam)
             if not np.all(np.isfinite(weight)):
                 break
             weight_low = np.where(low, it.lam_low / it.t_low, 0.0)

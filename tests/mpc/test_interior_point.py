@@ -97,12 +97,13 @@ def test_soft_qp_equals_clarabel(seed):
     assert solution.relaxed and at_bound.any()
 
 
-def test_some_rows_active_and_some_priced():
+def test_some_rows_at_their_kink_and_some_priced():
     data = random_multistage_qp(2, soft=True)
     solution = solve(data, 1e3)
-    assert solution.priced > 0 and solution.rows > 0
-    # The priced rows' multiplier is rho: the soft optimum stays a
-    # Clarabel optimum (checked above); here the counts are reported.
+    outputs = solution.outputs.T                              # (N, p)
+    at_kink = (np.isclose(outputs, data["y_high"], atol=1e-7)
+               | np.isclose(outputs, data["y_low"], atol=1e-7))
+    assert solution.priced > 0 and at_kink.any()
     assert solution.candidates.shape == (data["N"], 2 * data["C"].shape[0])
 
 
