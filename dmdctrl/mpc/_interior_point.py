@@ -452,8 +452,17 @@ class _InteriorPointQP:
         Q_stages = self._state_weights.copy()
         if rows.size:
             pixels = rows.pixel_weights(weight)                  # (N, p)
+            # Late in a solve the weights of the rows far from their bound
+            # (or saturated) are 1e-20 of the active rows': they change no
+            # bit of the sum and are skipped (half the pixels or more).
+            negligible = pixels < 1e-16 * pixels.max(axis=1, keepdims=True)
             for k in range(self.N):
-                Q_stages[k] += (self._C_rows * pixels[k]) @ self.C
+                kept = np.flatnonzero(~negligible[k])
+                if 2 * kept.size < self.p:
+                    block = self.C[kept]
+                    Q_stages[k] += (block.T * pixels[k, kept]) @ block
+                else:
+                    Q_stages[k] += (self._C_rows * pixels[k]) @ self.C
         return Q_stages
 
     def _interior_point(self, rows, linear, dx0, du_min, du_max, residual,
