@@ -43,6 +43,10 @@ from ._riccati import RiccatiFactor
 #: The complementarity products of a start (times rho for the soft QP).
 _START_MU = 0.1
 
+#: Gondzio centrality correctors per iteration, at most (default plate hot
+#: start: 47 -> 40 iterations in its first step, 38 -> 30 in its second).
+_CORRECTORS = 2
+
 #: Fraction of the distance to the boundary a step may go.
 _STEP_FRACTION = 0.995
 
@@ -587,6 +591,36 @@ class _InteriorPointQP:
             step, d_values = direction(*corrected)
             alpha = min(1.0, _STEP_FRACTION
                         * self._step_length(it, step, low, high, fraction=1.0))
+            for _ in range(_CORRECTORS if alpha < 0.9 else 0):
+                # Gondzio's centrality correctors: the products the step
+                # would reach at a longer step are pulled into [0.1, 10]
+                # times the target, one more solve on the same factor each
+                # (cheap beside the factor's C' D C), kept while the step
+                # grows.
+                trial = min(1.0, 1.5 * alpha + 0.1)
+                pairs = ((it.t, step.t, it.lam, step.lam, None),
+                         (it.s, step.s, it.nu, step.nu, None),
+                         (it.t_low, step.t_low, it.lam_low, step.lam_low, low),
+                         (it.t_high, step.t_high, it.lam_high, step.lam_high,
+                          high))
+                shifted = []
+                for (x, dx, z, dz, mask), c in zip(pairs, corrected):
+                    if c is None:
+                        shifted.append(None)
+                        continue
+                    reached = (x + trial * dx) * (z + trial * dz)
+                    pull = np.clip(reached, 0.1 * target, 10.0 * target) - reached
+                    pull = np.maximum(pull, -10.0 * target)
+                    if mask is not None:
+                        pull = np.where(mask, pull, 0.0)
+                    shifted.append(c - pull)
+                candidate, candidate_values = direction(*shifted)
+                longer = min(1.0, _STEP_FRACTION * self._step_length(
+                    it, candidate, low, high, fraction=1.0))
+                if longer < alpha + 0.1 * (trial - alpha):
+                    break
+                step, d_values, alpha = candidate, candidate_values, longer
+                corrected = tuple(shifted)
             it = self._moved(it, step, alpha)
             values = values + alpha * d_values
         else:
