@@ -37,7 +37,10 @@ conditions certify it, dependent active rows reduced to an independent
 subset (:ref:`mpc-active-set`).  ``method='dual_active_set'`` solves the
 condensed QP by a dual active-set method instead, whose active set stays
 linearly independent however many pixels touch their bounds
-(:ref:`mpc-dual-active-set`).
+(:ref:`mpc-dual-active-set`); ``method='interior_point'`` solves the steps
+the prediction cannot certify by a primal-dual interior-point method on the
+multistage QP, every pixel row in each iterate and Riccati Newton steps,
+linear in the horizon and in the pixels (:ref:`mpc-interior-point`).
 
 BLAS threads
 ------------

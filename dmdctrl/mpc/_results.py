@@ -76,11 +76,14 @@ class MPCSolveInfo:
         status raises), ``'ACTIVE_SET_VERIFIED'`` when the predicted active
         set passed the KKT check (:ref:`mpc-active-set`),
         ``'DUAL_ACTIVE_SET'`` when the dual active-set method solved it
-        (``method='dual_active_set'``, :ref:`mpc-dual-active-set`).
+        (``method='dual_active_set'``, :ref:`mpc-dual-active-set`),
+        ``'INTERIOR_POINT'`` when the multistage interior-point method did
+        (``method='interior_point'``, :ref:`mpc-interior-point`).
     iterations : int
         PIQP interior-point iterations, summed over the working-set rounds
         (``'DUAL_ACTIVE_SET'``: constraint additions, removals and
-        saturations of the dual method).
+        saturations of the dual method; ``'INTERIOR_POINT'``: the Newton
+        iterations of the solve that gave the result).
     objective : float
         Optimal cost, constants included (the tracking cost of
         ``dmdctrl.mpc``, or ``||W (x_s - x_ref)||^2``), plus the slack penalty.
