@@ -333,12 +333,14 @@ class _InteriorPointQP:
         finite = np.concatenate([np.isfinite(y_high), np.isfinite(y_low)])
         rows = _RowSet(self, finite[None, :] & ~priced, y_low, y_high)
         linear = self._priced_terms(priced, penalty)
-        start = self._unconstrained(dx0, linear, residual)
         if self._previous is not None:
             # The last step's inputs, one stage on: a start near the
-            # optimum (about a tenth fewer iterations on a hot start).
+            # optimum (about a tenth fewer iterations on a hot start); the
+            # states follow from them (_start simulates).
             inputs = np.concatenate([self._previous[1:], self._previous[-1:]])
             start = _Trajectory(states=None, inputs=inputs)
+        else:
+            start = self._unconstrained(dx0, linear, residual)
         iterate, iterations = self._interior_point(
             rows, linear, dx0, du_min, du_max, residual, penalty, start,
             max_iterations or self.max_iterations)
