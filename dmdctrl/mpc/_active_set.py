@@ -555,7 +555,7 @@ class _ActiveSetPredictor:
                 riccati = RiccatiFactor(
                     self._A, self._B, [2 * self.Q] * (N - 1) + [2 * self._QN],
                     [2 * self._R] * N,
-                    free=~eliminated.reshape(N, self.q))
+                    free=~eliminated.reshape(N, self.q), explicit_inverse=True)
             except np.linalg.LinAlgError:
                 self._stores[key] = None
             else:

@@ -50,6 +50,16 @@ class RiccatiFactor:
         ``R_0 .. R_{N-1}`` (symmetric; positive definite on the free inputs).
     free : (N, q) bool array, optional
         The inputs that are variables (default all); the others are 0.
+    explicit_inverse : bool, optional
+        Apply ``M_k^-1`` (``M_k = R_k + B_k' P_{k+1} B_k``) as a product
+        with its explicit inverse, batched over the stages, instead of a
+        triangular solve pair per stage (default False).  About a fifth
+        faster for the active-set prediction at ``N = 40``, and as accurate
+        when the ``M_k`` are well conditioned (``R_k`` a fixed positive
+        definite weight); an interior-point method's ``M_k`` carry barrier
+        weights up to 1e10 and more, where a product with the inverse
+        loses the small components of the direction that the solves keep
+        (its Newton steps then diverge).
 
     Raises
     ------
@@ -61,13 +71,16 @@ class RiccatiFactor:
     -----
     The stage factors are kept stacked, ``(N, r, r)`` and ``(N, q, r)``,
     with the rows of the fixed inputs zero in the gain: everything of a
-    solve that does not recurse (the feedforward, the inputs, the costates)
-    is one batched product over the stages, and each sweep's recursion is
-    one ``(r x r)(r x m)`` product and one addition per stage.  A vector
+    solve that does not recurse (the feedforward's right-hand sides, the
+    inputs, the costates) is one batched product over the stages, the
+    feedforward one triangular solve pair per stage (``M_k^-1`` is never
+    formed), and each sweep's recursion is one ``(r x r)(r x m)`` product
+    and one addition per stage.  A vector
     solve at ``N = 40``, ``r = 40``, ``q = 36`` takes about 0.3 ms.
     """
 
-    def __init__(self, A, B, Q_stages, R_stages, free=None):
+    def __init__(self, A, B, Q_stages, R_stages, free=None,
+                 explicit_inverse=False):
         A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
         Q_stages = np.asarray(Q_stages, dtype=float)
         R_stages = np.asarray(R_stages, dtype=float)
@@ -84,14 +97,14 @@ class RiccatiFactor:
         self.A, self.B, self.N, self.r, self.q = A, B, N, r, q
         self.free = free
         self._R = R_stages
-        # Per stage k: P_{k+1}; the gain K_k and the feedforward map
-        # M_k^-1 B_k' as (q, r) with zero rows at the fixed inputs; M_k^-1
-        # as (q, q) likewise (for input terms); the closed loop A - B K_k
-        # and its transpose.
+        # Per stage k: P_{k+1}; the gain K_k as (q, r) with zero rows at
+        # the fixed inputs; the Cholesky factor of M_k (or, with
+        # explicit_inverse, M_k^-1 as (q, q) with zero rows and columns at
+        # the fixed inputs); the closed loop A - B K_k and its transpose.
         self._P_next = np.empty((N, r, r))
         self._gain = np.zeros((N, q, r))
-        self._feed = np.zeros((N, q, r))
-        self._inverse = np.zeros((N, q, q))
+        self._chol = [None] * N
+        self._inverse = np.zeros((N, q, q)) if explicit_inverse else None
         P = Q_stages[N - 1]
         for k in range(N - 1, -1, -1):
             mask = free[k]
@@ -102,11 +115,14 @@ class RiccatiFactor:
                 PB = P @ B_k
                 M = R_stages[k][np.ix_(mask, mask)] + B_k.T @ PB
                 chol = _cholesky(M)
-                inverse = _cholesky_solve(chol, np.eye(B_k.shape[1]))
-                gain = inverse @ (PB.T @ A)
+                if explicit_inverse:
+                    inverse = _cholesky_solve(chol, np.eye(B_k.shape[1]))
+                    self._inverse[k][np.ix_(mask, mask)] = inverse
+                    gain = inverse @ (PB.T @ A)
+                else:
+                    gain = _cholesky_solve(chol, PB.T @ A)
                 self._gain[k, mask] = gain
-                self._feed[k, mask] = inverse @ B_k.T
-                self._inverse[k][np.ix_(mask, mask)] = inverse
+                self._chol[k] = chol
             if k:
                 # P_k = Q_k + A' P A - (B'PA)' K, symmetrised against drift.
                 P = Q_stages[k - 1] + A.T @ PA
@@ -218,11 +234,23 @@ class RiccatiFactor:
                 w[:last] -= self._gain_T[1:last + 1] @ rho[1:last + 1]
             self._sweep(w, range(last, 0, -1), backward=True)
         # Forward: u_k = -K_k x_k - M_k^-1 (B_k' w_k + rho_k), the
-        # feedforward batched over the stages; x_{k+1} = (A - B K_k) x_k +
-        # [c_k - B_k feedforward_k].
-        feedforward = self._feed @ w if last >= 0 else None
-        if rho is not None and feedforward is not None:
-            feedforward += self._inverse @ rho
+        # right-hand sides batched over the stages, then one solve a stage
+        # (or one batched product with the inverses);
+        # x_{k+1} = (A - B K_k) x_k + [c_k - B_k feedforward_k].
+        feedforward = None
+        if last >= 0:
+            e = self.B.T @ w
+            if rho is not None:
+                e += rho
+            if self._inverse is not None:
+                feedforward = self._inverse @ e
+            else:
+                feedforward = np.zeros((N, q, m))
+                for k in range(last + 1):
+                    if self._chol[k] is not None:
+                        mask = self.free[k]
+                        feedforward[k, mask] = _cholesky_solve(
+                            self._chol[k], e[k, mask])
         states = (np.zeros((N, r, m)) if feedforward is None
                   else -(self.B @ feedforward))
         if c is not None:

@@ -138,3 +138,18 @@ def test_gradient_is_the_condensed_gradient_at_the_fixed_inputs(seed):
         np.stack([x0, x0], -1), np.stack([sigma] * 2, -1), stacked,
         np.stack([c] * 2, -1), gradient=True)
     np.testing.assert_allclose(both[..., 0], gradient, atol=1e-12)
+
+
+def test_explicit_inverse_gives_the_same_solve_when_well_conditioned():
+    rng, A, B, Q, R = random_lq(11)
+    N, r, q = Q.shape[0], A.shape[0], B.shape[1]
+    free = rng.random((N, q)) > 0.3
+    terms = dict(x0=rng.standard_normal((r, 2)),
+                 state_terms=rng.standard_normal((N, r, 2)),
+                 input_terms=rng.standard_normal((N, q, 2)),
+                 drift=rng.standard_normal((N, r, 2)))
+    solves = RiccatiFactor(A, B, Q, R, free).solve(**terms)
+    products = RiccatiFactor(A, B, Q, R, free, explicit_inverse=True).solve(**terms)
+    for ours, theirs in zip(products, solves):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-11, atol=1e-11)
+
