@@ -20,8 +20,10 @@ closed loop on the reference plate under the README's controller
   160 x 160 and 256 x 256 with ``--full`` (or ``--sides 100,160,256``).
 
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
-``--method dual_active_set`` (default: the dual active-set method) or
-``working_set`` (PIQP on a working set, the default of ``MPC``), with
+``--method dual_active_set`` (default: the dual active-set method),
+``interior_point`` (the certified prediction, else a primal-dual
+interior-point method on the multistage QP) or ``working_set`` (PIQP on a
+working set, the default of ``MPC``), with
 ``--hot-start-method`` ``dual_active_set`` (default, as ``MPC``) or ``piqp``
 for the working set's hot-start steps (``MPC(hot_start_method=...)``).
 
@@ -41,8 +43,10 @@ larger images the peer is checked on the first and last step only
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
 
+``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
+the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
+
 Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
-(``--only "horizon 20,horizon 40"``: only the named default-size scenarios)
 """
 
 import argparse
@@ -122,6 +126,8 @@ def agreement(make_peer, measurements, infos, which):
 
 def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
              noise=0.0, large=False):
+    if args.only and not any(text in name for text in args.only.split(",")):
+        return
     def make(**options):
         mpc = dc.MPC(model, horizon=horizon, **options)
         mpc.set_target(reference)
@@ -177,7 +183,8 @@ def main():
     parser.add_argument("--memory-cap", type=float, default=8.0,
                         help="address-space cap in GB (0: none)")
     parser.add_argument("--method", default="dual_active_set",
-                        choices=["dual_active_set", "working_set"])
+                        choices=["dual_active_set", "working_set",
+                                 "interior_point"])
     parser.add_argument("--hot-start-method", default="dual_active_set",
                         choices=["piqp", "dual_active_set"],
                         help="the working set's hot-start steps (MPC's "
@@ -188,9 +195,9 @@ def main():
     parser.add_argument("--large-only", action="store_true",
                         help="only the larger images")
     parser.add_argument("--only", default=None,
-                        help="comma-separated default-size scenarios to run, "
-                        "e.g. 'horizon 20,horizon 40' (any mode; the larger "
-                        "images then only with --sides)")
+                        help="comma-separated texts: run only the scenarios "
+                        "whose name contains one of them (horizon 40 then "
+                        "also with --quick)")
     parser.add_argument("--peer-cap", type=float, default=60.0,
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
@@ -220,26 +227,20 @@ def main():
             ("noise 0.01", dict(reference=gaussian, noise=0.01)),
             ("noise 0.03", dict(reference=gaussian, noise=0.03)),
             ("horizon 20", dict(reference=gaussian, horizon=20))]
-    only = (None if args.only is None else
-            {name.strip() for name in args.only.split(",")})
-    if not args.quick or only is not None:
+    if not args.quick or args.only is not None:
         runs.append(("horizon 40", dict(reference=gaussian, horizon=40)))
     runs.append(("unstable", dict(model=unstable_model(model),
                                   reference=gaussian.ravel())))
-    if only is not None:
-        unknown = only - {name for name, _ in runs}
-        if unknown:
-            parser.error(f"--only: unknown scenarios {sorted(unknown)}; "
-                         f"known: {[name for name, _ in runs]}")
-        runs = [(name, options) for name, options in runs if name in only]
     for name, options in runs if not args.large_only else ():
         options = dict(options)
         scenario(name, plant, options.pop("model", model), args, **options)
-    if only is not None and args.sides is None:
-        args.sides = ""
     sides = (args.sides if args.sides is not None else
              "" if args.quick else "100,160,256" if args.full else "100")
     for side in [int(text) for text in sides.split(",") if text]:
+        label = f"{side * side:,} px"
+        if args.only and not any(text in label for text in
+                                 args.only.split(",")):
+            continue                      # (the fit alone takes seconds)
         big = larger_plant(side)
         big_model = reference_model(big)
         big_hot = np.zeros(big.grid_shape)
@@ -247,7 +248,6 @@ def main():
         # The reference's Gaussian, its width scaled with the image.
         big_target = dc.gaussian_field((side, side),
                                        decay=1e-3 * (50 / side) ** 2)
-        label = f"{side * side:,} px"
         scenario(label, big, big_model, args, reference=big_target, large=True)
         scenario(label + " hot", big, big_model, args, reference=big_target,
                  x0=big_hot, large=True)
