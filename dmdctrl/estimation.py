@@ -789,7 +789,9 @@ class KalmanFilter:
         CT = self._single_basis
         M = self._steady_excess(u).astype(np.float32) @ CT
         M *= CT
-        variance = M.sum(axis=0, dtype=np.float64)
+        # The column sums as a product with ones (BLAS gemv): a reduction
+        # into float64 costs as much as the product itself.
+        variance = (np.ones(M.shape[0], dtype=np.float32) @ M).astype(float)
         return kappa * np.sqrt(np.maximum(variance, 0.0))
 
     @property
