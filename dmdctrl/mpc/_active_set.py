@@ -16,8 +16,9 @@ import scipy.sparse as sp
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
 
-#: Largest N q for the active-set prediction, whose condensed Hessian is a
-#: dense (N q) x (N q) matrix factorised per active input set.
+#: Largest N q for the dense condensed matrices ((N q) x (N q) Hessian,
+#: Gamma) that the dual active-set method reads; the prediction's Riccati
+#: path has no limit.
 _CONDENSED_LIMIT = 2000
 
 #: Most violated rows joining the predicted active set per stage and round.

@@ -405,8 +405,10 @@ class MPC:
         self._target_terms()
         self._predictor = self._dual = None
         dual = self.method == "dual_active_set"
-        if ((self.active_set_prediction or dual)
-                and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
+        # Above the dense limit the prediction runs on the Riccati path
+        # (linear in the horizon); only the dual method needs the condensed
+        # matrices (refused above the limit in __init__).
+        if self.active_set_prediction or dual:
             y_s = self.target.y
             y_low, y_high = self._y_bounds
             self._predictor = _ActiveSetPredictor(
@@ -483,7 +485,10 @@ class MPC:
         """
         if (self._predictor is None or not self.soft
                 or self.hot_start_method != "dual_active_set"
+                or self.horizon * self.n_inputs > _CONDENSED_LIMIT
                 or not self._first_stage_infeasible(dx0)):
+            # (Above the dense limit the dual method's condensed Hessian
+            # would not fit: PIQP's soft working set takes the step.)
             return None
         if self._hot is None:
             self._hot = self._new_dual()

@@ -152,8 +152,9 @@ class MPCSolverOptions:
         Working-set rounds before giving up (default 50).
     active_set_prediction : bool, optional
         Try the previous step's active set, certified by the KKT check,
-        before calling PIQP (default True).  Used only when ``horizon * q <=
-        2000``: it works with the dense condensed Hessian of size ``N q``.
+        before calling PIQP (default True).  Its linear algebra is the
+        dense condensed Hessian of size ``N q`` below ``N q = 200`` and the
+        Riccati recursion from there (linear in the horizon, any ``N``).
     blas_threads : int or None, optional
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
         (default 1; None keeps the caller's setting).  Why: the ``dmdctrl.mpc``
@@ -168,18 +169,20 @@ class MPCSolverOptions:
         remains its fallback).  ``'interior_point'``: the certified
         prediction first, the steps it cannot certify by a primal-dual
         interior-point method on the multistage QP (Riccati recursion,
-        linear in the horizon; a working set of pixel rows checked against
-        every row, soft rows violated whatever the inputs do priced
-        linearly; :ref:`mpc-interior-point`; for large images, hot starts
-        and long horizons, no PIQP fallback).  All give the same optimum.
+        linear in the horizon; every pixel row in every iterate, soft rows
+        violated whatever the inputs do priced linearly;
+        :ref:`mpc-interior-point`; for the largest images, no PIQP
+        fallback).  All give the same optimum.
     hot_start_method : {'piqp', 'dual_active_set'}, optional
         With ``method='working_set'``: how a step whose first stage misses
         an output bound whatever ``u_0`` does (a hot start; only the soft
         QP has a solution) is solved: by the dual active-set method, which
         prices the saturated rows linearly (default; tenths of a second at
         2,500 pixels), or by the soft QP on PIQP's working set ('piqp'; a
-        slack per violated working row, seconds per step).  Same optimum;
-        the dual steps leave PIQP's working set as it was.
+        slack per violated working row, seconds per step; also the choice
+        above ``horizon * q = 2000``, where the dual method's dense
+        condensed Hessian is not formed).  Same optimum; the dual steps
+        leave PIQP's working set as it was.
 
     Examples
     --------

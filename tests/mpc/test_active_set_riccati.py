@@ -180,3 +180,29 @@ def test_stored_schur_entries_equal_a_fresh_computation():
     np.testing.assert_allclose(
         S, constraints @ np.linalg.solve(predictor.H, constraints.T),
         rtol=1e-11, atol=1e-13)
+
+
+def test_prediction_beyond_the_dense_limit_certifies_the_piqp_optimum():
+    """N q > 2000 (the dense condensed Hessian's limit): the prediction runs
+    on its Riccati path, certifies steps, and each certified step is the
+    optimum PIQP finds with every output row."""
+    system = random_system(5, r=4, q=2, p=30)
+    rng = np.random.default_rng(2)
+    y_ref = system.C @ rng.uniform(0.5, 1.5, 4) + 0.3
+    options = dict(horizon=1001, u_min=-1.0, u_max=1.0, y_min=-0.5, y_max=0.8)
+    mpc = dc.MPC(system, **options)
+    peer = dc.MPC(system, constraints="all", active_set_prediction=False,
+                  **options)
+    for controller in (mpc, peer):
+        controller.set_target(y_ref)
+    assert mpc._predictor is not None and mpc._predictor.riccati
+    x, statuses = np.zeros(4), []
+    for _ in range(4):
+        y = system.C @ x
+        u = mpc.control(y)
+        statuses.append(mpc.last.status)
+        peer.control(y)
+        assert abs(mpc.last.objective - peer.last.objective) <= 1e-8 * max(
+            1.0, abs(peer.last.objective))
+        x = system.A @ x + system.B @ u
+    assert "ACTIVE_SET_VERIFIED" in statuses

@@ -220,15 +220,15 @@ def test_offset_free_tracking_moves_the_bounds(system, reference):
 
 
 def test_long_horizon_without_the_condensed_prediction():
-    """N q > 2000: no condensed predictor, the interior point alone (its
-    Riccati recursion is linear in N)."""
+    """N q > 2000: no condensed matrices; the interior point and the
+    prediction's Riccati path (both linear in N)."""
     system = control.ss([[0.9, 0.1], [0.0, 0.8]], [[1.0], [0.5]],
                         [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], 0, 1.0)
     long, short = (dc.MPC(system, horizon=N, u_max=1.0, y_max=2.0, **INTERIOR)
                    for N in (2100, 40))
     for mpc in (long, short):
         mpc.set_target([1.0, 0.5, 1.5])
-    assert long._predictor is None
+    assert long._predictor.riccati
     u_long, u_short = long.control([0.0, 0.0, 0.0]), short.control([0.0] * 3)
     assert long.last.status == "INTERIOR_POINT"
     np.testing.assert_allclose(u_long, u_short, atol=1e-6)
