@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from ._layout import _stage_cost, _stage_excess
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
 
@@ -791,25 +792,13 @@ class _ActiveSetPredictor:
         return v, lam, mu
 
     def _cost(self, dx0, states, inputs):
-        """``dx0' Q dx0 + X' Qbar X + v' Rbar v`` stage by stage (the
-        block-diagonal weights, without the dense (N r)^2 and (N q)^2 products)."""
-        return (dx0 @ self.Q @ dx0 + np.sum((states[:-1] @ self.Q) * states[:-1])
-                + states[-1] @ self._QN @ states[-1]
-                + np.sum((inputs @ self._R) * inputs))
+        """``dx0' Q dx0 + X' Qbar X + v' Rbar v``, stage by stage."""
+        return dx0 @ self.Q @ dx0 + _stage_cost(states, inputs, self.Q,
+                                                self._QN, self._R)
 
     def _excess(self, states):
-        """Outputs ``C x_k`` as rows (N, p) and the excess of every bound row,
-        (N, 2 p): ``[C x_k - y_max | y_min - C x_k]`` per stage.
-
-        One ``N x r`` by ``r x p`` product; stage-major, so the per-stage
-        maxima and the carried working set read contiguous rows.
-        """
-        p = self.C.shape[0]
-        outputs = states @ self._C_rows
-        excess = np.empty((self.N, 2 * p))
-        np.subtract(outputs, self.y_max, out=excess[:, :p])
-        np.subtract(self.y_min, outputs, out=excess[:, p:])
-        return outputs, excess
+        """:func:`~._layout._stage_excess` with this QP's bounds."""
+        return _stage_excess(states, self._C_rows, self.y_min, self.y_max)
 
     def _add_most_violated(self, rows, excess, violated):
         """Set in `rows` the (up to) ``_ACTIVE_ROWS_PER_ROUND`` most violated

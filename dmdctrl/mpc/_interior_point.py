@@ -36,6 +36,7 @@ import dataclasses
 
 import numpy as np
 
+from ._layout import _stage_cost, _stage_excess
 from ._results import MPCError, MPCInfeasibleError
 from ._riccati import RiccatiFactor
 
@@ -179,14 +180,8 @@ class _InteriorPointQP:
         self._previous = None
 
     def _excess(self, states, y_low, y_high):
-        """Outputs (N, p) and every row's excess (N, 2 p), ``[C x - y_high |
-        y_low - C x]`` per stage: one ``(N x r)(r x p)`` product."""
-        outputs = states @ self._C_rows
-        p = self.p
-        excess = np.empty((self.N, 2 * p))
-        np.subtract(outputs, y_high, out=excess[:, :p])
-        np.subtract(y_low, outputs, out=excess[:, p:])
-        return outputs, excess
+        """:func:`~._layout._stage_excess` (outputs (N, p), excess (N, 2 p))."""
+        return _stage_excess(states, self._C_rows, y_low, y_high)
 
     # ------------------------------------------------------------ rows
     def _stage_reach(self, du_min, du_max):
@@ -365,9 +360,7 @@ class _InteriorPointQP:
                   iterations):
         states, inputs = iterate.states, iterate.inputs
         cost = float(dx0 @ self.Q @ dx0
-                     + np.sum((states[:-1] @ self.Q) * states[:-1])
-                     + states[-1] @ self.QN @ states[-1]
-                     + np.sum((inputs @ self.R) * inputs))
+                     + _stage_cost(states, inputs, self.Q, self.QN, self.R))
         positive = np.maximum(excess, 0.0)
         positive[~np.isfinite(positive)] = 0.0
         paid = np.where(positive > self.tolerance, positive, 0.0)
@@ -692,9 +685,7 @@ class _InteriorPointQP:
     def _magnitude(self, it, linear):
         """Size of the objective's terms: the scale of the duality gap."""
         states, inputs = it.states, it.inputs
-        value = (np.sum((states[:-1] @ self.Q) * states[:-1])
-                 + states[-1] @ self.QN @ states[-1]
-                 + np.sum((inputs @ self.R) * inputs))
+        value = _stage_cost(states, inputs, self.Q, self.QN, self.R)
         if linear is not None:
             value += abs(np.sum(linear * states))
         return float(value)

@@ -38,6 +38,31 @@ def _stage_layout(r, q, stages, leading_input):
     return _Layout(x=x, u=u, n=int(n))
 
 
+
+def _stage_cost(states, inputs, Q, QN, R):
+    """``sum_{k<N} x_k' Q x_k + x_N' QN x_N + sum_k u_k' R u_k`` for the
+    states ``x_1..x_N`` (N, r) and inputs (N, q), stage by stage (the
+    block-diagonal weights, without the dense (N r)^2 and (N q)^2 products);
+    the tracking cost without its constant ``x_0' Q x_0``."""
+    return (np.sum((states[:-1] @ Q) * states[:-1]) + states[-1] @ QN @ states[-1]
+            + np.sum((inputs @ R) * inputs))
+
+
+def _stage_excess(states, C_rows, y_low, y_high):
+    """Outputs ``C x_k`` as rows (N, p) and the excess of every bound row,
+    (N, 2 p): ``[C x_k - y_high | y_low - C x_k]`` per stage.
+
+    One ``N x r`` by ``r x p`` product (`C_rows` is ``C'``, contiguous);
+    stage-major, so the per-stage maxima and a carried working set read
+    contiguous rows.
+    """
+    outputs = states @ C_rows
+    p = outputs.shape[1]
+    excess = np.empty((states.shape[0], 2 * p))
+    np.subtract(outputs, y_high, out=excess[:, :p])
+    np.subtract(y_low, outputs, out=excess[:, p:])
+    return outputs, excess
+
 def _block_matrix(blocks, shape):
     """Sparse matrix from ``(row_indices, col_indices, dense_block)`` triples."""
     rows, cols, values = [], [], []
