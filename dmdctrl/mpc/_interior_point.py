@@ -39,6 +39,7 @@ import numpy as np
 from ._layout import _stage_cost, _stage_excess
 from ._results import MPCError, MPCInfeasibleError
 from ._riccati import RiccatiFactor
+from ._working_set import first_stage_reach
 
 
 #: The complementarity products of a start (times rho for the soft QP).
@@ -208,11 +209,8 @@ class _InteriorPointQP:
                 total_low = total_low + positive @ du_min + negative @ du_max
                 total_high = total_high + positive @ du_max + negative @ du_min
             else:
-                with np.errstate(invalid="ignore"):
-                    ends = np.stack([gain * du_min, gain * du_max])
-                ends = np.where(gain == 0.0, 0.0, ends)
-                total_low = total_low + ends.min(axis=0).sum(axis=1)
-                total_high = total_high + ends.max(axis=0).sum(axis=1)
+                least, largest = first_stage_reach(gain, du_min, du_max)
+                total_low, total_high = total_low + least, total_high + largest
             low[k], high[k] = total_low, total_high
             power_B = self.A @ power_B
         self._reach = (key, low, high)
@@ -227,19 +225,12 @@ class _InteriorPointQP:
             states[k] = x
         return states
 
-    def _free_response(self, dx0, residual):
-        states = np.empty((self.N, self.r))
-        x = dx0
-        for k in range(self.N):
-            x = self.A @ x + residual
-            states[k] = x
-        return states
-
     def unavoidable_rows(self, dx0, du_min, du_max, y_low, y_high, residual):
         """(N, 2 p) mask of the rows violated (by more than ``1e3``
         tolerances) whatever the inputs in the box do."""
-        _, excess = self._excess(self._free_response(dx0, residual), y_low,
-                                 y_high)
+        free_response = self._simulated(dx0, np.zeros((self.N, self.q)),
+                                        residual)
+        _, excess = self._excess(free_response, y_low, y_high)
         margin = 1e3 * self.tolerance
         if not (excess > margin).any():
             return np.zeros_like(excess, dtype=bool)
