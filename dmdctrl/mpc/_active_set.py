@@ -537,7 +537,23 @@ class _ActiveSetPredictor:
         return E
 
     def _factor(self, side, rows, reuse=None):
-        """Everything the solve needs for one active set (cached).
+        """Everything the solve needs for one active set (cached), by this
+        predictor's backend (:meth:`_riccati_factor` or
+        :meth:`_dense_factor`, which reads `reuse`); None if singular."""
+        # The active rows' flat indices: a key of a few bytes (hashing the
+        # (N, 2 p) mask itself costs ~20 us a look-up).
+        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
+        if key in self._factors:
+            return self._factors[key]
+        if len(self._factors) > 64:
+            self._factors.clear()
+        factor = (self._riccati_factor(side, rows) if self.riccati
+                  else self._dense_factor(side, rows, reuse))
+        self._factors[key] = factor
+        return factor
+
+    def _dense_factor(self, side, rows, reuse=None):
+        """:meth:`_factor` on the dense path.
 
         `reuse`: the factor of the last round (of this step or an earlier
         one).  A correction round adds a few rows to the last set, and the
@@ -547,13 +563,6 @@ class _ActiveSetPredictor:
         are copied (each column of the solve depends on its own row of
         ``E`` only), only the new rows need products and solves.
         """
-        # The active rows' flat indices: a key of a few bytes (hashing the
-        # (N, 2 p) mask itself costs ~20 us a look-up).
-        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
-        if key in self._factors:
-            return self._factors[key]
-        if len(self._factors) > 64:
-            self._factors.clear()
         chol = self._hessian_factor(side)
         p = self.C.shape[0]
         fixed = side.ravel() != 0
@@ -585,7 +594,6 @@ class _ActiveSetPredictor:
             factor = _ActiveFactor(fixed=fixed, free=free, chol=chol, E=E,
                                    W=W, chol_S=chol_S, stage=stage,
                                    pixel=pixel, sign=sign, index=index)
-        self._factors[key] = factor
         return factor
 
     def _constraint_store(self, eliminated=None):
@@ -611,8 +619,8 @@ class _ActiveSetPredictor:
                                                      self._constraint_limit)
         return self._stores[key]
 
-    def _riccati_factor(self, side, rows, reuse=None):
-        """:meth:`_factor` on the Riccati path (cached likewise).
+    def _riccati_factor(self, side, rows):
+        """:meth:`_factor` on the Riccati path.
 
         Up to ``_INPUT_CONSTRAINTS_UP_TO`` fixed inputs are equality
         constraints like the active rows (on the factor with every input
@@ -620,13 +628,8 @@ class _ActiveSetPredictor:
         columns of its newly fixed inputs); more are eliminated (the factor
         of that free-input set).  The Schur complement comes from the
         store's entries (constraints new to it cost one stacked LQ solve).
-        `reuse` is not needed (the stored entries serve every active set).
+        No last factor to reuse: the stored entries serve every active set.
         """
-        key = (side.tobytes(), np.flatnonzero(rows).tobytes())
-        if key in self._factors:
-            return self._factors[key]
-        if len(self._factors) > 64:
-            self._factors.clear()
         p, width = self.C.shape[0], 2 * self.C.shape[0]
         flat_side = side.ravel()
         fixed = flat_side != 0
@@ -634,7 +637,6 @@ class _ActiveSetPredictor:
                       else np.zeros_like(fixed))
         store = self._constraint_store(eliminated)
         if store is None:
-            self._factors[key] = None
             return None
         stage, index = self._stage_rows(rows)
         sign = np.where(index < p, 1.0, -1.0)
@@ -664,7 +666,6 @@ class _ActiveSetPredictor:
                                                   check_finite=False)
                           if keep.size else None)
             except np.linalg.LinAlgError:
-                self._factors[key] = None
                 return None
         kept_rows, kept_inputs = keep[keep < m], keep[keep >= m] - m
         factor = _RiccatiActiveFactor(
@@ -674,7 +675,6 @@ class _ActiveSetPredictor:
             index=index[kept_rows], normals=normals[kept_rows],
             inputs=inputs[kept_inputs], input_sign=input_sign[kept_inputs],
             input_slot=kept_inputs)
-        self._factors[key] = factor
         return factor
 
     def _riccati_unconstrained(self, dx0, factor=None, side=None):
@@ -768,9 +768,7 @@ class _ActiveSetPredictor:
         r = self.r
         free, fixed = factor.free, factor.fixed
         flat_side = side.ravel()
-        v = np.zeros(self.N * self.q)
-        v[fixed] = np.where(flat_side[fixed] > 0, self.du_max[fixed],
-                            self.du_min[fixed])
+        v = self._fixed_values(fixed, side)
         E = factor.E
         stage, pixel, sign = factor.stage, factor.pixel, factor.sign
         bound = np.where(sign > 0, self.y_max[pixel], -self.y_min[pixel])
@@ -874,10 +872,7 @@ class _ActiveSetPredictor:
         candidates = self._candidates
         checks = 0
         while checks < rounds:
-            if self.riccati:
-                factor = self._riccati_factor(side, rows, reuse=factor)
-            else:
-                factor = self._factor(side, rows, reuse=factor)
+            factor = self._factor(side, rows, reuse=factor)
             if factor is None:
                 self.rejection = "singular active set"
                 return None
