@@ -97,8 +97,8 @@ class MPC:
         one BLAS thread inside the step, None keeps the caller's setting).
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
-        active-set and the interior-point method are for large images and
-        hot starts, the interior-point method also for long horizons).
+        active-set method is for large images and hot starts, the
+        interior-point method for the largest images).
     hot_start_method : {'piqp', 'dual_active_set'}, optional
         Field of :class:`MPCSolverOptions` (default 'dual_active_set'): the
         working set's steps from a hot start by the dual active-set method
@@ -534,18 +534,8 @@ class MPC:
             self._residual, self.penalty if self.soft else None)
         states, inputs = solution.states, solution.inputs
         objective, max_violation = solution.objective, solution.max_violation
-        polished = None
-        if self._predictor is not None:
-            self._predictor.forget()
-            if not solution.relaxed:
-                self._predictor.predict_from(
-                    inputs, solution.outputs, shift=False,
-                    candidates=solution.candidates)
-                polished = self._predictor.solve(dx0, rounds=2)
-                if polished is None:
-                    self._predictor.predict_from(
-                        inputs, solution.outputs,
-                        candidates=solution.candidates)
+        polished = self._polish(dx0, inputs, solution.outputs,
+                                solution.candidates, solution.relaxed)
         if polished is not None:
             states, inputs = polished.states, polished.inputs
             objective, max_violation = polished.objective, polished.max_violation
@@ -555,6 +545,28 @@ class MPC:
             rows=solution.rows, max_violation=max_violation,
             slack=solution.slack, relaxed=solution.relaxed,
             polished=polished is not None, states=states, inputs=inputs)
+
+    def _polish(self, dx0, inputs, outputs, candidates, relaxed):
+        """A solver's step certified exactly on its active set by the
+        predictor, or None (no predictor, a relaxed step, or not certified).
+
+        The active set is that of `inputs` (N, q) and `outputs` (p, N)
+        among the rows `candidates` (those the solver needed); certifying it
+        also sets the next step's prediction, and an uncertified one is
+        still the next step's guess, shifted.
+        """
+        if self._predictor is None:
+            return None
+        self._predictor.forget()
+        if relaxed:
+            return None
+        self._predictor.predict_from(inputs, outputs, shift=False,
+                                     candidates=candidates)
+        polished = self._predictor.solve(dx0, rounds=2)
+        if polished is None:
+            self._predictor.predict_from(inputs, outputs,
+                                         candidates=candidates)
+        return polished
 
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
@@ -588,22 +600,12 @@ class MPC:
         z, layout = solution.z, engine.layout
         needed = engine.members.copy()      # before the carry shifts them
         self._tracking.carry(engine, z, 1, self.carry_margin)
-        polished = None
-        if self._predictor is not None:
-            self._predictor.forget()
-            if not relaxed:
-                # Polish: certify PIQP's active set exactly (this also sets
-                # the prediction for the next step).
-                self._predictor.predict_from(z[layout.u], engine.outputs(z),
-                                             shift=False, candidates=needed)
-                polished = self._predictor.solve(dx0, rounds=2)
+        polished = self._polish(dx0, z[layout.u], engine.outputs(z), needed,
+                                relaxed)
         if polished is not None:
             return _step_result(solution, relaxed, polished.states,
                                 polished.inputs, polished.objective,
                                 polished.max_violation, polished=True)
-        if self._predictor is not None and not relaxed:
-            self._predictor.predict_from(z[layout.u], engine.outputs(z),
-                                         candidates=needed)
         return _step_result(solution, relaxed, z[layout.x], z[layout.u],
                             constant=initial_cost)
 
