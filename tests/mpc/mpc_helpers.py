@@ -96,6 +96,18 @@ def drifting_closed_loop(mpc, steps=25):
         x = mpc.A @ x + mpc.B @ u + 0.01 * np.sin(k)
 
 
+def input_offset_loop(mpc, steps, offset=0.05):
+    """The model under `mpc` from 1.1 times its target state, every applied
+    input delivered with `offset` added (an unmodelled input disturbance);
+    yields each measurement and the input `mpc` chose for it."""
+    x = 1.1 * mpc.target.x
+    for _ in range(steps):
+        y = mpc.C @ x
+        u = mpc.control(y)
+        yield y, u
+        x = mpc.A @ x + mpc.B @ (u + offset)
+
+
 def held_on_bound(variant, steps=5, seed=5):
     """A field held on the lower bound of every output, under an MPC with
     the options `variant`; yields the MPC after each step, which is checked

@@ -8,7 +8,7 @@ import pytest
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
-                         held_on_bound, hot_start_against,
+                         held_on_bound, hot_start_against, input_offset_loop,
                          drifting_closed_loop, random_system)
 
 DUAL = {"method": "dual_active_set"}
@@ -166,13 +166,9 @@ def test_offset_free_tracking_moves_the_dual_bounds(system, reference):
     working set."""
     dual, plain = controllers(system, reference, DUAL, {},
                               disturbance="input", **BOUNDED)
-    x = 1.1 * dual.target.x
-    for k in range(8):
-        y = dual.C @ x
-        u = dual.control(y)
+    for y, u in input_offset_loop(dual, 8):
         np.testing.assert_allclose(u, plain.control(y), atol=1e-7)
         assert dual.last.status == "DUAL_ACTIVE_SET"
-        x = dual.A @ x + dual.B @ (u + 0.05)          # an input offset
 
 
 @pytest.mark.slow

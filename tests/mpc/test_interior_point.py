@@ -9,7 +9,7 @@ import pytest
 import dmdctrl as dc
 from dmdctrl.mpc._interior_point import _InteriorPointQP
 from mpc_helpers import (BOUNDED, CLARABEL, controllers, cvxpy_tracking,
-                         drifting_closed_loop, held_on_bound,
+                         drifting_closed_loop, held_on_bound, input_offset_loop,
                          hot_start_against, random_system)
 
 INTERIOR = {"method": "interior_point"}
@@ -211,12 +211,8 @@ def test_offset_free_tracking_moves_the_bounds(system, reference):
     bounds move every step: same inputs as the working set."""
     ours, working = controllers(system, reference, INTERIOR, {},
                                 disturbance="input", **BOUNDED)
-    x = 1.1 * ours.target.x
-    for _ in range(6):
-        y = ours.C @ x
-        u = ours.control(y)
+    for y, u in input_offset_loop(ours, 6):
         np.testing.assert_allclose(u, working.control(y), atol=1e-7)
-        x = ours.A @ x + ours.B @ (u + 0.05)
 
 
 def test_long_horizon_without_the_condensed_prediction():
