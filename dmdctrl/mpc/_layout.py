@@ -44,8 +44,8 @@ def _stage_cost(states, inputs, Q, QN, R):
     states ``x_1..x_N`` (N, r) and inputs (N, q), stage by stage (the
     block-diagonal weights, without the dense (N r)^2 and (N q)^2 products);
     the tracking cost without its constant ``x_0' Q x_0``."""
-    return (np.sum((states[:-1] @ Q) * states[:-1]) + states[-1] @ QN @ states[-1]
-            + np.sum((inputs @ R) * inputs))
+    return (np.sum((states[:-1] @ Q) * states[:-1])
+            + states[-1] @ QN @ states[-1] + np.sum((inputs @ R) * inputs))
 
 
 def _stage_excess(states, C_rows, y_low, y_high):
