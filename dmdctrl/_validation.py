@@ -64,6 +64,21 @@ def real_scalar(value, name, allow_inf=False):
     return float(value)
 
 
+def nonnegative_or_none(value, name):
+    """None, or ``float(value)`` for a finite real ``value >= 0``.
+
+    Booleans, NaN and infinities are refused; the ``ValueError`` names
+    `name`.
+    """
+    if value is None:
+        return None
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not np.isfinite(value) or value < 0):
+        raise ValueError(f"{name} must be None or a non-negative finite "
+                         f"number, got {value!r}")
+    return float(value)
+
+
 def bound_vector(value, size, name, default, flatten=False):
     """A scalar or per-element bound as a new ``(size,)`` float array.
 

@@ -95,7 +95,8 @@ from ._disturbance import (COMBINED_OFFSET_WALK, COMBINED_OUTPUT_WALK,  # noqa: 
                            unreachable_directions)
 from ._estimator_swap import carried_filter
 from ._threads import blas_threads_argument, limited_blas
-from ._validation import real_scalar, signal_names, system_name
+from ._validation import (nonnegative_or_none, real_scalar, signal_names,
+                          system_name)
 from .systems import dense_model
 
 __all__ = ["KalmanFilter", "NoiseEstimate", "noise_from_residuals"]
@@ -439,18 +440,15 @@ class KalmanFilter:
     # ----------------------------------------------------------- set-up
     def _backoff_argument(self, value):
         """The checked ``uncertainty_backoff`` (None: no back-off)."""
+        value = nonnegative_or_none(value, "uncertainty_backoff")
         if value is None:
             return None
-        if (isinstance(value, bool) or not np.isscalar(value)
-                or not np.isfinite(value) or value < 0):
-            raise ValueError("uncertainty_backoff must be None or a non-negative "
-                             f"finite number, got {value!r}")
         if self.n_disturbances == 0 or self.steady_state:
             raise ValueError(
                 "uncertainty_backoff needs a disturbance model and a time-varying "
                 "filter (steady_state=False): a steady-state filter's covariance "
                 "is its steady value, so the back-off would always be 0")
-        return float(value)
+        return value
 
     def _walking_disturbances(self):
         """Indices of the disturbances that are random walks (all but the

@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from ._validation import nonnegative_or_none
+
 __all__ = ["ActuatorReport", "flag_actuators", "RobustnessConfig",
            "RobustnessResult", "run_robustness_study", "plot_robustness"]
 
@@ -254,13 +256,7 @@ class RobustnessConfig:
             raise ValueError("residual_accuracy must be None or a number in "
                              "(0, 0.01) (below the filter's camera noise), got "
                              f"{self.residual_accuracy!r}")
-        if self.uncertainty_backoff is not None and not (
-                isinstance(self.uncertainty_backoff, (int, float))
-                and not isinstance(self.uncertainty_backoff, bool)
-                and np.isfinite(self.uncertainty_backoff)
-                and self.uncertainty_backoff >= 0):
-            raise ValueError("uncertainty_backoff must be None or a non-negative "
-                             f"number, got {self.uncertainty_backoff!r}")
+        nonnegative_or_none(self.uncertainty_backoff, "uncertainty_backoff")
 
     @classmethod
     def quick(cls, **changes):
