@@ -258,7 +258,7 @@ class RiccatiFactor:
         if x is not None:
             states[0] += self._closed[0] @ x
         self._sweep(states, range(1, N), backward=False)
-        previous = np.concatenate([stacked(x0, 0, r)[None] if x0 is not None
+        previous = np.concatenate([x[None] if x is not None
                                    else np.zeros((1, r, m)), states[:-1]])
         inputs = -(self._gain @ previous)
         if feedforward is not None:
