@@ -778,6 +778,20 @@ class KalmanFilter:
         Returns
         -------
         numpy.ndarray, shape (p,), or None
+
+        Examples
+        --------
+        Twice the excess std, to single precision:
+
+        >>> import numpy as np, control
+        >>> import dmdctrl as dc
+        >>> sys = control.ss([[0.5]], [[1.0]], [[0.6], [0.8]], 0, 1.0)
+        >>> kf = dc.KalmanFilter(sys, disturbance="input", steady_state=False,
+        ...                      initial_disturbance_std=0.1, x0=[0.0],
+        ...                      uncertainty_backoff=2.0)
+        >>> bool(np.allclose(kf.output_backoff([1.0]),
+        ...                  2 * kf.steady_output_std([1.0]), rtol=1e-6))
+        True
         """
         kappa = self.uncertainty_backoff
         if kappa is None:
