@@ -432,6 +432,7 @@ class KalmanFilter:
             self.output_residual_std = self._sigma * np.sqrt(self.residual_gain)
         self.uncertainty_backoff = self._backoff_argument(uncertainty_backoff)
         self._steady_response = self._single_basis = None
+        self._measured_output = None
         self._x0 = None if x0 is None else self._initial_state(x0)
         self._dt = parts.dt
         self._signal_names = parts.signal_names
@@ -746,10 +747,18 @@ class KalmanFilter:
 
     def _steady_excess(self, u, excess=True):
         """``S = J(u) P_dd J(u)'`` (``r x r``) of :meth:`steady_output_std`."""
-        r, q = self.n_states, self.n_inputs
+        q = self.n_inputs
         u = np.asarray(u, dtype=float)
         if u.shape != (q,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {q} finite inputs, got {u!r}")
+        J, P = self._excess_factors(u, excess)
+        S = J @ P @ J.T
+        return 0.5 * (S + S.T)
+
+    def _excess_factors(self, u, excess=True):
+        """``J(u)`` and ``P_dd`` (minus the steady filter's with `excess`)
+        with ``S = J P_dd J'`` (`u` checked)."""
+        r, q = self.n_states, self.n_inputs
         response, reference, posterior = self._steady_response_terms()
         J = response.copy()
         if self._gain_model:
@@ -757,27 +766,29 @@ class KalmanFilter:
         P = (posterior if self.steady_state else self.covariance)[r:, r:]
         if excess:
             P = P - reference
-        S = J @ P @ J.T
-        return 0.5 * (S + S.T)
+        return J, P
 
-    def output_backoff(self, u):
+    def output_backoff(self, u, pixels=None):
         """The tightening of an MPC's upper output bounds:
         ``uncertainty_backoff`` times :meth:`steady_output_std`, or None
         without it.
 
-        The pixel products (``p r^2``, most of the cost) in single
-        precision: half the time of :meth:`steady_output_std`, and a
+        For every pixel the products (``p r^2``, most of the cost) run in
+        single precision: half the time of :meth:`steady_output_std`, and a
         relative error of about ``1e-7`` of the largest variance is far
-        below what a margin needs.
+        below what a margin needs.  For a few `pixels` they run in double
+        precision on those rows only (``len(pixels) r^2``).
 
         Parameters
         ----------
         u : array_like, shape (q,)
             The input of the MPC's current steady-state target.
+        pixels : array_like of int, optional
+            Only these pixels (flat indices); default all.
 
         Returns
         -------
-        numpy.ndarray, shape (p,), or None
+        numpy.ndarray, shape (p,) or (len(pixels),), or None
 
         Examples
         --------
@@ -792,19 +803,40 @@ class KalmanFilter:
         >>> bool(np.allclose(kf.output_backoff([1.0]),
         ...                  2 * kf.steady_output_std([1.0]), rtol=1e-6))
         True
+        >>> bool(np.allclose(kf.output_backoff([1.0], pixels=[1]),
+        ...                  2 * kf.steady_output_std([1.0])[1:], rtol=1e-12))
+        True
         """
-        kappa = self.uncertainty_backoff
-        if kappa is None:
+        if self.uncertainty_backoff is None:
             return None
-        if self._single_basis is None:
-            self._single_basis = np.ascontiguousarray(self.C.T, dtype=np.float32)
-        CT = self._single_basis
-        M = self._steady_excess(u).astype(np.float32) @ CT
-        M *= CT
-        # The column sums as a product with ones (BLAS gemv): a reduction
-        # into float64 costs as much as the product itself.
-        variance = (np.ones(M.shape[0], dtype=np.float32) @ M).astype(float)
-        return kappa * np.sqrt(np.maximum(variance, 0.0))
+        if pixels is not None:
+            pixels = np.asarray(pixels)
+            if (pixels.ndim != 1 or not np.issubdtype(pixels.dtype, np.integer)
+                    or np.any(pixels < 0) or np.any(pixels >= self.n_outputs)):
+                raise ValueError(f"pixels must be a 1-D array of indices below "
+                                 f"{self.n_outputs}, got {pixels!r}")
+        return self._backoff_of(self._steady_excess(u), pixels)
+
+    def _backoff_of(self, S, pixels=None):
+        """:meth:`output_backoff` from the excess ``S`` of
+        :meth:`_steady_excess` (`pixels` checked)."""
+        if pixels is not None:
+            rows = self.C[pixels]
+            variance = np.einsum("ij,ij->i", rows @ S, rows)
+        else:
+            if self._single_basis is None:
+                self._single_basis = np.ascontiguousarray(self.C.T,
+                                                          dtype=np.float32)
+            CT = self._single_basis
+            M = S.astype(np.float32) @ CT
+            M *= CT
+            # The column sums as a product with ones (BLAS gemv): a
+            # reduction into float64 costs as much as the product itself.
+            variance = (np.ones(M.shape[0], dtype=np.float32) @ M).astype(float)
+        return self._backoff_from_variance(variance)
+
+    def _backoff_from_variance(self, variance):
+        return self.uncertainty_backoff * np.sqrt(np.maximum(variance, 0.0))
 
     @property
     def steady_posterior(self):
@@ -1012,9 +1044,13 @@ class KalmanFilter:
         if u is not None and self.state is not None:
             self.predict(u)
         posterior = self._correct(y, valid, M)
+        # C x of the measured state, when the residual needs it: the MPC's
+        # step reads it instead of forming the product again.
+        self._measured_output = None
         if self.residual_gain is not None:
             rho = self.output_residual
-            innovation = y - self.C @ (self.H @ posterior) - rho
+            self._measured_output = self.C @ (self.H @ posterior)
+            innovation = y - self._measured_output - rho
             if self.valid_pixels == self.n_outputs:
                 rho += self.residual_gain * innovation
             else:

@@ -319,6 +319,9 @@ class _ActiveSetPredictor:
             powers.append(A @ powers[-1])
         self._powers = powers
         self.Phi = np.vstack(powers[1:])                           # (N r, r)
+        # D = [sum_{i <= k} A^i] residual as one product: an offset-free MPC
+        # re-centres every step, and N matrix-vector products cost more.
+        self._drift_map = np.cumsum(np.stack(powers[:N]), axis=0).reshape(N * r, r)
         self.D = np.zeros(N * r)
         self._residual = None
         self._set_drift(residual)
@@ -373,11 +376,7 @@ class _ActiveSetPredictor:
     def _set_drift(self, residual):
         """``D = [sum_{i <= k} A^i residual]_k`` (in place: readers keep it)."""
         self._residual = np.asarray(residual, dtype=float).copy()
-        A = self._A
-        accumulated = np.zeros(self.r)
-        for k in range(self.N):
-            accumulated = A @ accumulated + self._residual
-            self.D[k * self.r:(k + 1) * self.r] = accumulated
+        np.matmul(self._drift_map, self._residual, out=self.D)
 
     def move_bounds(self, du_min, du_max, y_min, y_max, residual):
         """Re-centre on a new target: new deviation bounds and drift.

@@ -237,7 +237,7 @@ class MPC:
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
-        self._interior = None
+        self._interior = self._certified_excess = None
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -457,9 +457,13 @@ class MPC:
             y = self._check_scale(self._as_output(y, "y"), "y", self.y_ref)
             x0 = self._output_pinv @ y
         deviation = x0 - self.target.x
+        return x0, float(deviation @ self.Q @ deviation)
+
+    def _equality_rhs(self, x0):
+        """Right-hand side of the tracking QP's dynamics rows (PIQP's ``b``)."""
         b = np.tile(self._residual, self.horizon)
-        b[:self.n_states] += self.A @ deviation
-        return x0, b, float(deviation @ self.Q @ deviation)
+        b[:self.n_states] += self.A @ (x0 - self.target.x)
+        return b
 
     def _predicted_step(self, dx0):
         """The step on the predicted active set, or None (PIQP needed)."""
@@ -472,6 +476,7 @@ class MPC:
         # bounds as the engine's, moved together): carried without a second pass.
         self._tracking.carry_outputs(certified.outputs, 1, self.carry_margin,
                                      certified.excess)
+        self._certified_excess = certified.excess
         return _certified_result(certified)
 
     def _hot_step(self, dx0):
@@ -635,9 +640,19 @@ class MPC:
         """
         start = time.perf_counter()
         with limited_blas(self.blas_threads):
-            x0 = (None if self._offset_free is None
-                  else self._offset_free.observe(self, y))
-            self.last = self._step(y, start, x0)
+            x0 = y0 = None
+            if self._offset_free is not None:
+                x0 = self._offset_free.observe(self, y)
+                y0 = self.estimator._measured_output
+            self.last = self._step(y, start, x0, y0)
+            rounds = 1
+            while (self._offset_free is not None
+                   and self._offset_free.backoff_unresolved(self, rounds)):
+                # A pixel on the back-off's bound came near it: solved again
+                # with its exact back-off (rare; _uncertainty_backoff).
+                x0 = self._offset_free.retarget(self)
+                self.last = self._step(y, start, x0, y0)
+                rounds += 1
         u = self.last.inputs[:, 0].copy()
         if self._offset_free is not None:
             # The estimate behind this step, for diagnostics (flag_actuators).
@@ -649,11 +664,14 @@ class MPC:
             self._offset_free.applied(u)
         return u
 
-    def _step(self, y, start, x0=None):
+    def _step(self, y, start, x0=None, y0=None):
         """The record of one step (:meth:`control` without the threading;
-        `x0`: the estimator's state instead of the projection of `y`)."""
-        x0, b, initial_cost = self._initial(y, x0)
-        y0 = self.C @ x0
+        `x0`: the estimator's state instead of the projection of `y`, `y0`:
+        its outputs ``C x0`` if known)."""
+        # The certified step's excess of every row, for the back-off check.
+        self._certified_excess = None
+        x0, initial_cost = self._initial(y, x0)
+        y0 = self.C @ x0 if y0 is None else y0
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
                                    0).max(initial=0.0))
         dx0 = x0 - self.target.x
@@ -662,7 +680,8 @@ class MPC:
         else:
             step = (self._dual_step(dx0) if self._dual is not None else
                     self._hot_step(dx0) or self._predicted_step(dx0))
-            step = step or self._piqp_step(dx0, b, initial_cost)
+            if step is None:
+                step = self._piqp_step(dx0, self._equality_rhs(x0), initial_cost)
         return self._record(step, x0, self.target.x, self.target.u, initial,
                             start)
 
@@ -698,7 +717,8 @@ class MPC:
             ``[u_0 | x_1 u_1 | ... | x_N]`` (:meth:`variable_index` gives the
             columns); the soft QP appends one slack per row of ``G``.
         """
-        _, b, initial_cost = self._initial(y)
+        x0, initial_cost = self._initial(y)
+        b = self._equality_rhs(x0)
         engine = self._tracking_engine(self.soft if soft is None else soft)
         return engine.export(b, initial_cost)
 

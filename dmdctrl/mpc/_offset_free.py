@@ -59,6 +59,7 @@ from scipy.linalg import lapack
 
 from ..estimation import KalmanFilter
 from ._results import StepResult
+from ._uncertainty_backoff import UncertaintyBackoff
 
 
 def offset_free_estimator(mpc, estimator, disturbance):
@@ -108,8 +109,10 @@ class OffsetFreeTracking:
         self._active_set = _TargetActiveSet(mpc)
         # The bounds before adaptation (tightened by any output margin).
         self._fixed_bounds = mpc._y_bounds
-        # The last output back-off (KalmanFilter(uncertainty_backoff=...)).
-        self.backoff = None
+        # KalmanFilter(uncertainty_backoff=...): the output back-off.
+        self._backoff = (None if estimator.uncertainty_backoff is None else
+                         UncertaintyBackoff(estimator, self._fixed_bounds,
+                                            10 * _BACKOFF * mpc.tolerance))
 
     def drift(self):
         """``e = B_d d + (I - A) C_d d`` of the current disturbance estimate."""
@@ -121,13 +124,19 @@ class OffsetFreeTracking:
             raise RuntimeError("call set_target(y_ref) before control()")
         self.estimator._update(y, self.last_input)
         mpc._drift = mpc._model_offset + self.drift()
+        if self._backoff is not None:
+            self._backoff.compute(self.command(mpc.target.u))
+        return self.retarget(mpc)
+
+    def retarget(self, mpc):
+        """Steps 2-3 with the current estimate and back-off; returns ``xt_0``."""
         start = time.perf_counter()
         x_ref, y_ref = self._reference(mpc)
         if self._gain_model:
             gain = self.delivered_gain()
             mpc._u_bounds = (gain * mpc.u_min, gain * mpc.u_max)
         rho = self.estimator.output_residual
-        backoff = self._backoff(mpc)
+        backoff = self.backoff
         if rho is not None or backoff is not None:
             low, high = self._fixed_bounds
             if rho is not None:
@@ -141,7 +150,17 @@ class OffsetFreeTracking:
                 self._adapt_bounds(mpc, y_ref)
             target = mpc._solve_target(mpc._target_qp, x_ref, mpc.y_ref, start)
             self._active_set.predict_from(target, x_ref)
-        else:
+            # PIQP's answer, polished: solved again on its active set, kept
+            # if certified (PIQP alone is accurate to its tolerance only, and
+            # the tracking QP is centred on this target).
+            found = self._active_set.solve(x_ref, mpc._drift)
+            if found is not None:
+                piqp = target.info
+                found = (dataclasses.replace(
+                    found[0], status=piqp.status, iterations=piqp.iterations,
+                    solves=piqp.solves, setups=piqp.setups, polished=True),
+                    found[1])
+        if found is not None:
             step, y_s = found
             info = mpc._record(step, None, x_ref, 0.0, np.nan, start)
             x_s, u_s = info.states[:, 0], info.inputs[:, 0]
@@ -152,10 +171,12 @@ class OffsetFreeTracking:
         recenter(mpc)
         return self.estimator.measured_state
 
-    def _backoff(self, mpc):
-        """The estimator's upper-bound back-off at the current target's input
-        (None without one), at most the gap between the adapted bounds so
-        that they keep their order.
+    @property
+    def backoff(self):
+        """The last upper-bound back-off ``(p,)`` (None without one): the
+        filter's :meth:`~dmdctrl.KalmanFilter.output_backoff` at the
+        previous target's input on the pixels near their bound, a proven
+        upper bound of it on the others (:mod:`._uncertainty_backoff`).
 
         Only ``y_max`` moves: the loop starts from a cold plate far below
         ``y_max`` but at ``y_min``, where a raised lower bound would make
@@ -164,13 +185,21 @@ class OffsetFreeTracking:
         of 24 s of soft-bound iterations instead of 0.06 s at ``k = 2``,
         an overshoot of 0.0053 instead of 1e-5 at ``k = 1``).
         """
-        if self.estimator.uncertainty_backoff is None:
-            return None
-        u_s = self.command(mpc.target.u)
-        low, high = self._fixed_bounds
-        self.backoff = np.minimum(self.estimator.output_backoff(u_s),
-                                  np.maximum(high - low, 0.0))
-        return self.backoff
+        return None if self._backoff is None else self._backoff.values
+
+    def backoff_unresolved(self, mpc, rounds):
+        """After a step with the back-off: True if a pixel whose back-off
+        was the bound came near its bound (its back-off is now exact and
+        the step must be solved again)."""
+        if self._backoff is None:
+            return False
+        high = mpc._y_bounds[1]
+        excess = mpc._certified_excess
+        if excess is not None:
+            plan = excess[:, :high.size].max(axis=0)
+        else:
+            plan = (mpc.C @ mpc.last.states[:, 1:]).max(axis=1) - high
+        return self._backoff.unresolved(mpc.target.y - high, plan, rounds)
 
     def _reference(self, mpc):
         """``x_ref = C^+ y_ref`` and ``C x_ref`` of the current reference
@@ -333,7 +362,9 @@ class _TargetActiveSet:
         if H_fixed.shape[0]:
             rhs = rhs - E_fixed @ u[fixed]
             f_free = f_free + H_free_fixed @ u[fixed]
-        u_free = -lapack.dpotrs(chol[0], f_free, lower=chol[1])[0]
+        # (Every input on a bound: nothing to solve, and LAPACK refuses 0 x 0.)
+        u_free = (-lapack.dpotrs(chol[0], f_free, lower=chol[1])[0]
+                  if f_free.size else f_free)
         lam = np.zeros(0)
         if E.shape[0]:
             lam = lapack.dpotrs(chol_S[0], E_free @ u_free - rhs, lower=chol_S[1])[0]
