@@ -46,6 +46,10 @@ input (the steady pixels' std that the disturbance estimate's excess
 covariance leaves): large while the filter is still learning the
 disturbance, about 0 once it has converged.  Vectors only, as the
 adaptation; the back-off of the last step is ``mpc._offset_free.backoff``.
+It is exact only on the pixels near their upper bound, and a proven upper
+bound of it on the others, which the step then leaves inactive (checked
+after the step; :mod:`._uncertainty_backoff`).  A target that PIQP solves
+is polished on its active set like the tracking QP's steps.
 
 Without an estimator none of this runs and the MPC is unchanged.
 """
