@@ -27,6 +27,7 @@ Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100] [--only-
 """
 
 import argparse
+import time
 import os
 
 import numpy as np
@@ -118,19 +119,39 @@ def scenarios(model, images, inputs, steps):
               f"{medians['offset-free'] / medians['plain']:.2f}x")
 
 
+def interleaved_loops(controllers, steps):
+    """Per-step control times of `controllers` (name -> MPC), each on its
+    own nominal plate from the zero field, run in lockstep: step k of every
+    controller, then step k + 1, so that a change of the machine's load
+    reaches all of them alike."""
+    plants = {name: dc.HeatPlant2D() for name in controllers}
+    states = {name: np.zeros(plants[name].grid_shape) for name in controllers}
+    times = {name: np.empty(steps) for name in controllers}
+    for k in range(steps):
+        for name, mpc in controllers.items():
+            plant = plants[name]
+            y = plant.observe(states[name])
+            start = time.perf_counter()
+            u = mpc.control(y)
+            times[name][k] = time.perf_counter() - start
+            states[name] = plant.step(states[name], u)
+    return times
+
+
 def bench_models(model, images, inputs, steps, repeats, rounds=3):
     """Each disturbance model: one filter update (its time-varying
     covariance included) and the median / worst MPC step on the nominal
     plate, as ratios to the plain MPC's step.  `rounds` rounds, each
-    running the plain MPC and then every model, so that a change of the
-    machine's load reaches all of them alike; the medians are over the
-    steps of all rounds, the ratio's range over the rounds' own ratios."""
+    running the plain MPC and every model in lockstep
+    (:func:`interleaved_loops`); the medians are over the steps of all
+    rounds, the ratio's range over the rounds' own ratios, and "per step"
+    is the median over steps of the step's time over the plain MPC's at the
+    same step (the least sensitive to a shared machine)."""
     import resource
 
     target = dc.gaussian_field()
     margins = dc.constraint_margins(model, images[3000:], inputs[:, 3000:],
                                     adapted=True)
-    nominal = dc.HeatPlant2D()
     y, y_next = images[3099].ravel(), images[3100].ravel()
     # 'combined + back-off': the study's default filter, its output bounds
     # tightened by its own disturbance uncertainty (uncertainty_backoff).
@@ -154,28 +175,31 @@ def bench_models(model, images, inputs, steps, repeats, rounds=3):
         filters[name] = kf
     times = {name: [] for name in ("plain",) + names}
     for _ in range(rounds):
-        plain = dc.MPC(model)
-        plain.set_target(target)
-        times["plain"].append(dc.closed_loop(nominal, plain, steps=steps).solve_times)
+        controllers = {"plain": dc.MPC(model)}
         for name in names:
             filters[name].reset()
-            mpc = dc.MPC(model, estimator=filters[name], output_margin=margins)
+            controllers[name] = dc.MPC(model, estimator=filters[name],
+                                       output_margin=margins)
+        for mpc in controllers.values():
             mpc.set_target(target)
-            times[name].append(dc.closed_loop(nominal, mpc, steps=steps).solve_times)
+        for name, run in interleaved_loops(controllers, steps).items():
+            times[name].append(run)
     base = np.median(np.concatenate(times["plain"]))
     base_rounds = [np.median(t) for t in times["plain"]]
+    plain_steps = np.concatenate(times["plain"])
     print(f"  {'model':19s} {'states':>6s} {'update':>9s} {'median step':>12s} "
-          f"{'/ plain':>8s} {'(rounds)':>13s} {'worst':>8s}")
+          f"{'/ plain':>8s} {'(rounds)':>13s} {'per step':>9s} {'worst':>8s}")
     for name in ("plain",) + names:
         steps_all = np.concatenate(times[name])
         median = np.median(steps_all)
         ratios = [np.median(t) / b for t, b in zip(times[name], base_rounds)]
+        per_step = np.median(steps_all / plain_steps)
         states = (model.A.shape[0] if name == "plain"
                   else filters[name].A_aug.shape[0])
         update = "" if name == "plain" else f"{1e3 * updates[name]:6.3f} ms"
         print(f"  {name:19s} {states:6d} {update:>9s} {1e3 * median:9.2f} ms "
               f"{median / base:7.2f}x  {min(ratios):5.2f}-{max(ratios):4.2f}x "
-              f"{1e3 * steps_all.max():6.1f}ms")
+              f"{per_step:8.2f}x {1e3 * steps_all.max():6.1f}ms")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"  peak RSS {peak:.0f} MB")
 

@@ -84,16 +84,16 @@ class UncertaintyBackoff:
     def _set_exact(self, exact):
         """Back-off values with `exact` (bool mask, None: all) exact."""
         estimator = self.estimator
-        if exact is None or np.count_nonzero(exact) > exact.size // 8:
+        pixels = None if exact is None else np.flatnonzero(exact)
+        if pixels is None or pixels.size > exact.size // 8:
             # Many rows: the single-precision product for all is cheaper.
             self.exact = None
-            values = estimator._backoff_of(self._S)
-        else:
-            self.exact = exact
-            values = self._bound.copy()
-            pixels = np.flatnonzero(exact)
-            values[pixels] = estimator._backoff_of(self._S, pixels)
-        self.values = np.minimum(values, self._gap)
+            self.values = np.minimum(estimator._backoff_of(self._S), self._gap)
+            return
+        self.exact = exact
+        self.values = np.minimum(self._bound, self._gap)
+        self.values[pixels] = np.minimum(estimator._backoff_of(self._S, pixels),
+                                         self._gap[pixels])
 
     def unresolved(self, target_excess, plan_excess, rounds):
         """After a step: grow the exact set if a pixel on the bound came
