@@ -419,10 +419,15 @@ class KalmanFilter:
         self.initial_covariance = self.steady_covariance.copy()
         self.initial_covariance[r + np.arange(n_d), r + np.arange(n_d)] += prior ** 2
         # The gains of 'combined' never get more uncertain than their prior.
+        # Only a gain given a walk needs the check: without one its
+        # variance never grows (the prediction adds nothing to it and a
+        # correction only lowers a diagonal), the default.
         self._bounded_gains = self._gain_prior = None
         if disturbance == "combined":
-            self._bounded_gains = r + np.arange(self.n_inputs)
-            self._gain_prior = prior[:self.n_inputs]
+            walking_gains = np.flatnonzero(d_std[:self.n_inputs] > 0)
+            if walking_gains.size:
+                self._bounded_gains = r + walking_gains
+                self._gain_prior = prior[walking_gains]
         self._steady_gain = self._reduced_gain(self.steady_covariance,
                                                self._information)
         self.residual_gain = self.output_residual_std = None

@@ -370,6 +370,20 @@ def test_combined_gain_variance_stays_within_its_prior_at_constant_input():
     assert np.all(variances[1] > 4 * 0.1 ** 2)
 
 
+def test_combined_gains_without_a_walk_need_no_bound():
+    # The default: the gains do not walk, so their variances never grow and
+    # the filter skips the bound; they stay within the prior all the same.
+    sys = _system(seed=6)
+    kf = _combined(sys, initial_disturbance_std=[0.1, 0.1, 0.0, 0.0, 0.0],
+                   disturbance_std=[0.0, 0.0, 0.05, 0.05, 0.002])
+    assert kf._bounded_gains is None
+    rng = np.random.default_rng(4)
+    kf.update(np.zeros(8))
+    for _ in range(200):
+        kf.update(0.01 * rng.standard_normal(8), rng.uniform(0.0, 2.0, 2))
+        assert np.all(np.diag(kf.covariance)[3:5] <= 0.1 ** 2 * (1 + 1e-12))
+
+
 def test_combined_detectability_and_argument_errors():
     # B of rank 1 for 2 heaters: the message says so and what to do.
     twin = control.ss(np.diag([0.5, 0.6, 0.7]), [[1.0, 1.0], [0.5, 0.5], [0.0, 0.0]],
