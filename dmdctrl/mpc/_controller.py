@@ -465,7 +465,16 @@ class MPC:
         """The step on the predicted active set, or None (PIQP needed)."""
         if self._predictor is None:
             return None
-        certified = self._predictor.solve(dx0)
+        if self._predictor.prediction is not None:
+            certified = self._predictor.solve(dx0)
+        elif self._first_stage_infeasible(dx0):
+            # No previous solution, and no hard solution at all (a hot
+            # start): PIQP's soft QP (or its infeasibility error) decides.
+            return None
+        else:
+            # No previous solution (a first step, or after reset): the
+            # active set is searched from the empty set.
+            certified = self._predictor.solve_cold(dx0)
         if certified is None:
             return None
         # The certificate's check computed the excess of every row (the same
