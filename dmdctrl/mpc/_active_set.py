@@ -32,9 +32,9 @@ _ACTIVE_ROWS_PER_ROUND = 3
 _INPUT_CONSTRAINTS_UP_TO = 256
 
 #: Steps (a constraint joining or leaving) per stage that the cold start
-#: of the prediction (no previous solution) may take before PIQP solves the
-#: step instead; the reference plate's first step needs about 3 (its rows
-#: at the Gaussian's peak bind at every late stage).
+#: of the prediction (no previous solution) may take after its warm start
+#: before PIQP solves the step instead; the reference plate's first step
+#: needs about 3 (the rows at the Gaussian's peak bind at every late stage).
 _COLD_START_STEPS_PER_STAGE = 8
 
 #: Smallest N q for which the prediction's linear algebra is the Riccati
@@ -118,18 +118,7 @@ class _ConstraintStore:
             grown[:start] = old[:start]
             setattr(self, name, grown)
 
-    def insert(self, keys, stage, normals, input_index, sign, states, inputs):
-        """Store the constraints `keys` (as for :meth:`schur`) whose LQ
-        columns are known: `states` (m, N, r) and `inputs` (m, N q) of the
-        solves with their unit terms (a cold start has them)."""
-        new = np.array([i for i, key in enumerate(keys)
-                        if key not in self.position], dtype=np.int64)
-        if not new.size or len(self.position) + new.size > self.limit:
-            return
-        self._add(keys, new, stage, normals, input_index, sign,
-                  (np.moveaxis(states[new], 0, -1), inputs[new].T))
-
-    def _add(self, keys, new, stage, normals, input_index, sign, columns=None):
+    def _add(self, keys, new, stage, normals, input_index, sign):
         N, r, q = self.riccati.N, self.riccati.r, self.riccati.q
         start, count = len(self.position), new.size
         end = start + count
@@ -140,9 +129,22 @@ class _ConstraintStore:
         self._sign[start:end] = sign[new]
         for j, i in enumerate(new.tolist()):
             self.position[keys[i]] = start + j
-        if columns is None:
-            columns = self._columns(new, stage, normals, input_index, sign)
-        states, inputs = columns
+        # The new columns in one stacked solve.
+        rows = stage[new] >= 0
+        state_terms = input_terms = None
+        if rows.any():
+            state_terms = np.zeros((N, r, count))
+            state_terms[stage[new][rows], :, np.flatnonzero(rows)] = (
+                normals[new][rows])
+        if not rows.all():
+            input_terms = np.zeros((N * q, count))
+            input_terms[input_index[new][~rows], np.flatnonzero(~rows)] = (
+                sign[new][~rows])
+            input_terms = input_terms.reshape(N, q, count)
+        states, inputs = self.riccati.solve(
+            x0=np.zeros((r, count)), state_terms=state_terms,
+            input_terms=input_terms)
+        inputs = inputs.reshape(N * q, count)
         # Every stored constraint's entries with the new columns: rows stage
         # by stage, inputs by index.
         block = np.empty((end, count))
@@ -160,27 +162,6 @@ class _ConstraintStore:
         self._S[start:end, :end] = block.T
         new_block = block[start:end]
         self._S[start:end, start:end] = 0.5 * (new_block + new_block.T)
-
-    def _columns(self, new, stage, normals, input_index, sign):
-        """The LQ columns of the constraints `new`, in one stacked solve:
-        states (N, r, m) and inputs (N q, m)."""
-        N, r, q = self.riccati.N, self.riccati.r, self.riccati.q
-        count = new.size
-        rows = stage[new] >= 0
-        state_terms = input_terms = None
-        if rows.any():
-            state_terms = np.zeros((N, r, count))
-            state_terms[stage[new][rows], :, np.flatnonzero(rows)] = (
-                normals[new][rows])
-        if not rows.all():
-            input_terms = np.zeros((N * q, count))
-            input_terms[input_index[new][~rows], np.flatnonzero(~rows)] = (
-                sign[new][~rows])
-            input_terms = input_terms.reshape(N, q, count)
-        states, inputs = self.riccati.solve(
-            x0=np.zeros((r, count)), state_terms=state_terms,
-            input_terms=input_terms)
-        return states, inputs.reshape(N * q, count)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -871,16 +852,15 @@ class _ActiveSetPredictor:
     def solve_cold(self, dx0, max_steps=None):
         """Certified optimum without a prediction (a first step), or None.
 
-        The active set is found from the empty set by the dual active-set
-        method on this predictor's Riccati path
-        (:func:`~._cold_start.cold_start_active_set`, at most `max_steps`
-        constraints joining or leaving after the input box's warm start;
-        default ``_COLD_START_STEPS_PER_STAGE * N``), its
-        constraints' columns join the store, and :meth:`solve` certifies it
-        (two all-rows checks at most), setting the next step's prediction.
-        Not on the dense path (small problems, where PIQP's step is cheap):
-        None, as when the search or the check fails (the prediction is then
-        forgotten).
+        The active set is searched from the empty set by the dual
+        active-set method on this predictor's Riccati path and its stored
+        Schur complement entries (:func:`~._cold_start.cold_start_active_set`,
+        at most `max_steps` constraints joining or leaving after the warm
+        start, default ``_COLD_START_STEPS_PER_STAGE * N``), then
+        :meth:`solve` certifies it (two all-rows checks at most), which
+        also sets the next step's prediction.  Not on the dense path
+        (small problems, where PIQP's step is cheap): None there, as when
+        the search or the check fails (the prediction is then forgotten).
         """
         self.rejection = "no prediction"
         if not self.riccati:
@@ -894,9 +874,7 @@ class _ActiveSetPredictor:
             self.rejection = "cold start not found"
             self.forget()
             return None
-        side, rows, columns = found
-        self._constraint_store().insert(*columns)
-        self.prediction = (side, rows)
+        self.prediction = found
         self._candidates = None
         solution = self.solve(dx0, rounds=2)
         if solution is None:
