@@ -37,6 +37,11 @@ _INPUT_CONSTRAINTS_UP_TO = 256
 #: needs about 3 (the rows at the Gaussian's peak bind at every late stage).
 _COLD_START_STEPS_PER_STAGE = 8
 
+#: Smallest N q for which a step without a prediction (a first step) is
+#: searched by the cold start rather than solved by PIQP: below it PIQP's
+#: step takes a few milliseconds.
+_COLD_START_FROM = 200
+
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
@@ -858,12 +863,13 @@ class _ActiveSetPredictor:
         at most `max_steps` constraints joining or leaving after the warm
         start, default ``_COLD_START_STEPS_PER_STAGE * N``), then
         :meth:`solve` certifies it (two all-rows checks at most), which
-        also sets the next step's prediction.  Not on the dense path
-        (small problems, where PIQP's step is cheap): None there, as when
-        the search or the check fails (the prediction is then forgotten).
+        also sets the next step's prediction.  Not below ``N q =
+        _COLD_START_FROM`` (small problems, where PIQP's step is cheap):
+        None there, as when the search or the check fails (the prediction
+        is then forgotten).
         """
         self.rejection = "no prediction"
-        if not self.riccati:
+        if self.N * self.q < _COLD_START_FROM:
             return None
         # (Imported here: the search reads this module's factors and limits.)
         from ._cold_start import cold_start_active_set

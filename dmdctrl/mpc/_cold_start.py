@@ -16,45 +16,14 @@ the search's updates can change whether the set is found, never the answer.
 import numpy as np
 import scipy.linalg
 
+from ._layout import _stage_excess
+
 #: Primal-dual rounds for the input box alone, the search's warm start.
 _BOX_ROUNDS = 8
 
 #: Most violated rows per stage that become candidates at an all-rows
 #: check; the steps between two checks choose among them.
 _CANDIDATES_PER_STAGE = 8
-
-
-def _box_optimum(predictor, dx0, unconstrained):
-    """The optimum of the QP without its output rows, by primal-dual
-    rounds on the prediction's factors (violated inputs join at their
-    bound, negative multipliers leave; for a box alone this settles in a
-    few rounds), or None (not settled, or more fixed inputs than the
-    prediction treats as constraints).
-
-    Returns ``(side, v, states, mu)``: the inputs' sides (N, q), the
-    minimiser's stacked inputs and its states, and the fixed inputs'
-    multipliers (in flat order).
-    """
-    N, q, tol = predictor.N, predictor.q, predictor.tolerance
-    no_rows = np.zeros((N, 2 * predictor.C.shape[0]), dtype=bool)
-    side = np.zeros((N, q), dtype=np.int8)
-    flat = side.reshape(-1)                 # a view
-    for _ in range(_BOX_ROUNDS):
-        fixed = np.flatnonzero(flat)
-        factor = predictor._factor(side, no_rows)
-        if (factor is None or factor.eliminated.any()
-                or factor.inputs.size != fixed.size):
-            return None
-        v, _, mu, states = predictor._riccati_equality_solution(
-            factor, side, dx0, unconstrained)
-        low = v < predictor.du_min - tol
-        high = v > predictor.du_max + tol
-        negative = mu < -tol * max(1.0, np.abs(mu).max(initial=0.0))
-        if not (low.any() or high.any() or negative.any()):
-            return side, v, states, mu
-        flat[low], flat[high] = -1, 1
-        flat[fixed[negative]] = 0
-    return None
 
 
 class _Pool:
@@ -97,8 +66,10 @@ class _Pool:
                 normal.append(self.normal[item])
         self.keys, self.stage, self.index = keys, stage, index
         self.sign, self.normal = sign, normal
-        stage, index = np.array(stage), np.array(index)
-        sign, normal = np.array(sign, dtype=float), np.array(normal)
+        stage = np.array(stage, dtype=np.int64)
+        index = np.array(index, dtype=np.int64)
+        sign = np.array(sign, dtype=float)
+        normal = np.array(normal).reshape(len(keys), predictor.r)
         is_row = stage >= 0
         _, self.S = predictor._constraint_store().schur(
             keys, stage, normal, np.where(is_row, -1, index), sign)
@@ -131,6 +102,47 @@ def _priced_minimiser(predictor, dx0, pool, active, multipliers):
     return states, inputs.ravel()
 
 
+def _box_optimum(predictor, dx0, unconstrained, pool):
+    """The optimum of the QP without its output rows, by primal-dual
+    rounds (violated inputs join at their bound, negative multipliers
+    leave; for a box alone this settles in a few rounds) on the store's
+    Schur entries, or None (not settled, or singular).
+
+    Returns ``(side, v, states, mu)``: the inputs' sides (flat), the
+    minimiser's stacked inputs and its states, and the fixed inputs'
+    multipliers (in flat order); `pool` then holds exactly those inputs.
+    """
+    tol = predictor.tolerance
+    states0, inputs0 = unconstrained[0], unconstrained[1].ravel()
+    side = np.zeros(predictor.N * predictor.q, dtype=np.int8)
+    for _ in range(_BOX_ROUNDS):
+        fixed = np.flatnonzero(side)
+        pool.refresh([(-1, int(j), float(side[j])) for j in fixed],
+                     states0, inputs0)
+        if fixed.size:
+            # S mu = C v_0 - b (the values at the unconstrained minimiser).
+            try:
+                mu = scipy.linalg.cho_solve(
+                    scipy.linalg.cho_factor(pool.S, check_finite=False),
+                    pool.values, check_finite=False)
+            except np.linalg.LinAlgError:
+                return None
+            states, v = _priced_minimiser(predictor, dx0, pool,
+                                          range(fixed.size), mu)
+            v[fixed] = np.where(side[fixed] > 0, predictor.du_max[fixed],
+                                predictor.du_min[fixed])
+        else:
+            states, v, mu = states0, inputs0.copy(), np.zeros(0)
+        low = v < predictor.du_min - tol
+        high = v > predictor.du_max + tol
+        negative = mu < -tol * max(1.0, np.abs(mu).max(initial=0.0))
+        if not (low.any() or high.any() or negative.any()):
+            return side, v, states, mu
+        side[low], side[high] = -1, 1
+        side[fixed[negative]] = 0
+    return None
+
+
 def cold_start_active_set(predictor, dx0, max_steps):
     """The active set of the tracking QP at `dx0`, searched from the empty
     set.
@@ -151,7 +163,7 @@ def cold_start_active_set(predictor, dx0, max_steps):
     Parameters
     ----------
     predictor : _ActiveSetPredictor
-        On the Riccati path.
+        Either backend: the search reads the Riccati path's store.
     dx0 : (r,) array
         Initial state deviation.
     max_steps : int
@@ -171,18 +183,15 @@ def cold_start_active_set(predictor, dx0, max_steps):
         return None
     unconstrained = predictor._riccati_unconstrained(dx0)
     pool = _Pool(predictor)
-    box = _box_optimum(predictor, dx0, unconstrained)
+    box = _box_optimum(predictor, dx0, unconstrained, pool)
     if box is not None:
         # The box optimum is dual feasible for the whole QP (nonnegative
         # multipliers, no row priced): its fixed inputs join at once
         # instead of one step each.
-        side, inputs, states, multipliers = box
-        held = np.flatnonzero(side.ravel())
-        pool.refresh([(-1, int(j), float(side.ravel()[j])) for j in held],
-                     states, inputs)
-        active = list(range(held.size))
-        multipliers = multipliers.copy()
+        _, inputs, states, multipliers = box
+        active = list(range(multipliers.size))
     else:
+        pool.refresh([], unconstrained[0], unconstrained[1].ravel())
         states, inputs = unconstrained[0], unconstrained[1].ravel()
         active, multipliers = [], np.zeros(0)
     try:
@@ -196,7 +205,8 @@ def cold_start_active_set(predictor, dx0, max_steps):
     while True:
         # An all-rows check at the minimiser: the violated rows (the most
         # violated per stage) and inputs become the candidates.
-        _, excess = predictor._excess(states)
+        _, excess = _stage_excess(states, predictor._C_rows, predictor.y_min,
+                                  predictor.y_max)
         excess = excess.copy()
         for slot in active:
             if pool.stage[slot] >= 0:

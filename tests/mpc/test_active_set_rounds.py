@@ -43,6 +43,9 @@ def test_certified_steps_equal_freshly_polished_ones(monkeypatch, horizon,
     peer = dc.MPC(reference_model, horizon=horizon)
     ours.set_target(target)
     peer.set_target(target)
+    # Without a prediction the peer's step would be searched by the cold
+    # start; PIQP's answer polished is the independent route wanted here.
+    monkeypatch.setattr(peer._predictor, "solve_cold", lambda dx0: None)
     x = np.zeros(plant.grid_shape)
     steps, rounds, polished = 36, [], 0
     for k in range(steps):

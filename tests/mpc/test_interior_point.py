@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
+from dmdctrl.mpc import _active_set
 from dmdctrl.mpc._interior_point import _InteriorPointQP
 from mpc_helpers import (BOUNDED, CLARABEL, controllers, cvxpy_tracking,
                          drifting_closed_loop, held_on_bound, input_offset_loop,
@@ -215,9 +216,11 @@ def test_offset_free_tracking_moves_the_bounds(system, reference):
         np.testing.assert_allclose(u, working.control(y), atol=1e-7)
 
 
-def test_long_horizon_without_the_condensed_prediction():
+def test_long_horizon_without_the_condensed_prediction(monkeypatch):
     """N q > 2000: no condensed matrices; the interior point and the
     prediction's Riccati path (both linear in N)."""
+    # The first step by the interior point, not the prediction's cold start.
+    monkeypatch.setattr(_active_set, "_COLD_START_FROM", 10 ** 9)
     system = control.ss([[0.9, 0.1], [0.0, 0.8]], [[1.0], [0.5]],
                         [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], 0, 1.0)
     long, short = (dc.MPC(system, horizon=N, u_max=1.0, y_max=2.0, **INTERIOR)
