@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from ._cold_start import cold_start_active_set
 from ._layout import _stage_cost, _stage_excess
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
@@ -854,6 +855,14 @@ class _ActiveSetPredictor:
         flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
         rows[factor.stage[negative_rows], factor.index[negative_rows]] = False
 
+    def prepare_cold_start(self):
+        """Form the LQ factor that the cold start (and the Riccati path)
+        reads, if a first step will be searched: it depends on the model
+        and the weights only, so it is built with the target, not inside
+        the first step."""
+        if self.N * self.q >= _COLD_START_FROM:
+            self._constraint_store()
+
     def solve_cold(self, dx0, max_steps=None):
         """Certified optimum without a prediction (a first step), or None.
 
@@ -871,8 +880,6 @@ class _ActiveSetPredictor:
         self.rejection = "no prediction"
         if self.N * self.q < _COLD_START_FROM:
             return None
-        # (Imported here: the search reads this module's factors and limits.)
-        from ._cold_start import cold_start_active_set
         if max_steps is None:
             max_steps = _COLD_START_STEPS_PER_STAGE * self.N
         found = cold_start_active_set(self, dx0, max_steps)

@@ -211,11 +211,15 @@ def cold_start_active_set(predictor, dx0, max_steps):
         for slot in active:
             if pool.stage[slot] >= 0:
                 excess[pool.stage[slot], pool.index[slot]] = -np.inf
-        count = min(_CANDIDATES_PER_STAGE, 2 * p)
-        top = np.argpartition(-excess, count - 1, axis=1)[:, :count]
-        picked = np.take_along_axis(excess, top, axis=1) > tol
-        new = [(int(k), int(i), 1.0 if i < p else -1.0) for k, i in
-               zip(np.repeat(np.arange(N), count)[picked.ravel()], top[picked])]
+        # The violated rows, the most violated _CANDIDATES_PER_STAGE of
+        # each stage (ranked among the few violated, not all 2 p).
+        stage, index = np.divmod(np.flatnonzero(excess > tol), 2 * p)
+        order = np.lexsort((-excess[stage, index], stage))
+        stage, index = stage[order], index[order]
+        first = np.searchsorted(stage, stage)       # each stage's first
+        keep = np.arange(stage.size) - first < _CANDIDATES_PER_STAGE
+        new = [(int(k), int(i), 1.0 if i < p else -1.0)
+               for k, i in zip(stage[keep], index[keep])]
         over = inputs - predictor.du_max
         under = predictor.du_min - inputs
         held = {pool.index[slot] for slot in active if pool.stage[slot] < 0}

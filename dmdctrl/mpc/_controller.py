@@ -415,6 +415,7 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
+            self._predictor.prepare_cold_start()
         self._hot = None
         if dual:
             self._dual = self._new_dual()
