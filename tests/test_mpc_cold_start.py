@@ -134,3 +134,25 @@ def test_small_problems_keep_piqp_first_step():
     mpc.set_target(system.C @ np.ones(4))
     mpc.control(np.zeros(30))
     assert mpc.last.status == "PIQP_SOLVED"
+
+
+def test_a_new_target_keeps_the_factors_and_searches_again(reference_model):
+    # The LQ factor and the stored Schur entries depend on the model, the
+    # weights and the horizon only: a new target takes them over, and its
+    # first step equals a fresh controller's.
+    plant = dc.HeatPlant2D()
+    mpc = dc.MPC(reference_model, horizon=10)
+    mpc.set_target(dc.gaussian_field())
+    x = np.zeros(plant.grid_shape)
+    for _ in range(3):
+        x = plant.step(x, mpc.control(plant.observe(x)))
+    stores = mpc._predictor._stores
+    mpc.set_target(0.8 * dc.gaussian_field())
+    assert mpc._predictor._stores is stores and mpc._predictor.prediction is None
+    fresh = dc.MPC(reference_model, horizon=10)
+    fresh.set_target(0.8 * dc.gaussian_field())
+    mpc.control(plant.observe(x))
+    fresh.control(plant.observe(x))
+    assert mpc.last.status == fresh.last.status == "ACTIVE_SET_VERIFIED"
+    np.testing.assert_allclose(mpc.last.inputs, fresh.last.inputs, atol=1e-10)
+    assert mpc.last.objective == pytest.approx(fresh.last.objective, rel=1e-12)

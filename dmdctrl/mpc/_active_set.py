@@ -855,11 +855,19 @@ class _ActiveSetPredictor:
         flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
         rows[factor.stage[negative_rows], factor.index[negative_rows]] = False
 
-    def prepare_cold_start(self):
+    def prepare_cold_start(self, previous=None):
         """Form the LQ factor that the cold start (and the Riccati path)
-        reads, if a first step will be searched: it depends on the model
-        and the weights only, so it is built with the target, not inside
-        the first step."""
+        reads, if a first step will be searched.
+
+        It depends on the model, the weights and the horizon only, not on
+        the target or the bounds: it is built with the target rather than
+        inside the first step, and the factors and stored Schur entries of
+        `previous` (this controller's predictor for its last target) are
+        taken over when it has the same sizes.
+        """
+        if previous is not None and (previous.N, previous.r, previous.q) == (
+                self.N, self.r, self.q):
+            self._stores = previous._stores
         if self.N * self.q >= _COLD_START_FROM:
             self._constraint_store()
 

@@ -403,7 +403,7 @@ class MPC:
         u_s = self.target.u
         self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
         self._target_terms()
-        self._predictor = self._dual = None
+        previous, self._predictor, self._dual = self._predictor, None, None
         dual = self.method == "dual_active_set"
         # Above the dense limit the prediction runs on the Riccati path
         # (linear in the horizon); only the dual method needs the condensed
@@ -415,7 +415,7 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
-            self._predictor.prepare_cold_start()
+            self._predictor.prepare_cold_start(previous)
         self._hot = None
         if dual:
             self._dual = self._new_dual()
