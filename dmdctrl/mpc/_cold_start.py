@@ -25,6 +25,12 @@ _BOX_ROUNDS = 8
 #: check; the steps between two checks choose among them.
 _CANDIDATES_PER_STAGE = 8
 
+#: Most all-rows checks that find violated rows before the search gives
+#: up: the reference plate's first step needs 2 at N = 10 to 40; at 10,000
+#: pixels each check brings about ten new rows of thousands that bind, and
+#: the search would only delay PIQP (0.8 s for 80 steps, 15 checks).
+_CHECKS = 6
+
 
 class _Pool:
     """The constraints met by the search: their data, their block of the
@@ -167,7 +173,8 @@ def cold_start_active_set(predictor, dx0, max_steps):
     dx0 : (r,) array
         Initial state deviation.
     max_steps : int
-        Most steps (a constraint joining or leaving) before giving up.
+        Most steps (a constraint joining or leaving) before giving up (and
+        at most ``_CHECKS`` all-rows checks that find violated rows).
 
     Returns
     -------
@@ -201,7 +208,7 @@ def cold_start_active_set(predictor, dx0, max_steps):
             if active else np.empty((0, 0)))
     except np.linalg.LinAlgError:
         return None
-    steps = 0
+    steps = checks = 0
     while True:
         # An all-rows check at the minimiser: the violated rows (the most
         # violated per stage) and inputs become the candidates.
@@ -228,6 +235,9 @@ def cold_start_active_set(predictor, dx0, max_steps):
                 if int(j) not in held]
         if not new:
             break                       # primal feasible: the optimum
+        checks += 1
+        if checks > _CHECKS:
+            return None
         pool.refresh(active + new, states, inputs)
         m = len(active)
         active = list(range(m))
