@@ -13,6 +13,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from ._cold_start import cold_start_active_set
 from ._layout import _stage_cost, _stage_excess
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
@@ -30,6 +31,17 @@ _ACTIVE_ROWS_PER_ROUND = 3
 #: eliminated (a factor per such free-input set: its Schur complement would
 #: otherwise outgrow the factorisation).
 _INPUT_CONSTRAINTS_UP_TO = 256
+
+#: Steps (a constraint joining or leaving) per stage that the cold start
+#: of the prediction (no previous solution) may take after its warm start
+#: before PIQP solves the step instead; the reference plate's first step
+#: needs about 3 (the rows at the Gaussian's peak bind at every late stage).
+_COLD_START_STEPS_PER_STAGE = 8
+
+#: Smallest N q for which a step without a prediction (a first step) is
+#: searched by the cold start rather than solved by PIQP: below it PIQP's
+#: step takes a few milliseconds.
+_COLD_START_FROM = 200
 
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
@@ -841,6 +853,53 @@ class _ActiveSetPredictor:
         flat[high] = 1
         flat[np.flatnonzero(factor.fixed)[negative_inputs]] = 0
         rows[factor.stage[negative_rows], factor.index[negative_rows]] = False
+
+    def prepare_cold_start(self, previous=None):
+        """Form the LQ factor that the cold start (and the Riccati path)
+        reads, if a first step will be searched.
+
+        It depends on the model, the weights and the horizon only, not on
+        the target or the bounds: it is built with the target rather than
+        inside the first step, and the factors and stored Schur entries of
+        `previous` (this controller's predictor for its last target) are
+        taken over when it has the same sizes.
+        """
+        if previous is not None and (previous.N, previous.r, previous.q) == (
+                self.N, self.r, self.q):
+            self._stores = previous._stores
+        if self.N * self.q >= _COLD_START_FROM:
+            self._constraint_store()
+
+    def solve_cold(self, dx0, max_steps=None):
+        """Certified optimum without a prediction (a first step), or None.
+
+        The active set is searched from the empty set by the dual
+        active-set method on this predictor's Riccati path and its stored
+        Schur complement entries (:func:`~._cold_start.cold_start_active_set`,
+        at most `max_steps` constraints joining or leaving after the warm
+        start, default ``_COLD_START_STEPS_PER_STAGE * N``), then
+        :meth:`solve` certifies it (two all-rows checks at most), which
+        also sets the next step's prediction.  Not below ``N q =
+        _COLD_START_FROM`` (small problems, where PIQP's step is cheap):
+        None there, as when the search or the check fails (the prediction
+        is then forgotten).
+        """
+        self.rejection = "no prediction"
+        if self.N * self.q < _COLD_START_FROM:
+            return None
+        if max_steps is None:
+            max_steps = _COLD_START_STEPS_PER_STAGE * self.N
+        found = cold_start_active_set(self, dx0, max_steps)
+        if found is None:
+            self.rejection = "cold start not found"
+            self.forget()
+            return None
+        self.prediction = found
+        self._candidates = None
+        solution = self.solve(dx0, rounds=2)
+        if solution is None:
+            self.forget()
+        return solution
 
     def solve(self, dx0, rounds=6):
         """Certified optimum near the predicted active set, or None.

@@ -403,7 +403,7 @@ class MPC:
         u_s = self.target.u
         self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
         self._target_terms()
-        self._predictor = self._dual = None
+        previous, self._predictor, self._dual = self._predictor, None, None
         dual = self.method == "dual_active_set"
         # Above the dense limit the prediction runs on the Riccati path
         # (linear in the horizon); only the dual method needs the condensed
@@ -415,6 +415,7 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance)
+            self._predictor.prepare_cold_start(previous)
         self._hot = None
         if dual:
             self._dual = self._new_dual()
@@ -469,7 +470,16 @@ class MPC:
         """The step on the predicted active set, or None (PIQP needed)."""
         if self._predictor is None:
             return None
-        certified = self._predictor.solve(dx0)
+        if self._predictor.prediction is not None:
+            certified = self._predictor.solve(dx0)
+        elif self._first_stage_infeasible(dx0):
+            # No previous solution, and no hard solution at all (a hot
+            # start): PIQP's soft QP (or its infeasibility error) decides.
+            return None
+        else:
+            # No previous solution (a first step, or after reset): the
+            # active set is searched from the empty set.
+            certified = self._predictor.solve_cold(dx0)
         if certified is None:
             return None
         # The certificate's check computed the excess of every row (the same
