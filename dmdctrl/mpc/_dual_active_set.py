@@ -61,6 +61,21 @@ class DualSolution:
     checks: int               # evaluations of every pixel row
 
 
+_TRTRS = scipy.linalg.get_lapack_funcs("trtrs", (np.zeros((1, 1)),))
+
+
+def _upper_solve(R, b, transpose=False):
+    """``R^-1 b`` (or ``R^-T b``) for upper triangular `R`: LAPACK trtrs
+    directly, as `scipy.linalg.solve_triangular`'s checks cost ten times
+    the solve at the sizes of a pivot (tens of rows)."""
+    if not R.shape[0]:
+        return np.zeros(0)
+    x, info = _TRTRS(R, b, lower=0, trans=int(transpose))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular active-set factor (trtrs {info})")
+    return x
+
+
 def _rank_one(alpha, x, y, a):
     """``a += alpha x y'`` in place (BLAS ger on the F-ordered block)."""
     scipy.linalg.blas.dger(alpha, x, y, a=a, overwrite_a=True)
@@ -150,23 +165,17 @@ class _Factor:
         with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``)."""
         m = self.m
         z = -(self.J[:, m:] @ d[m:])
-        r = (-scipy.linalg.solve_triangular(self.R[:m, :m], d[:m],
-                                            check_finite=False)
-             if m else np.zeros(0))
-        return z, r
+        return z, -_upper_solve(self.R[:m, :m], d[:m])
 
     def equality_solution(self, g, b):
         """Minimiser of ``1/2 v'Hv + g'v`` with ``N_A' v = b`` and its
         multipliers."""
         m = self.m
         R = self.R[:m, :m]
-        y1 = (scipy.linalg.solve_triangular(R, b, trans="T", check_finite=False)
-              if m else np.zeros(0))
+        y1 = _upper_solve(R, b, transpose=True)
         J1, J2 = self.J[:, :m], self.J[:, m:]
         v = J1 @ y1 - J2 @ (J2.T @ g)
-        mu = (-scipy.linalg.solve_triangular(R, y1 + J1.T @ g, check_finite=False)
-              if m else np.zeros(0))
-        return v, mu
+        return v, -_upper_solve(R, y1 + J1.T @ g)
 
 
 class _DualActiveSetQP:
@@ -214,7 +223,9 @@ class _DualActiveSetQP:
         across targets (:attr:`bases`, at most `_BASIS_BYTES` of them).
         """
         wanted = want != 0
-        best = None
+        best = self.bases.get(wanted.tobytes())
+        if best is not None:
+            return best
         for mask, basis in self.bases.items():
             fixed = np.frombuffer(mask, dtype=bool)
             if not (fixed & ~wanted).any() and (
@@ -395,8 +406,8 @@ class _DualActiveSetQP:
                 z_free[:] = 0.0
             full = np.inf if dependent else violation / tail ** 2
             fixed_step = -s.fixed_sign * (
-                s.H_fixed[:, s.free] @ z_free + normal[s.fixed]
-                + s.normals[:s.m][:, s.fixed].T @ step)
+                s.H_fixed_free @ z_free + normal[s.fixed]
+                + s.normals_fixed[:s.m].T @ step)
             with np.errstate(divide="ignore", invalid="ignore"):
                 limits = np.where(step < 0, s.mu / -step,
                                   np.where(step > 0, (s.caps - s.mu) / step,
@@ -583,6 +594,9 @@ class _SolveState:
         :class:`_Restart`).
         """
         mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(want)
+        # The fixed inputs' parts, formed once per basis (a pivot reads them
+        # every iteration; fancy-indexing there would copy them each time).
+        self.H_fixed_free = self.H_fixed[:, self.free]
         self.side = np.where(mask, want, 0).astype(np.int8)
         self.fixed_sign = self.side[self.fixed].astype(float)
         extra = [(0, int(j), float(want[j]))
@@ -598,17 +612,23 @@ class _SolveState:
             kinds = extra + list(kinds)
             normals, rhs = self._entries(kinds)
         self.normals = np.empty((self.free.size + 1, self.nv))
+        self.normals_fixed = np.empty((self.free.size + 1, self.fixed.size))
         self.rhs, self.kinds = np.empty(self.free.size + 1), []
         self.mu, self.caps = np.zeros(0), np.zeros(0)
         self.in_set = np.zeros((self.N, 2 * self.p), dtype=bool)
         self.input_set = np.zeros((2, self.nv), dtype=bool)
-        if not strict and len(kinds) > 4 and self.free.size:
-            # Many constraints: one blocked QR instead of rank-one updates.
+        if len(kinds) > 4 and self.free.size:
+            # Many constraints: one blocked QR instead of rank-one updates
+            # (a release re-factors the whole active set: a tenth of the
+            # time of adding its constraints one by one).
             self.factor = _Factor(J0)
             D = self.factor.J.T @ normals[:, self.free].T
             added = self.factor.add_block(D).tolist()
+            if strict and len(added) < len(kinds):
+                raise _Restart("dependent active set after a release")
             for j in added:
                 self.normals[len(self.kinds)] = normals[j]
+                self.normals_fixed[len(self.kinds)] = normals[j, self.fixed]
                 self.rhs[len(self.kinds)] = rhs[j]
                 self.kinds.append(kinds[j])
                 self._mark(kinds[j], True)
@@ -655,6 +675,7 @@ class _SolveState:
         m = self.m
         self.factor.add(d)
         self.normals[m] = normal
+        self.normals_fixed[m] = normal[self.fixed]
         self.rhs[m] = rhs
         self.kinds.append(kind)
         self.mu = np.append(self.mu, mu)
@@ -689,6 +710,7 @@ class _SolveState:
         self.factor.remove(j)
         m = self.m
         self.normals[j:m - 1] = self.normals[j + 1:m]
+        self.normals_fixed[j:m - 1] = self.normals_fixed[j + 1:m]
         self.rhs[j:m - 1] = self.rhs[j + 1:m]
         del self.kinds[j]
         self.mu = np.delete(self.mu, j)
@@ -725,13 +747,13 @@ class _SolveState:
                                 self.lower[self.fixed])
         v = np.zeros(self.nv)
         v[self.fixed] = fixed_values
-        gradient = self.g_eff[self.free] + (self.H_fixed[:, self.free].T
+        gradient = self.g_eff[self.free] + (self.H_fixed_free.T
                                             @ fixed_values)
-        b = self.rhs[:m] - self.normals[:m][:, self.fixed] @ fixed_values
+        b = self.rhs[:m] - self.normals_fixed[:m] @ fixed_values
         v[self.free], self.mu = self.factor.equality_solution(gradient, b)
         self.v = v
         full_gradient = (self.H_fixed @ v + self.g_eff[self.fixed]
-                         + self.normals[:m][:, self.fixed].T @ self.mu)
+                         + self.normals_fixed[:m].T @ self.mu)
         self.mu_fixed = -self.fixed_sign * full_gradient
 
     # -- violated constraints
