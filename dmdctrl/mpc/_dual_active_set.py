@@ -201,7 +201,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._abs_gains = None
+        self._abs_gains = self._gains = None
         self.forget()
         self.reason = None
 
@@ -212,9 +212,10 @@ class _DualActiveSetQP:
         self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
 
     # ----------------------------------------------------- factorisation
-    def _basis(self, want):
+    def _basis(self, want, required=None):
         """A factorised basis whose fixed inputs are a subset of those of
-        `want`: ``(mask, free, fixed, J_0, H[fixed])``.
+        `want` (and include the `required` ones, nonzero entries):
+        ``(mask, free, fixed, J_0, H[fixed])``.
 
         The others of `want` then enter as general constraints (each an
         O(n_free^2) update); a new basis for `want` itself (a Cholesky
@@ -226,8 +227,11 @@ class _DualActiveSetQP:
         best = self.bases.get(wanted.tobytes())
         if best is not None:
             return best
+        needed = None if required is None else required != 0
         for mask, basis in self.bases.items():
             fixed = np.frombuffer(mask, dtype=bool)
+            if needed is not None and (needed & ~fixed).any():
+                continue
             if not (fixed & ~wanted).any() and (
                     best is None or basis[2].size > best[2].size):
                 best = basis
@@ -323,6 +327,170 @@ class _DualActiveSetQP:
         value = np.einsum("ij,ij->i", c.C[pixel], centre[stage])
         return np.where(index < p, 1.0, -1.0) * value - spread[stage, pixel]
 
+    def _excess_range(self, base, lower=None, upper=None):
+        """Least and largest excess ``s C_i x_k - b_i`` of every row over
+        the input box (default the QP's), each (N, 2 p), from the free
+        response `base`; None for an infinite input bound.
+
+        With ``m``, ``h`` the centre and half-width of the box, a row's
+        range is its value at ``m`` plus or minus its spread
+        ``sum_{d<=k} |C_i A^d B| h_{k-d}``: one product of the absolute
+        Markov parameters with the half-widths stacked per stage
+        (O(N^2 p q) for every row of every stage).
+        """
+        c = self.cond
+        lower = c.du_min if lower is None else lower
+        upper = c.du_max if upper is None else upper
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            return None
+        return self._range_parts(base, lower, upper).ranges()
+
+    def _range_parts(self, base, lower, upper):
+        """The centre values and spreads behind :meth:`_excess_range`."""
+        return _RowRanges(self, base, lower, upper)
+
+    def _markov_gains(self):
+        """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
+        row ranges and the pinning test multiply with, formed once per QP
+        (the model's, not the target's): 'absolute' ``|G_d|`` as
+        (N q, p), 'negative' / 'positive' parts as (p, N q), and the parts
+        of the Hessian ``H``."""
+        if self._gains is None:
+            c, N, r, q, p = self.cond, self.N, self.r, self.q, self.p
+            gains = c.C @ c.Gamma[:, :q].reshape(N, r, q)          # (N, p, q)
+            by_pixel = np.ascontiguousarray(
+                gains.transpose(1, 0, 2).reshape(p, N * q))
+            H = c.H
+            negative, positive = np.minimum(by_pixel, 0.0), np.maximum(by_pixel, 0.0)
+            self._gains = {
+                "absolute": np.ascontiguousarray(np.abs(by_pixel).T),
+                # min(0, a_ij) and max(0, a_ij) of the rows of both sides
+                # (the lower side's normal is -G): (2 p, N q).
+                "low": np.vstack([negative, -positive]),
+                "high": np.vstack([positive, -negative]),
+                "H_positive": np.maximum(H, 0.0),
+                "H_negative": np.minimum(H, 0.0)}
+        return self._gains
+
+    def _pinned(self, base, g, rho):
+        """Inputs at a bound at the optimum whatever the others do, and
+        the rows' excess ranges over the box with them fixed.
+
+        Input ``j``'s subgradient is ``(H v + g)_j + sum_i lambda_i a_ij``
+        with ``lambda_i = rho`` for a row violated everywhere in the box,
+        ``lambda_i`` in ``[0, rho]`` for one that may reach its bound, 0
+        for the others.  When its least value over the box and the
+        multipliers is positive, no optimality condition holds with ``v_j``
+        above its lower bound: it sits there (and symmetrically at the
+        upper).  With ``rho`` large, the rows violated everywhere pin most
+        inputs that raise them (a hot start).  Fixing those shrinks the box,
+        which may make more rows certain, so the test repeats until nothing
+        changes.  Exact: a pinned input is at that bound at the unique
+        optimum, the dual method may eliminate it for good.
+
+        Returns
+        -------
+        side : numpy.ndarray of int8, (N q,)
+            -1 / +1 for the inputs pinned at their lower / upper bound.
+        ranges : tuple of numpy.ndarray, or None
+            :meth:`_excess_range` in the box with the pinned inputs fixed
+            (None for an infinite input bound: nothing pinned).
+        """
+        c, p, N, q, tol = self.cond, self.p, self.N, self.q, self.tolerance
+        side = np.zeros(self.nv, dtype=np.int8)
+        lower, upper = c.du_min.copy(), c.du_max.copy()
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            return side, None
+        parts = self._range_parts(base, lower, upper)
+        if not np.isfinite(rho):
+            return side, parts.ranges()
+        gains = self._markov_gains()
+        # Rows of both sides against the signed gains' parts: a row of
+        # stage k on side s has a_ij = s (C A^(k-b) B)_i for input j of
+        # stage b <= k, so its min(0, a_ij) is the negative part of G for
+        # the upper side and minus the positive part for the lower.
+        low_gains, high_gains = gains["low"], gains["high"]
+        H = c.H
+        H_positive, H_negative = gains["H_positive"], gains["H_negative"]
+        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
+        uncertain = np.zeros((N, 2 * p))
+        low_part, high_part = np.zeros((N, N * q)), np.zeros((N, N * q))
+        for _ in range(4 * N * q):
+            least, most = parts.ranges()
+            certain = finite & (least > tol)
+            now = (finite & ~certain & (most > -tol)).astype(float)
+            # The sums over the uncertain rows of min(0, a_ij) and
+            # max(0, a_ij), updated by the rows that changed (few after
+            # the first round).
+            changed = np.flatnonzero((now != uncertain).any(axis=0))
+            if changed.size > p:              # most rows: no gather
+                delta = now - uncertain
+                low_part += delta @ low_gains
+                high_part += delta @ high_gains
+            elif changed.size:
+                delta = now[:, changed] - uncertain[:, changed]
+                low_part += delta @ low_gains[changed]
+                high_part += delta @ high_gains[changed]
+            uncertain = now
+            least_price = _by_input_stage(low_part, N, q)
+            most_price = _by_input_stage(high_part, N, q)
+            linear = self._linear_term(np.zeros(self.nv), certain, rho)
+            low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
+                            + rho * least_price)
+            high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
+                             + rho * most_price)
+            # A margin for round-off in the sums (relative to their terms).
+            margin = 1e-9 * (np.abs(g) + (H_positive - H_negative)
+                             @ np.maximum(np.abs(lower), np.abs(upper))
+                             + np.abs(linear) + rho * (np.abs(least_price)
+                                                       + np.abs(most_price))) + tol
+            open_ = (side == 0) & (lower < upper)
+            at_lower = open_ & (low_gradient > margin)
+            at_upper = open_ & (high_gradient < -margin) & ~at_lower
+            if not (at_lower.any() or at_upper.any()):
+                break
+            side[at_lower], side[at_upper] = -1, 1
+            upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
+            parts.narrow(lower, upper)
+        return side, parts.ranges()
+        gains = self._markov_gains()
+        H = c.H
+        H_positive, H_negative = gains["H_positive"], gains["H_negative"]
+        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
+        for _ in range(8):
+            least, most = ranges
+            certain = finite & (least > tol)
+            uncertain = finite & ~certain & (most > -tol)
+            # sum over uncertain rows of min(0, a_ij) (and max): a row of
+            # stage k on side s has a_ij = s (C A^(k-b) B)_i for input j of
+            # stage b <= k.
+            up, down = uncertain[:, :p].astype(float), uncertain[:, p:].astype(float)
+            low_part = (up @ negative - down @ positive).reshape(N, N, q)
+            high_part = (up @ positive - down @ negative).reshape(N, N, q)
+            least_price, most_price = np.zeros((N, q)), np.zeros((N, q))
+            for k in range(N):      # stage k's rows reach inputs b = k - d
+                least_price[:k + 1] += low_part[k, k::-1]
+                most_price[:k + 1] += high_part[k, k::-1]
+            linear = self._linear_term(np.zeros(self.nv), certain, rho)
+            low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
+                            + rho * least_price.ravel())
+            high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
+                             + rho * most_price.ravel())
+            # A margin for round-off in the sums (relative to their terms).
+            margin = 1e-9 * (np.abs(g) + (H_positive - H_negative)
+                             @ np.maximum(np.abs(lower), np.abs(upper))
+                             + np.abs(linear) + rho * np.abs(least_price.ravel())
+                             + rho * np.abs(most_price.ravel())) + tol
+            open_ = side == 0
+            at_lower = open_ & (low_gradient > margin)
+            at_upper = open_ & (high_gradient < -margin) & ~at_lower
+            if not (at_lower.any() or at_upper.any()):
+                break
+            side[at_lower], side[at_upper] = -1, 1
+            upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
+            ranges = self._excess_range(base, lower, upper)
+        return side, ranges
+
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
         if not saturated.any():
@@ -412,7 +580,7 @@ class _DualActiveSetQP:
                 limits = np.where(step < 0, s.mu / -step,
                                   np.where(step > 0, (s.caps - s.mu) / step,
                                            np.inf))
-                fixed_limits = np.where(fixed_step < 0,
+                fixed_limits = np.where((fixed_step < 0) & ~s.fixed_pinned,
                                         s.mu_fixed / -fixed_step, np.inf)
             general = int(np.argmin(limits)) if limits.size else -1
             released = int(np.argmin(fixed_limits)) if fixed_limits.size else -1
@@ -445,6 +613,63 @@ class _DualActiveSetQP:
         self.reason = "iterations"
         return None
 
+def _by_input_stage(part, N, q):
+    """Sum a per-(row stage k, delay d) table (N, N q) onto the input
+    stages ``b = k - d``: entry ``(b, j)`` of the result (flattened N q)."""
+    part = part.reshape(N, N, q)
+    total = np.zeros((N, q))
+    for k in range(N):
+        total[:k + 1] += part[k, k::-1]
+    return total.ravel()
+
+
+class _RowRanges:
+    """Every row's value at the centre of an input box and its spread
+    over the box (:meth:`_DualActiveSetQP._excess_range`), narrowed in
+    place when inputs get fixed (only their columns are multiplied
+    again)."""
+
+    def __init__(self, qp, base, lower, upper):
+        self.qp, self.base = qp, base
+        self.lower, self.upper = lower.copy(), upper.copy()
+        c, N, r = qp.cond, qp.N, qp.r
+        self.spread = self._shifted(self.upper - self.lower) @ (
+            qp._markov_gains()["absolute"]) / 2
+        self.centre = (c.C @ (base + c.Gamma @ ((lower + upper) / 2))
+                       .reshape(N, r).T).T                           # (N, p)
+
+    def _shifted(self, width):
+        """``S[k, (d, j)] = width_{k-d, j}`` (zero for d > k), (N, N q)."""
+        N, q = self.qp.N, self.qp.q
+        width = width.reshape(N, q)
+        shifted = np.zeros((N, N, q))
+        for k in range(N):
+            shifted[k, :k + 1] = width[k::-1]
+        return shifted.reshape(N, N * q)
+
+    def narrow(self, lower, upper):
+        """Move to the box ``[lower, upper]`` inside the current one."""
+        qp, c = self.qp, self.qp.cond
+        N, r = qp.N, qp.r
+        shrink = self._shifted((upper - lower) - (self.upper - self.lower))
+        columns = np.flatnonzero(shrink.any(axis=0))
+        self.spread += shrink[:, columns] @ (
+            qp._markov_gains()["absolute"][columns]) / 2
+        move = ((lower + upper) - (self.lower + self.upper)) / 2
+        self.centre += (c.C @ (c.Gamma @ move).reshape(N, r).T).T
+        self.lower, self.upper = lower.copy(), upper.copy()
+
+    def ranges(self):
+        """``(least, most)`` excess of every row, each (N, 2 p)."""
+        c = self.qp.cond
+        with np.errstate(invalid="ignore"):      # inf - inf: no bound
+            upper_side = self.centre - c.y_max
+            lower_side = c.y_min - self.centre
+        spread = self.spread
+        return (np.concatenate([upper_side - spread, lower_side - spread], axis=1),
+                np.concatenate([upper_side + spread, lower_side + spread], axis=1))
+
+
 class _Restart(Exception):
     """The factorisation lost an independent constraint (round-off)."""
 
@@ -462,6 +687,11 @@ class _SolveState:
         self.soft = bool(np.isfinite(rho))
         self.pool = None
         self.locked = np.zeros((self.N, 2 * self.p), dtype=bool)
+        self.row_subset = None
+        # Inputs at a bound at the optimum for certain (`_pinned`): fixed in
+        # every basis, never released.
+        self.pinned = np.zeros(self.nv, dtype=np.int8)
+        self.box = None
         self.is_exact, self.checked = False, None
 
     def rows_at_v(self):
@@ -503,11 +733,13 @@ class _SolveState:
         drop constraints whose multipliers leave ``[0, cap]`` until none
         does."""
         tol = self.qp.tolerance
+        pinned = self.pinned != 0
         for attempt in range(8):
+            want = np.where(pinned, self.pinned, want).astype(np.int8)
             self._rebuild(want, kept)
             self.exact()
             bad = (self.mu < 0) | (self.mu > self.caps)
-            bad_fixed = self.mu_fixed < 0
+            bad_fixed = (self.mu_fixed < 0) & ~self.fixed_pinned
             want = self.wanted()
             beyond = (want == 0) & ((self.v > self.upper + tol)
                                     | (self.v < self.lower - tol))
@@ -530,7 +762,7 @@ class _SolveState:
             kept = [kind for kind, drop in zip(self.kinds, bad)
                     if not drop and kind[0] == 1]
         # No dual feasible warm set in a few rounds: start cold.
-        self._rebuild(np.zeros(self.nv, dtype=np.int8), [])
+        self._rebuild(self.pinned.copy(), [])
         self.exact()
 
     def wanted(self):
@@ -552,19 +784,28 @@ class _SolveState:
         (thousands), which would otherwise saturate one by one.
         """
         qp, tol = self.qp, self.qp.tolerance
-        # Only a row violated here can be violated everywhere.
-        _, excess, _ = self.rows_at_v()
-        stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
-        at_base, _ = qp._excess(self.base)
-        at_base = at_base[stage, index]
-        least = qp._least_fast(stage, index)
-        if least is None:
-            least = qp._least(stage, index)
-        sure = at_base + least > tol
-        if not sure.any():
+        pinned, ranges = qp._pinned(self.base, self.g, self.rho)
+        if ranges is not None:
+            least, most = ranges
+            certain = self.finite & ~self.in_set & (least > tol)
+            # The guess's line search evaluates only the rows in between,
+            # in the box with the pinned inputs fixed.
+            self.row_subset = _penalty_newton.RowSubset(
+                qp, certain, self.finite & (most > 0))
+            self.pinned = pinned
+            at = pinned != 0
+            self.box = (np.where(at & (pinned > 0), self.upper, self.lower),
+                        np.where(at & (pinned < 0), self.lower, self.upper))
+        else:
+            # Only a row violated here can be violated everywhere.
+            _, excess, _ = self.rows_at_v()
+            stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
+            at_base, _ = qp._excess(self.base)
+            sure = at_base[stage, index] + qp._least(stage, index) > tol
+            certain = np.zeros_like(self.saturated)
+            certain[stage[sure], index[sure]] = True
+        if not certain.any() and not self.pinned.any():
             return
-        certain = np.zeros_like(self.saturated)
-        certain[stage[sure], index[sure]] = True
         self.locked = certain
         self.saturated |= certain
         rows = [kind for kind in self.kinds
@@ -577,8 +818,9 @@ class _SolveState:
         (:func:`~._penalty_newton.penalty_newton_guess`): thousands of rows
         saturate at once instead of one pivot each.  Any saturated set is
         dual feasible; the pivots correct the guess."""
-        saturated, side, v = penalty_newton_guess(self.qp, self.base, self.g,
-                                                  self.rho, self.v)
+        saturated, side, v = penalty_newton_guess(
+            self.qp, self.base, self.g, self.rho, self.v, rows=self.row_subset,
+            box=self.box)
         self.saturated = (saturated & self.finite) | self.locked
         kept = [kind for kind in self.kinds if kind[0] == 1
                 and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]
@@ -593,7 +835,9 @@ class _SolveState:
         multipliers); a dependent constraint is skipped (`strict`: raises
         :class:`_Restart`).
         """
-        mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(want)
+        mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(
+            want, self.pinned)
+        self.fixed_pinned = self.pinned[self.fixed] != 0
         # The fixed inputs' parts, formed once per basis (a pivot reads them
         # every iteration; fancy-indexing there would copy them each time).
         self.H_fixed_free = self.H_fixed[:, self.free]

@@ -39,10 +39,59 @@ _CHUNK = 4
 _BLOCK = 2**22
 
 
-def _penalty(qp, base, W, rho):
+class RowSubset:
+    """The rows whose penalty the guess has to evaluate, for one solve.
+
+    Over the input box a row's value ``s C_i x_k - b_i`` lies in a range
+    (:meth:`~._dual_active_set._DualActiveSetQP._excess_range`): a row
+    whose largest value is not positive never contributes, and one whose
+    least value is positive (violated whatever the inputs do) contributes
+    its value, a linear function of the states summed into one vector.
+    Only the others are evaluated row by row.  From a hot start that is a
+    third of the rows or fewer.  Valid for points inside the box only (the
+    guess's iterates and grid points are clipped to it).
+
+    Parameters
+    ----------
+    qp : _DualActiveSetQP
+        Its output matrix and bounds are read.
+    certain, possible : numpy.ndarray of bool, (N, 2 p)
+        The rows violated everywhere in the box, and those violated
+        somewhere in it (`certain` a subset).
+    """
+
+    def __init__(self, qp, certain, possible):
+        c, p = qp.cond, qp.p
+        signed = np.vstack([c.C, -c.C])
+        bound = np.concatenate([c.y_max, -c.y_min])
+        uncertain = possible & ~certain
+        self.stages = []
+        for k in range(qp.N):
+            rows = np.flatnonzero(uncertain[k])
+            if rows.size:
+                self.stages.append((k, signed[rows], bound[rows][:, None]))
+        weights = certain[:, :p].astype(float) - certain[:, p:]
+        self.linear = (weights @ c.C).ravel()                    # (N r,)
+        self.constant = -float(np.where(certain, bound, 0.0).sum())
+        self.N, self.r = qp.N, qp.r
+
+    def penalty(self, X, rho):
+        """``rho * sum max(0, a_i' w - b_i)`` for the states ``X`` (N r, T)
+        of points inside the box."""
+        total = self.linear @ X + self.constant
+        stages = X.reshape(self.N, self.r, -1)
+        for k, rows, bound in self.stages:
+            total += np.maximum(rows @ stages[k] - bound, 0.0).sum(axis=0)
+        return rho * total
+
+
+def _penalty(qp, base, W, rho, rows=None):
     """``rho * sum max(0, a_i' w - b_i)`` for each column ``w`` of `W`
-    (every row, one product per block of columns)."""
+    (every row, one product per block of columns; `rows`: a
+    :class:`RowSubset`, for points inside the box)."""
     c, N, r = qp.cond, qp.N, qp.r
+    if rows is not None:
+        return rows.penalty(base[:, None] + c.Gamma @ W, rho)
     p = c.C.shape[0]
     width = max(1, _BLOCK // max(1, p * N))
     total = np.empty(W.shape[1])
@@ -57,13 +106,14 @@ def _penalty(qp, base, W, rho):
     return total
 
 
-def _objective(qp, base, g, W, rho):
+def _objective(qp, base, g, W, rho, rows=None):
     H = qp.cond.H
     return (0.5 * np.einsum("it,it->t", W, H @ W) + g @ W
-            + _penalty(qp, base, W, rho))
+            + _penalty(qp, base, W, rho, rows))
 
 
-def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
+def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
+                         box=None):
     """Saturated rows and inputs at a bound after `rounds` projected Newton
     steps from `v` on the exact-penalty objective.
 
@@ -79,6 +129,11 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
         The start (clipped to the input box).
     rounds : int, optional
         Newton steps (default :data:`ROUNDS`).
+    rows : RowSubset, optional
+        The rows to evaluate in the line search (default: every row).
+    box : tuple of numpy.ndarray, optional
+        ``(lower, upper)`` input bounds to search in (default the QP's):
+        the box with the inputs known to sit at a bound fixed there.
 
     Returns
     -------
@@ -91,13 +146,14 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
     """
     c = qp.cond
     rounds = ROUNDS if rounds is None else rounds
-    lower, upper = c.du_min, c.du_max
+    lower, upper = (c.du_min, c.du_max) if box is None else box
     v = np.clip(v, lower, upper)
     H = c.H
-    current = _objective(qp, base, g, v[:, None], rho)[0]
+    current = _objective(qp, base, g, v[:, None], rho, rows)[0]
     for _ in range(rounds):
-        saturated, side, gradient = _linearised(qp, base, g, rho, v)
-        free = side == 0
+        saturated, side, gradient = _linearised(qp, base, g, rho, v, lower,
+                                                upper)
+        free = (side == 0) & (lower < upper)
         if not free.any():
             break
         d = np.zeros_like(v)
@@ -105,15 +161,16 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
                                        check_finite=False)
         d[free] = -scipy.linalg.cho_solve(chol, gradient[free],
                                           check_finite=False)
-        best, value = _search(qp, base, g, rho, v, d, current)
+        best, value = _search(qp, base, g, rho, v, d, current, rows, lower,
+                              upper)
         if best is None:
             break                         # no descent along the path
         v, current = best, value
-    saturated, side, _ = _linearised(qp, base, g, rho, v)
+    saturated, side, _ = _linearised(qp, base, g, rho, v, lower, upper)
     return saturated, side, v
 
 
-def _search(qp, base, g, rho, v, d, current):
+def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     """The least objective on the grid ``clip(v + t d)``, ``t`` in
     :data:`STEPS` ascending, in chunks of `_CHUNK` points; the search stops
     once a whole chunk lies above the best (the objective along the path
@@ -123,8 +180,8 @@ def _search(qp, base, g, rho, v, d, current):
     best, value = None, current
     for start in range(0, STEPS.size, _CHUNK):
         W = np.clip(v[:, None] + STEPS[None, start:start + _CHUNK] * d[:, None],
-                    c.du_min[:, None], c.du_max[:, None])
-        values = _objective(qp, base, g, W, rho)
+                    lower[:, None], upper[:, None])
+        values = _objective(qp, base, g, W, rho, rows)
         j = int(np.argmin(values))
         if not values[j] < value:
             if best is not None:
@@ -134,7 +191,7 @@ def _search(qp, base, g, rho, v, d, current):
     return best, value
 
 
-def _linearised(qp, base, g, rho, v):
+def _linearised(qp, base, g, rho, v, lower, upper):
     """The violated rows at `v`, the inputs held at a bound (gradient
     pointing out of the box) and the gradient of the smooth model."""
     c = qp.cond
@@ -142,7 +199,10 @@ def _linearised(qp, base, g, rho, v):
     saturated = excess > 0                # never at an infinite bound
     gradient = c.H @ v + qp._linear_term(g, saturated, rho)
     side = np.zeros(v.size, dtype=np.int8)
-    side[(v <= c.du_min) & (gradient > 0)] = -1
-    side[(v >= c.du_max) & (gradient < 0)] = 1
+    side[(v <= lower) & (gradient > 0)] = -1
+    side[(v >= upper) & (gradient < 0)] = 1
+    # An input the box fixes (known to sit at that bound) is held there.
+    fixed = (lower == upper) & (side == 0)
+    side[fixed] = np.where(upper[fixed] == qp.cond.du_max[fixed], 1, -1)
     return saturated, side, gradient
 

@@ -115,8 +115,8 @@ def test_any_saturated_guess_is_corrected(monkeypatch, seed):
     rng = np.random.default_rng(seed)
     exact_guess = _penalty_newton.penalty_newton_guess
 
-    def perturbed_guess(qp, base, g, rho, v):
-        saturated, side, v = exact_guess(qp, base, g, rho, v)
+    def perturbed_guess(qp, base, g, rho, v, **options):
+        saturated, side, v = exact_guess(qp, base, g, rho, v, **options)
         saturated = saturated ^ (rng.random(saturated.shape) < 0.05)
         change = rng.random(side.size) < 0.2
         side[change] = rng.integers(-1, 2, np.count_nonzero(change))
