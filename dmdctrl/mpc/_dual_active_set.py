@@ -415,7 +415,7 @@ class _DualActiveSetQP:
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         uncertain = np.zeros((N, 2 * p))
         low_part, high_part = np.zeros((N, N * q)), np.zeros((N, N * q))
-        for _ in range(4 * N * q):
+        for _ in range(self.nv + 1):       # each round pins an input
             least, most = parts.ranges()
             certain = finite & (least > tol)
             now = (finite & ~certain & (most > -tol)).astype(float)
@@ -453,43 +453,6 @@ class _DualActiveSetQP:
             upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
             parts.narrow(lower, upper)
         return side, parts.ranges()
-        gains = self._markov_gains()
-        H = c.H
-        H_positive, H_negative = gains["H_positive"], gains["H_negative"]
-        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
-        for _ in range(8):
-            least, most = ranges
-            certain = finite & (least > tol)
-            uncertain = finite & ~certain & (most > -tol)
-            # sum over uncertain rows of min(0, a_ij) (and max): a row of
-            # stage k on side s has a_ij = s (C A^(k-b) B)_i for input j of
-            # stage b <= k.
-            up, down = uncertain[:, :p].astype(float), uncertain[:, p:].astype(float)
-            low_part = (up @ negative - down @ positive).reshape(N, N, q)
-            high_part = (up @ positive - down @ negative).reshape(N, N, q)
-            least_price, most_price = np.zeros((N, q)), np.zeros((N, q))
-            for k in range(N):      # stage k's rows reach inputs b = k - d
-                least_price[:k + 1] += low_part[k, k::-1]
-                most_price[:k + 1] += high_part[k, k::-1]
-            linear = self._linear_term(np.zeros(self.nv), certain, rho)
-            low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
-                            + rho * least_price.ravel())
-            high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
-                             + rho * most_price.ravel())
-            # A margin for round-off in the sums (relative to their terms).
-            margin = 1e-9 * (np.abs(g) + (H_positive - H_negative)
-                             @ np.maximum(np.abs(lower), np.abs(upper))
-                             + np.abs(linear) + rho * np.abs(least_price.ravel())
-                             + rho * np.abs(most_price.ravel())) + tol
-            open_ = side == 0
-            at_lower = open_ & (low_gradient > margin)
-            at_upper = open_ & (high_gradient < -margin) & ~at_lower
-            if not (at_lower.any() or at_upper.any()):
-                break
-            side[at_lower], side[at_upper] = -1, 1
-            upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
-            ranges = self._excess_range(base, lower, upper)
-        return side, ranges
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
