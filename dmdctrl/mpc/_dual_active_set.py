@@ -482,8 +482,11 @@ class _DualActiveSetQP:
         s = _SolveState(self, base, g, rho)
         s.warm_start(self._warm_side, self._warm_rows, self._saturated)
         if s.soft and s.many_violated():
-            s.lock_certain()
-            if s.locked.any() and _penalty_newton.ROUNDS > 0:
+            guess = _penalty_newton.ROUNDS > 0
+            s.lock_certain(refactor=not guess)
+            if guess and not s.locked.any():
+                s.lock_certain_factor()
+            elif guess:
                 # Rows violated whatever the inputs do: a hot start, whose
                 # optimum saturates thousands more (the guess finds them
                 # at once).  Far from a target but feasible, most violated
@@ -655,6 +658,7 @@ class _SolveState:
         # every basis, never released.
         self.pinned = np.zeros(self.nv, dtype=np.int8)
         self.box = None
+        self._price = None
         self.is_exact, self.checked = False, None
 
     def rows_at_v(self):
@@ -736,7 +740,7 @@ class _SolveState:
                 want[kind[1]] = 1 if kind[2] > 0 else -1
         return want
 
-    def lock_certain(self):
+    def lock_certain(self, refactor=True):
         """Saturate, for good, the rows violated whatever the inputs do.
 
         A row whose least value over the input box still exceeds its bound
@@ -745,6 +749,11 @@ class _SolveState:
         linear term it becomes here, and the dual method never looks at it
         again.  From a hot start these are most of the violated rows
         (thousands), which would otherwise saturate one by one.
+
+        Inputs pinned at a bound for certain (:meth:`_DualActiveSetQP._pinned`)
+        are fixed for the rest of the solve.  `refactor`: make the sets
+        dual feasible again now (else :meth:`lock_certain_factor`, or a
+        guess, must follow).
         """
         qp, tol = self.qp, self.qp.tolerance
         pinned, ranges = qp._pinned(self.base, self.g, self.rho)
@@ -771,8 +780,13 @@ class _SolveState:
             return
         self.locked = certain
         self.saturated |= certain
+        if refactor:
+            self.lock_certain_factor()
+
+    def lock_certain_factor(self):
+        """The sets made dual feasible after :meth:`lock_certain`."""
         rows = [kind for kind in self.kinds
-                if kind[0] == 1 and not certain[kind[1], kind[2]]]
+                if kind[0] == 1 and not self.locked[kind[1], kind[2]]]
         self._dual_feasible(self.wanted(), rows)
 
     def presaturate(self):
@@ -854,9 +868,19 @@ class _SolveState:
                     added.append(j)
                 elif strict:
                     raise _Restart("dependent active set after a release")
-        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        self.g_eff = self._priced()
         self.v = np.zeros(self.nv)
         self.mu_fixed = np.zeros(self.fixed.size)
+
+    def _priced(self):
+        """``g`` plus the saturated rows' price (a copy: the pivots update
+        it in place), remembered for the last saturated set (rebuilds and
+        exact solutions between pivots mostly share it)."""
+        if (self._price is None
+                or not np.array_equal(self._price[0], self.saturated)):
+            self._price = (self.saturated.copy(), self.qp._linear_term(
+                self.g, self.saturated, self.rho))
+        return self._price[1].copy()
 
     def _entries(self, kinds):
         """Normals and right-hand sides of constraints `kinds`."""
@@ -948,7 +972,7 @@ class _SolveState:
     def exact(self):
         """``v`` and the multipliers from the sets (no drift)."""
         self.is_exact = True
-        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        self.g_eff = self._priced()
         m = self.m
         fixed_values = np.where(self.fixed_sign > 0, self.upper[self.fixed],
                                 self.lower[self.fixed])
