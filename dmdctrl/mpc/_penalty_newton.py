@@ -32,8 +32,10 @@ ROUNDS = 15
 #: orders of magnitude, so the grid spans seven decades).
 STEPS = np.logspace(-7, 0, 22)
 
-#: Grid points evaluated at once.
-_CHUNK = 4
+#: Grid points evaluated at once: the whole grid (the products are bound
+#: by reading the row normals, not by the points: one pass over the rows
+#: for all 22 points costs less than three passes for four each).
+_CHUNK = STEPS.size
 
 #: Row values held at once by the grid search (elements, 32 MB).
 _BLOCK = 2**22
@@ -69,7 +71,8 @@ class RowSubset:
         for k in range(qp.N):
             rows = np.flatnonzero(uncertain[k])
             if rows.size:
-                self.stages.append((k, signed[rows], bound[rows][:, None]))
+                self.stages.append((k, signed[rows], bound[rows][:, None],
+                                    float(bound[rows].sum())))
         weights = certain[:, :p].astype(float) - certain[:, p:]
         self.linear = (weights @ c.C).ravel()                    # (N r,)
         self.constant = -float(np.where(certain, bound, 0.0).sum())
@@ -80,8 +83,10 @@ class RowSubset:
         of points inside the box."""
         total = self.linear @ X + self.constant
         stages = X.reshape(self.N, self.r, -1)
-        for k, rows, bound in self.stages:
-            total += np.maximum(rows @ stages[k] - bound, 0.0).sum(axis=0)
+        for k, rows, bound, bound_sum in self.stages:
+            # max(0, y - b) = max(y, b) - b, in place on the product.
+            values = rows @ stages[k]
+            total += np.maximum(values, bound, out=values).sum(axis=0) - bound_sum
         return rho * total
 
 
@@ -150,6 +155,7 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     v = np.clip(v, lower, upper)
     H = c.H
     current = _objective(qp, base, g, v[:, None], rho, rows)[0]
+    factored = None
     for _ in range(rounds):
         saturated, side, gradient = _linearised(qp, base, g, rho, v, lower,
                                                 upper)
@@ -157,8 +163,11 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
         if not free.any():
             break
         d = np.zeros_like(v)
-        chol = scipy.linalg.cho_factor(H[np.ix_(free, free)],
-                                       check_finite=False)
+        if factored is None or not np.array_equal(factored[0], free):
+            # (Consecutive rounds mostly hold the same inputs.)
+            factored = (free, scipy.linalg.cho_factor(H[np.ix_(free, free)],
+                                                      check_finite=False))
+        chol = factored[1]
         d[free] = -scipy.linalg.cho_solve(chol, gradient[free],
                                           check_finite=False)
         best, value = _search(qp, base, g, rho, v, d, current, rows, lower,
