@@ -353,21 +353,27 @@ class _DualActiveSetQP:
         """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
         row ranges and the pinning test multiply with, formed once per QP
         (the model's, not the target's): 'absolute' ``|G_d|`` as
-        (N q, p), 'negative' / 'positive' parts as (p, N q), and the parts
-        of the Hessian ``H``."""
+        (N q, p), 'low' / 'high' the least and largest ``a_ij`` of the rows
+        of both sides as (2 p, N q), and the positive and negative parts of
+        the Hessian ``H``."""
         if self._gains is None:
-            c, N, r, q, p = self.cond, self.N, self.r, self.q, self.p
-            gains = c.C @ c.Gamma[:, :q].reshape(N, r, q)          # (N, p, q)
-            by_pixel = np.ascontiguousarray(
-                gains.transpose(1, 0, 2).reshape(p, N * q))
+            c, N, r, q = self.cond, self.N, self.r, self.q
+            # Gamma's first block column holds A^d B: one product with C.
+            markov = c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
+            by_pixel = c.C @ markov.reshape(r, N * q)               # (p, N q)
             H = c.H
-            negative, positive = np.minimum(by_pixel, 0.0), np.maximum(by_pixel, 0.0)
+            # min(0, a_ij) and max(0, a_ij) of the rows of both sides (the
+            # lower side's normal is -G, min(0, -G) = -max(0, G)), stacked
+            # (2 p, N q): one product per update.
+            p = by_pixel.shape[0]
+            low, high = np.empty((2 * p, N * q)), np.empty((2 * p, N * q))
+            np.minimum(by_pixel, 0.0, out=low[:p])
+            np.maximum(by_pixel, 0.0, out=high[:p])
+            np.negative(high[:p], out=low[p:])
+            np.negative(low[:p], out=high[p:])
             self._gains = {
                 "absolute": np.ascontiguousarray(np.abs(by_pixel).T),
-                # min(0, a_ij) and max(0, a_ij) of the rows of both sides
-                # (the lower side's normal is -G): (2 p, N q).
-                "low": np.vstack([negative, -positive]),
-                "high": np.vstack([positive, -negative]),
+                "low": low, "high": high,
                 "H_positive": np.maximum(H, 0.0),
                 "H_negative": np.minimum(H, 0.0)}
         return self._gains
