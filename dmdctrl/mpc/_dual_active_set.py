@@ -536,28 +536,37 @@ class _DualActiveSetQP:
         kind, normal, rhs, violation = entry
         cap_new = rho if kind[0] == 1 else np.inf
         mu_new = 0.0
+        normal_free, normal_fixed = normal[s.free], normal[s.fixed]
         for iteration in range(1, budget + 1):
-            d = s.factor.project(normal[s.free])
-            z_free, step = s.factor.split(d)
-            tail = np.linalg.norm(d[s.factor.m:])
-            dependent = tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300)
+            factor, m = s.factor, s.factor.m
+            d = factor.project(normal_free)
+            z_free, step = factor.split(d)
+            tail_squared = float(d[m:] @ d[m:])
+            dependent = tail_squared <= _DEPENDENT ** 2 * max(float(d @ d), 1e-300)
             if dependent:
                 # No primal move: only the multipliers shift.
                 z_free[:] = 0.0
-            full = np.inf if dependent else violation / tail ** 2
+            full = np.inf if dependent else violation / tail_squared
             fixed_step = -s.fixed_sign * (
-                s.H_fixed_free @ z_free + normal[s.fixed]
-                + s.normals_fixed[:s.m].T @ step)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                limits = np.where(step < 0, s.mu / -step,
-                                  np.where(step > 0, (s.caps - s.mu) / step,
-                                           np.inf))
-                fixed_limits = np.where((fixed_step < 0) & ~s.fixed_pinned,
-                                        s.mu_fixed / -fixed_step, np.inf)
-            general = int(np.argmin(limits)) if limits.size else -1
-            released = int(np.argmin(fixed_limits)) if fixed_limits.size else -1
-            dual = limits[general] if general >= 0 else np.inf
-            release = fixed_limits[released] if released >= 0 else np.inf
+                s.H_fixed_free @ z_free + normal_fixed
+                + s.normals_fixed[:m].T @ step)
+            # The step lengths at which a multiplier reaches 0 or its cap
+            # (general constraints) or 0 (fixed inputs; pinned ones stay).
+            dual = release = np.inf
+            general = released = -1
+            if m:
+                limits = np.full(m, np.inf)
+                falling, rising = step < 0, step > 0
+                limits[falling] = s.mu[falling] / -step[falling]
+                limits[rising] = (s.caps[rising] - s.mu[rising]) / step[rising]
+                general = int(np.argmin(limits))
+                dual = limits[general]
+            falling = (fixed_step < 0) & ~s.fixed_pinned
+            if falling.any():
+                fixed_limits = np.full(fixed_step.size, np.inf)
+                fixed_limits[falling] = s.mu_fixed[falling] / -fixed_step[falling]
+                released = int(np.argmin(fixed_limits))
+                release = fixed_limits[released]
             saturation = cap_new - mu_new
             t = min(full, dual, release, saturation)
             if not np.isfinite(t):
@@ -568,7 +577,7 @@ class _DualActiveSetQP:
             t = max(t, 0.0)
             s.v[s.free] += t * z_free
             if not dependent:
-                violation -= t * tail ** 2
+                violation -= t * tail_squared
             s.mu = s.mu + t * step
             s.mu_fixed = s.mu_fixed + t * fixed_step
             mu_new += t
@@ -580,6 +589,7 @@ class _DualActiveSetQP:
                 return iteration
             if release <= dual:
                 s.release(released)
+                normal_free, normal_fixed = normal[s.free], normal[s.fixed]
             else:
                 s.remove(general, at_cap=step[general] > 0)
         self.reason = "iterations"
