@@ -201,7 +201,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._abs_gains = self._gains = None
+        self._gains = None
         self.forget()
         self.reason = None
 
@@ -300,33 +300,6 @@ class _DualActiveSetQP:
                                                 c.du_max[:width])[0]
         return least
 
-    def _least_fast(self, stage, index):
-        """`_least` from the pixel Markov parameters, or None (an infinite
-        input bound).
-
-        ``Gamma_k``'s input block ``j`` is ``A^(k-j) B``, so with ``m``,
-        ``h`` the centre and half-width of the box (per stage) the least is
-        ``s C_i Gamma_k m - sum_{d<=k} |C_i A^d B| h_{k-d}``: the absolute
-        gains ``|C A^d B|`` (N p q, formed once per QP on the first hot
-        start) make it O(N^2 p q) for every row of every stage.
-        """
-        c, p, N, r, q = self.cond, self.p, self.N, self.r, self.q
-        lower, upper = c.du_min, c.du_max
-        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
-            return None
-        if self._abs_gains is None:
-            first = c.Gamma[:, :q].reshape(N, r, q)     # A^d B, d = 0..N-1
-            self._abs_gains = np.abs(c.C @ first)        # (N, p, q)
-        half = ((upper - lower) / 2).reshape(N, q)
-        spread = np.zeros((N, p))
-        for k in np.unique(stage):
-            for d in range(k + 1):
-                spread[k] += self._abs_gains[d] @ half[k - d]
-        centre = (c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
-        pixel = index % p
-        value = np.einsum("ij,ij->i", c.C[pixel], centre[stage])
-        return np.where(index < p, 1.0, -1.0) * value - spread[stage, pixel]
-
     def _excess_range(self, base, lower=None, upper=None):
         """Least and largest excess ``s C_i x_k - b_i`` of every row over
         the input box (default the QP's), each (N, 2 p), from the free
@@ -343,11 +316,7 @@ class _DualActiveSetQP:
         upper = c.du_max if upper is None else upper
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
             return None
-        return self._range_parts(base, lower, upper).ranges()
-
-    def _range_parts(self, base, lower, upper):
-        """The centre values and spreads behind :meth:`_excess_range`."""
-        return _RowRanges(self, base, lower, upper)
+        return _RowRanges(self, base, lower, upper).ranges()
 
     def _markov_gains(self):
         """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
@@ -407,7 +376,7 @@ class _DualActiveSetQP:
         lower, upper = c.du_min.copy(), c.du_max.copy()
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
             return side, None
-        parts = self._range_parts(base, lower, upper)
+        parts = _RowRanges(self, base, lower, upper)
         if not np.isfinite(rho):
             return side, parts.ranges()
         gains = self._markov_gains()

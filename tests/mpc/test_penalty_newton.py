@@ -126,7 +126,7 @@ def test_any_saturated_guess_is_corrected(monkeypatch, seed):
     assert calls
 
 
-def test_least_from_markov_parameters_equals_the_formed_gains():
+def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     """The hot start's lock: least row values over the box from |C A^d B|
     equal those from the formed gains C_i Gamma_k (a box that differs per
     stage and input)."""
@@ -136,12 +136,16 @@ def test_least_from_markov_parameters_equals_the_formed_gains():
     qp, rng = dual._dual, np.random.default_rng(2)
     qp.cond.du_min = -rng.uniform(0.1, 0.5, qp.nv)
     qp.cond.du_max = rng.uniform(0.0, 0.5, qp.nv)
+    base = qp.cond.Phi @ rng.standard_normal(qp.r) + qp.cond.D
     stage = rng.integers(0, qp.N, 300)
     index = rng.integers(0, 2 * qp.p, 300)
-    np.testing.assert_allclose(qp._least_fast(stage, index),
-                               qp._least(stage, index), rtol=1e-12, atol=1e-13)
+    least, _ = qp._excess_range(base)
+    at_base, _ = qp._excess(base)
+    np.testing.assert_allclose(least[stage, index],
+                               at_base[stage, index] + qp._least(stage, index),
+                               rtol=1e-12, atol=1e-12)
     qp.cond.du_max = np.full(qp.nv, np.inf)
-    assert qp._least_fast(stage, index) is None
+    assert qp._excess_range(base) is None
 
 
 def test_block_of_more_normals_than_variables_keeps_an_independent_basis():

@@ -1,0 +1,165 @@
+"""The hot start's exact reductions in the dual active-set method: row
+ranges over the input box, inputs pinned at a bound for certain, and the
+guess's row subset -- each against a dense computation or an independent
+solve (Clarabel on the condensed exact-penalty QP, all-rows PIQP)."""
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from dmdctrl.mpc import _dual_active_set, _penalty_newton
+from mpc_helpers import CLARABEL, controllers, hot_start_against, random_system
+
+DUAL = {"method": "dual_active_set"}
+ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
+OPTIONS = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+RHO = 1e5
+
+
+def _hot_qp(seed=11, scale=20.0):
+    """A dual QP of a plate-like hot start: every output above its bound,
+    the deviation QP's free response and linear term at that state."""
+    system = random_system(seed, p=200)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = scale * np.linalg.lstsq(system.C, np.ones(200), rcond=None)[0]
+    dual, = controllers(system, reference, DUAL, **OPTIONS)
+    dual.control(system.C @ x)
+    qp = dual._dual
+    dx0 = np.linalg.lstsq(system.C, system.C @ x, rcond=None)[0] - dual.target.x
+    base = qp.cond.Phi @ dx0 + qp.cond.D
+    qp.dx0 = dx0
+    return qp, base, qp.cond.G @ base
+
+
+def _normals(qp):
+    """Every row's normal ``s C_i Gamma_k`` and offset, formed densely:
+    row (k, i) has excess ``normals[k, i] @ v + offsets[k, i]``."""
+    c, N, r, p = qp.cond, qp.N, qp.r, qp.p
+    normals = np.empty((N, 2 * p, qp.nv))
+    for k in range(N):
+        gain = c.C @ c.Gamma[k * r:(k + 1) * r]
+        normals[k, :p], normals[k, p:] = gain, -gain
+    return normals
+
+
+def _offsets(qp, base):
+    c, N, r = qp.cond, qp.N, qp.r
+    outputs = (c.C @ base.reshape(N, r).T).T
+    return np.concatenate([outputs - c.y_max, c.y_min - outputs], axis=1)
+
+
+def _dense_penalty_solution(qp, base, g, rho):
+    """The condensed exact-penalty QP by Clarabel, one slack per row."""
+    normals = _normals(qp).reshape(-1, qp.nv)
+    offsets = _offsets(qp, base).ravel()
+    v, slack = cp.Variable(qp.nv), cp.Variable(normals.shape[0])
+    H = qp.cond.H
+    problem = cp.Problem(
+        cp.Minimize(0.5 * cp.quad_form(v, cp.psd_wrap(H)) + g @ v
+                    + rho * cp.sum(slack)),
+        [slack >= 0, slack >= normals @ v + offsets,
+         v >= qp.cond.du_min, v <= qp.cond.du_max])
+    problem.solve(**CLARABEL)
+    assert problem.status == "optimal"
+    return v.value, problem.value
+
+
+def test_excess_range_equals_the_dense_box_extremes():
+    qp, base, _ = _hot_qp()
+    rng = np.random.default_rng(3)
+    lower = -rng.uniform(0.0, 0.4, qp.nv)
+    upper = rng.uniform(0.0, 0.4, qp.nv)
+    upper[::7] = lower[::7]                       # some inputs fixed
+    least, most = qp._excess_range(base, lower, upper)
+    normals, offsets = _normals(qp), _offsets(qp, base)
+    dense_least = offsets + np.minimum(normals * lower, normals * upper).sum(axis=2)
+    dense_most = offsets + np.maximum(normals * lower, normals * upper).sum(axis=2)
+    np.testing.assert_allclose(least, dense_least, rtol=1e-11, atol=1e-11)
+    np.testing.assert_allclose(most, dense_most, rtol=1e-11, atol=1e-11)
+
+
+def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
+    qp, base, _ = _hot_qp()
+    rng = np.random.default_rng(4)
+    lower, upper = qp.cond.du_min.copy(), qp.cond.du_max.copy()
+    ranges = _dual_active_set._RowRanges(qp, base, lower, upper)
+    for _ in range(3):
+        fixed = rng.random(qp.nv) < 0.2
+        at_upper = rng.random(qp.nv) < 0.5
+        lower[fixed & at_upper] = upper[fixed & at_upper]
+        upper[fixed & ~at_upper] = lower[fixed & ~at_upper]
+        ranges.narrow(lower, upper)
+    for narrowed, fresh in zip(ranges.ranges(),
+                               qp._excess_range(base, lower, upper)):
+        np.testing.assert_allclose(narrowed, fresh, rtol=1e-11, atol=1e-11)
+
+
+def test_row_subset_penalty_equals_every_row_inside_the_box():
+    qp, base, g = _hot_qp()
+    c = qp.cond
+    least, most = qp._excess_range(base)
+    rows = _penalty_newton.RowSubset(qp, least > qp.tolerance, most > 0)
+    # A hot start: the subset leaves rows out on both ends.
+    assert (least > qp.tolerance).any() and (most <= 0).any()
+    W = np.random.default_rng(5).uniform(c.du_min[:, None], c.du_max[:, None],
+                                         (qp.nv, 7))
+    np.testing.assert_allclose(
+        _penalty_newton._objective(qp, base, g, W, RHO, rows),
+        _penalty_newton._objective(qp, base, g, W, RHO), rtol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [10.0, 20.0])
+def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale):
+    """Every pinned input is at its bound in the independent optimum, and
+    the dual method (which eliminates them) reaches that optimum."""
+    qp, base, g = _hot_qp(scale=scale)
+    side, ranges = qp._pinned(base, g, RHO)
+    assert np.count_nonzero(side) > 0             # the test pins something
+    v, objective = _dense_penalty_solution(qp, base, g, RHO)
+    c = qp.cond
+    np.testing.assert_allclose(v[side < 0], c.du_min[side < 0], atol=1e-6)
+    np.testing.assert_allclose(v[side > 0], c.du_max[side > 0], atol=1e-6)
+    # The ranges are those of the box with the pinned inputs fixed.
+    lower = np.where(side > 0, c.du_max, c.du_min)
+    upper = np.where(side < 0, c.du_min, c.du_max)
+    for pinned_range, fresh in zip(ranges, qp._excess_range(base, lower, upper)):
+        np.testing.assert_allclose(pinned_range, fresh, rtol=1e-11, atol=1e-11)
+    # The dual method's whole cost: the condensed objective plus the
+    # constant terms dx0' Q dx0 + base' Qbar base.
+    qp.forget()
+    solution = qp.solve(qp.dx0, RHO)
+    assert solution is not None
+    constant = float(qp.dx0 @ c.Q @ qp.dx0 + base @ c.Qbar @ base)
+    assert solution.objective == pytest.approx(objective + constant, rel=1e-8)
+    np.testing.assert_allclose(solution.inputs.ravel(), v, atol=1e-6)
+
+
+def test_no_pinning_without_a_finite_box_or_penalty():
+    qp, base, g = _hot_qp()
+    side, ranges = qp._pinned(base, g, np.inf)
+    assert not side.any() and ranges is not None
+    qp.cond.du_max = np.full(qp.nv, np.inf)
+    side, ranges = qp._pinned(base, g, RHO)
+    assert not side.any() and ranges is None
+
+
+def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
+    """From a hot start the dual method pins inputs and still agrees with
+    PIQP on every row (inputs 1e-6, objective 1e-8, slack 1e-6)."""
+    pinned_counts = []
+    original = _dual_active_set._DualActiveSetQP._pinned
+
+    def counted(self, *args):
+        side, ranges = original(self, *args)
+        pinned_counts.append(np.count_nonzero(side))
+        return side, ranges
+
+    monkeypatch.setattr(_dual_active_set._DualActiveSetQP, "_pinned", counted)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    dual, per_row = controllers(system, reference, DUAL, ALL_ROWS, **OPTIONS)
+    hot_start_against(dual, per_row, system, x, 6)
+    assert max(pinned_counts, default=0) > 0
