@@ -14,18 +14,24 @@ over the input box: at ``v`` the violated rows ``S`` are priced linearly
 (the gradient of the penalty there), the inputs at a bound whose gradient
 points outward are held, and the Newton step of that smooth model is
 searched on a log-spaced grid along the projected path ``clip(v + t d)``
-for the least ``f`` (one batched product with every row for the whole
-grid).  A step's cost is one Cholesky factor of the free inputs' Hessian
-and ``O(p r N T)`` for the grid of ``T`` points; the saturated set it ends
-with is what the dual method starts from.  Nothing here decides the
-answer: the dual method's optimality test does.
+for the least ``f`` (one batched product for the whole grid, with only the
+rows that are neither violated everywhere in the box nor nowhere:
+:class:`RowSubset`).  A step's cost is one Cholesky factor of the free
+inputs' Hessian and ``O(p r N T)`` for the grid of ``T`` points; the steps
+stop after :data:`ROUNDS` or once one gains less than :data:`STALL`.  The
+saturated set it ends with is what the dual method starts from.  Nothing
+here decides the answer: the dual method's optimality test does.
 """
 
 import numpy as np
 import scipy.linalg
 
-#: Projected Newton steps of the warm start (0: no warm start).
+#: Most projected Newton steps of the warm start (0: no warm start).
 ROUNDS = 15
+
+#: Relative decrease of the objective below which a round ends the guess
+#: (on the reference plate's hot start the later rounds gain 1e-6 each).
+STALL = 1e-5
 
 #: Step lengths searched along the projected path (fractions of the
 #: Newton step: the penalty's linear term makes the full step overshoot by
@@ -174,17 +180,22 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
                               upper)
         if best is None:
             break                         # no descent along the path
+        # A round that lowers the objective by less than STALL (relative)
+        # ends the guess: the rows it still moves are a handful, which the
+        # pivots correct for less than the remaining rounds cost.
+        stalled = current - value <= STALL * abs(value)
         v, current = best, value
+        if stalled:
+            break
     saturated, side, _ = _linearised(qp, base, g, rho, v, lower, upper)
     return saturated, side, v
 
 
 def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     """The least objective on the grid ``clip(v + t d)``, ``t`` in
-    :data:`STEPS` ascending, in chunks of `_CHUNK` points; the search stops
-    once a whole chunk lies above the best (the objective along the path
-    rises again: the long steps, which move every row, are mostly never
-    evaluated).  None when nothing is below `current`."""
+    :data:`STEPS` ascending, in chunks of `_CHUNK` points (the whole grid
+    at once by default); with smaller chunks the search stops once a whole
+    chunk lies above the best.  None when nothing is below `current`."""
     c = qp.cond
     best, value = None, current
     for start in range(0, STEPS.size, _CHUNK):
