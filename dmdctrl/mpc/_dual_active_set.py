@@ -457,16 +457,16 @@ class _DualActiveSetQP:
         s = _SolveState(self, base, g, rho)
         s.warm_start(self._warm_side, self._warm_rows, self._saturated)
         if s.soft and s.many_violated():
-            guess = _penalty_newton.ROUNDS > 0
-            s.lock_certain(refactor=not guess)
-            if guess and not s.locked.any():
-                s.lock_certain_factor()
-            elif guess:
+            changed = s.lock_certain()
+            if s.locked.any() and _penalty_newton.ROUNDS > 0:
                 # Rows violated whatever the inputs do: a hot start, whose
                 # optimum saturates thousands more (the guess finds them
-                # at once).  Far from a target but feasible, most violated
-                # rows end on their bound, not saturated: no guess there.
+                # at once, and its sets are factored once, here).  Far
+                # from a target but feasible, most violated rows end on
+                # their bound, not saturated: no guess there.
                 s.presaturate()
+            elif changed:
+                s.lock_certain_factor()
         checks = 0
         iterations = 0
         while True:
@@ -563,6 +563,7 @@ class _DualActiveSetQP:
                 s.remove(general, at_cap=step[general] > 0)
         self.reason = "iterations"
         return None
+
 
 def _by_input_stage(part, N, q):
     """Sum a per-(row stage k, delay d) table (N, N q) onto the input
@@ -725,7 +726,7 @@ class _SolveState:
                 want[kind[1]] = 1 if kind[2] > 0 else -1
         return want
 
-    def lock_certain(self, refactor=True):
+    def lock_certain(self):
         """Saturate, for good, the rows violated whatever the inputs do.
 
         A row whose least value over the input box still exceeds its bound
@@ -736,9 +737,9 @@ class _SolveState:
         (thousands), which would otherwise saturate one by one.
 
         Inputs pinned at a bound for certain (:meth:`_DualActiveSetQP._pinned`)
-        are fixed for the rest of the solve.  `refactor`: make the sets
-        dual feasible again now (else :meth:`lock_certain_factor`, or a
-        guess, must follow).
+        are fixed for the rest of the solve.  Returns whether anything was
+        locked or pinned: then the sets must be made dual feasible again
+        (:meth:`lock_certain_factor`, or the guess).
         """
         qp, tol = self.qp, self.qp.tolerance
         pinned, ranges = qp._pinned(self.base, self.g, self.rho)
@@ -762,11 +763,10 @@ class _SolveState:
             certain = np.zeros_like(self.saturated)
             certain[stage[sure], index[sure]] = True
         if not certain.any() and not self.pinned.any():
-            return
+            return False
         self.locked = certain
         self.saturated |= certain
-        if refactor:
-            self.lock_certain_factor()
+        return True
 
     def lock_certain_factor(self):
         """The sets made dual feasible after :meth:`lock_certain`."""
