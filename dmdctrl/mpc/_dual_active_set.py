@@ -61,6 +61,21 @@ class DualSolution:
     checks: int               # evaluations of every pixel row
 
 
+_TRTRS = scipy.linalg.get_lapack_funcs("trtrs", (np.zeros((1, 1)),))
+
+
+def _upper_solve(R, b, transpose=False):
+    """``R^-1 b`` (or ``R^-T b``) for upper triangular `R`: LAPACK trtrs
+    directly, as `scipy.linalg.solve_triangular`'s checks cost ten times
+    the solve at the sizes of a pivot (tens of rows)."""
+    if not R.shape[0]:
+        return np.zeros(0)
+    x, info = _TRTRS(R, b, lower=0, trans=int(transpose))
+    if info != 0:
+        raise np.linalg.LinAlgError(f"singular active-set factor (trtrs {info})")
+    return x
+
+
 def _rank_one(alpha, x, y, a):
     """``a += alpha x y'`` in place (BLAS ger on the F-ordered block)."""
     scipy.linalg.blas.dger(alpha, x, y, a=a, overwrite_a=True)
@@ -150,23 +165,17 @@ class _Factor:
         with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``)."""
         m = self.m
         z = -(self.J[:, m:] @ d[m:])
-        r = (-scipy.linalg.solve_triangular(self.R[:m, :m], d[:m],
-                                            check_finite=False)
-             if m else np.zeros(0))
-        return z, r
+        return z, -_upper_solve(self.R[:m, :m], d[:m])
 
     def equality_solution(self, g, b):
         """Minimiser of ``1/2 v'Hv + g'v`` with ``N_A' v = b`` and its
         multipliers."""
         m = self.m
         R = self.R[:m, :m]
-        y1 = (scipy.linalg.solve_triangular(R, b, trans="T", check_finite=False)
-              if m else np.zeros(0))
+        y1 = _upper_solve(R, b, transpose=True)
         J1, J2 = self.J[:, :m], self.J[:, m:]
         v = J1 @ y1 - J2 @ (J2.T @ g)
-        mu = (-scipy.linalg.solve_triangular(R, y1 + J1.T @ g, check_finite=False)
-              if m else np.zeros(0))
-        return v, mu
+        return v, -_upper_solve(R, y1 + J1.T @ g)
 
 
 class _DualActiveSetQP:
@@ -192,7 +201,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._abs_gains = None
+        self._gains = None
         self.forget()
         self.reason = None
 
@@ -203,9 +212,10 @@ class _DualActiveSetQP:
         self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
 
     # ----------------------------------------------------- factorisation
-    def _basis(self, want):
+    def _basis(self, want, required=None):
         """A factorised basis whose fixed inputs are a subset of those of
-        `want`: ``(mask, free, fixed, J_0, H[fixed])``.
+        `want` (and include the `required` ones, nonzero entries):
+        ``(mask, free, fixed, J_0, H[fixed])``.
 
         The others of `want` then enter as general constraints (each an
         O(n_free^2) update); a new basis for `want` itself (a Cholesky
@@ -214,9 +224,14 @@ class _DualActiveSetQP:
         across targets (:attr:`bases`, at most `_BASIS_BYTES` of them).
         """
         wanted = want != 0
-        best = None
+        best = self.bases.get(wanted.tobytes())
+        if best is not None:
+            return best
+        needed = None if required is None else required != 0
         for mask, basis in self.bases.items():
             fixed = np.frombuffer(mask, dtype=bool)
+            if needed is not None and (needed & ~fixed).any():
+                continue
             if not (fixed & ~wanted).any() and (
                     best is None or basis[2].size > best[2].size):
                 best = basis
@@ -285,32 +300,134 @@ class _DualActiveSetQP:
                                                 c.du_max[:width])[0]
         return least
 
-    def _least_fast(self, stage, index):
-        """`_least` from the pixel Markov parameters, or None (an infinite
-        input bound).
+    def _excess_range(self, base, lower=None, upper=None):
+        """Least and largest excess ``s C_i x_k - b_i`` of every row over
+        the input box (default the QP's), each (N, 2 p), from the free
+        response `base`; None for an infinite input bound.
 
-        ``Gamma_k``'s input block ``j`` is ``A^(k-j) B``, so with ``m``,
-        ``h`` the centre and half-width of the box (per stage) the least is
-        ``s C_i Gamma_k m - sum_{d<=k} |C_i A^d B| h_{k-d}``: the absolute
-        gains ``|C A^d B|`` (N p q, formed once per QP on the first hot
-        start) make it O(N^2 p q) for every row of every stage.
+        With ``m``, ``h`` the centre and half-width of the box, a row's
+        range is its value at ``m`` plus or minus its spread
+        ``sum_{d<=k} |C_i A^d B| h_{k-d}``: one product of the absolute
+        Markov parameters with the half-widths stacked per stage
+        (O(N^2 p q) for every row of every stage).
         """
-        c, p, N, r, q = self.cond, self.p, self.N, self.r, self.q
-        lower, upper = c.du_min, c.du_max
+        c = self.cond
+        lower = c.du_min if lower is None else lower
+        upper = c.du_max if upper is None else upper
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
             return None
-        if self._abs_gains is None:
-            first = c.Gamma[:, :q].reshape(N, r, q)     # A^d B, d = 0..N-1
-            self._abs_gains = np.abs(c.C @ first)        # (N, p, q)
-        half = ((upper - lower) / 2).reshape(N, q)
-        spread = np.zeros((N, p))
-        for k in np.unique(stage):
-            for d in range(k + 1):
-                spread[k] += self._abs_gains[d] @ half[k - d]
-        centre = (c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
-        pixel = index % p
-        value = np.einsum("ij,ij->i", c.C[pixel], centre[stage])
-        return np.where(index < p, 1.0, -1.0) * value - spread[stage, pixel]
+        return _RowRanges(self, base, lower, upper).ranges()
+
+    def _markov_gains(self):
+        """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
+        row ranges and the pinning test multiply with, formed once per QP
+        (the model's, not the target's): 'absolute' ``|G_d|`` as
+        (N q, p), 'low' / 'high' the least and largest ``a_ij`` of the rows
+        of both sides as (2 p, N q), and the positive and negative parts of
+        the Hessian ``H``."""
+        if self._gains is None:
+            c, N, r, q = self.cond, self.N, self.r, self.q
+            # Gamma's first block column holds A^d B: one product with C.
+            markov = c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
+            by_pixel = c.C @ markov.reshape(r, N * q)               # (p, N q)
+            H = c.H
+            # min(0, a_ij) and max(0, a_ij) of the rows of both sides (the
+            # lower side's normal is -G, min(0, -G) = -max(0, G)), stacked
+            # (2 p, N q): one product per update.
+            p = by_pixel.shape[0]
+            low, high = np.empty((2 * p, N * q)), np.empty((2 * p, N * q))
+            np.minimum(by_pixel, 0.0, out=low[:p])
+            np.maximum(by_pixel, 0.0, out=high[:p])
+            np.negative(high[:p], out=low[p:])
+            np.negative(low[:p], out=high[p:])
+            self._gains = {
+                "absolute": np.ascontiguousarray(np.abs(by_pixel).T),
+                "low": low, "high": high,
+                "H_positive": np.maximum(H, 0.0),
+                "H_negative": np.minimum(H, 0.0)}
+        return self._gains
+
+    def _pinned(self, base, g, rho):
+        """Inputs at a bound at the optimum whatever the others do, and
+        the rows' excess ranges over the box with them fixed.
+
+        Input ``j``'s subgradient is ``(H v + g)_j + sum_i lambda_i a_ij``
+        with ``lambda_i = rho`` for a row violated everywhere in the box,
+        ``lambda_i`` in ``[0, rho]`` for one that may reach its bound, 0
+        for the others.  When its least value over the box and the
+        multipliers is positive, no optimality condition holds with ``v_j``
+        above its lower bound: it sits there (and symmetrically at the
+        upper).  With ``rho`` large, the rows violated everywhere pin most
+        inputs that raise them (a hot start).  Fixing those shrinks the box,
+        which may make more rows certain, so the test repeats until nothing
+        changes.  Exact: a pinned input is at that bound at the unique
+        optimum, the dual method may eliminate it for good.
+
+        Returns
+        -------
+        side : numpy.ndarray of int8, (N q,)
+            -1 / +1 for the inputs pinned at their lower / upper bound.
+        ranges : tuple of numpy.ndarray, or None
+            :meth:`_excess_range` in the box with the pinned inputs fixed
+            (None for an infinite input bound: nothing pinned).
+        """
+        c, p, N, q, tol = self.cond, self.p, self.N, self.q, self.tolerance
+        side = np.zeros(self.nv, dtype=np.int8)
+        lower, upper = c.du_min.copy(), c.du_max.copy()
+        if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
+            return side, None
+        parts = _RowRanges(self, base, lower, upper)
+        if not np.isfinite(rho):
+            return side, parts.ranges()
+        gains = self._markov_gains()
+        # Rows of both sides against the signed gains' parts: a row of
+        # stage k on side s has a_ij = s (C A^(k-b) B)_i for input j of
+        # stage b <= k, so its min(0, a_ij) is the negative part of G for
+        # the upper side and minus the positive part for the lower.
+        low_gains, high_gains = gains["low"], gains["high"]
+        H = c.H
+        H_positive, H_negative = gains["H_positive"], gains["H_negative"]
+        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
+        uncertain = np.zeros((N, 2 * p))
+        low_part, high_part = np.zeros((N, N * q)), np.zeros((N, N * q))
+        for _ in range(self.nv + 1):       # each round pins an input
+            least, most = parts.ranges()
+            certain = finite & (least > tol)
+            now = (finite & ~certain & (most > -tol)).astype(float)
+            # The sums over the uncertain rows of min(0, a_ij) and
+            # max(0, a_ij), updated by the rows that changed (few after
+            # the first round).
+            changed = np.flatnonzero((now != uncertain).any(axis=0))
+            if changed.size > p:              # most rows: no gather
+                delta = now - uncertain
+                low_part += delta @ low_gains
+                high_part += delta @ high_gains
+            elif changed.size:
+                delta = now[:, changed] - uncertain[:, changed]
+                low_part += delta @ low_gains[changed]
+                high_part += delta @ high_gains[changed]
+            uncertain = now
+            least_price = _by_input_stage(low_part, N, q)
+            most_price = _by_input_stage(high_part, N, q)
+            linear = self._linear_term(np.zeros(self.nv), certain, rho)
+            low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
+                            + rho * least_price)
+            high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
+                             + rho * most_price)
+            # A margin for round-off in the sums (relative to their terms).
+            margin = 1e-9 * (np.abs(g) + (H_positive - H_negative)
+                             @ np.maximum(np.abs(lower), np.abs(upper))
+                             + np.abs(linear) + rho * (np.abs(least_price)
+                                                       + np.abs(most_price))) + tol
+            open_ = (side == 0) & (lower < upper)
+            at_lower = open_ & (low_gradient > margin)
+            at_upper = open_ & (high_gradient < -margin) & ~at_lower
+            if not (at_lower.any() or at_upper.any()):
+                break
+            side[at_lower], side[at_upper] = -1, 1
+            upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
+            parts.narrow(lower, upper)
+        return side, parts.ranges()
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -340,13 +457,16 @@ class _DualActiveSetQP:
         s = _SolveState(self, base, g, rho)
         s.warm_start(self._warm_side, self._warm_rows, self._saturated)
         if s.soft and s.many_violated():
-            s.lock_certain()
+            changed = s.lock_certain()
             if s.locked.any() and _penalty_newton.ROUNDS > 0:
                 # Rows violated whatever the inputs do: a hot start, whose
                 # optimum saturates thousands more (the guess finds them
-                # at once).  Far from a target but feasible, most violated
-                # rows end on their bound, not saturated: no guess there.
+                # at once, and its sets are factored once, here).  Far
+                # from a target but feasible, most violated rows end on
+                # their bound, not saturated: no guess there.
                 s.presaturate()
+            elif changed:
+                s.lock_certain_factor()
         checks = 0
         iterations = 0
         while True:
@@ -385,28 +505,37 @@ class _DualActiveSetQP:
         kind, normal, rhs, violation = entry
         cap_new = rho if kind[0] == 1 else np.inf
         mu_new = 0.0
+        normal_free, normal_fixed = normal[s.free], normal[s.fixed]
         for iteration in range(1, budget + 1):
-            d = s.factor.project(normal[s.free])
-            z_free, step = s.factor.split(d)
-            tail = np.linalg.norm(d[s.factor.m:])
-            dependent = tail <= _DEPENDENT * max(np.linalg.norm(d), 1e-300)
+            factor, m = s.factor, s.factor.m
+            d = factor.project(normal_free)
+            z_free, step = factor.split(d)
+            tail_squared = float(d[m:] @ d[m:])
+            dependent = tail_squared <= _DEPENDENT ** 2 * max(float(d @ d), 1e-300)
             if dependent:
                 # No primal move: only the multipliers shift.
                 z_free[:] = 0.0
-            full = np.inf if dependent else violation / tail ** 2
+            full = np.inf if dependent else violation / tail_squared
             fixed_step = -s.fixed_sign * (
-                s.H_fixed[:, s.free] @ z_free + normal[s.fixed]
-                + s.normals[:s.m][:, s.fixed].T @ step)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                limits = np.where(step < 0, s.mu / -step,
-                                  np.where(step > 0, (s.caps - s.mu) / step,
-                                           np.inf))
-                fixed_limits = np.where(fixed_step < 0,
-                                        s.mu_fixed / -fixed_step, np.inf)
-            general = int(np.argmin(limits)) if limits.size else -1
-            released = int(np.argmin(fixed_limits)) if fixed_limits.size else -1
-            dual = limits[general] if general >= 0 else np.inf
-            release = fixed_limits[released] if released >= 0 else np.inf
+                s.H_fixed_free @ z_free + normal_fixed
+                + s.normals_fixed[:m].T @ step)
+            # The step lengths at which a multiplier reaches 0 or its cap
+            # (general constraints) or 0 (fixed inputs; pinned ones stay).
+            dual = release = np.inf
+            general = released = -1
+            if m:
+                limits = np.full(m, np.inf)
+                falling, rising = step < 0, step > 0
+                limits[falling] = s.mu[falling] / -step[falling]
+                limits[rising] = (s.caps[rising] - s.mu[rising]) / step[rising]
+                general = int(np.argmin(limits))
+                dual = limits[general]
+            falling = (fixed_step < 0) & ~s.fixed_pinned
+            if falling.any():
+                fixed_limits = np.full(fixed_step.size, np.inf)
+                fixed_limits[falling] = s.mu_fixed[falling] / -fixed_step[falling]
+                released = int(np.argmin(fixed_limits))
+                release = fixed_limits[released]
             saturation = cap_new - mu_new
             t = min(full, dual, release, saturation)
             if not np.isfinite(t):
@@ -417,7 +546,7 @@ class _DualActiveSetQP:
             t = max(t, 0.0)
             s.v[s.free] += t * z_free
             if not dependent:
-                violation -= t * tail ** 2
+                violation -= t * tail_squared
             s.mu = s.mu + t * step
             s.mu_fixed = s.mu_fixed + t * fixed_step
             mu_new += t
@@ -429,10 +558,69 @@ class _DualActiveSetQP:
                 return iteration
             if release <= dual:
                 s.release(released)
+                normal_free, normal_fixed = normal[s.free], normal[s.fixed]
             else:
                 s.remove(general, at_cap=step[general] > 0)
         self.reason = "iterations"
         return None
+
+
+def _by_input_stage(part, N, q):
+    """Sum a per-(row stage k, delay d) table (N, N q) onto the input
+    stages ``b = k - d``: entry ``(b, j)`` of the result (flattened N q)."""
+    part = part.reshape(N, N, q)
+    total = np.zeros((N, q))
+    for k in range(N):
+        total[:k + 1] += part[k, k::-1]
+    return total.ravel()
+
+
+class _RowRanges:
+    """Every row's value at the centre of an input box and its spread
+    over the box (:meth:`_DualActiveSetQP._excess_range`), narrowed in
+    place when inputs get fixed (only their columns are multiplied
+    again)."""
+
+    def __init__(self, qp, base, lower, upper):
+        self.qp, self.base = qp, base
+        self.lower, self.upper = lower.copy(), upper.copy()
+        c, N, r = qp.cond, qp.N, qp.r
+        self.spread = self._shifted(self.upper - self.lower) @ (
+            qp._markov_gains()["absolute"]) / 2
+        self.centre = (c.C @ (base + c.Gamma @ ((lower + upper) / 2))
+                       .reshape(N, r).T).T                           # (N, p)
+
+    def _shifted(self, width):
+        """``S[k, (d, j)] = width_{k-d, j}`` (zero for d > k), (N, N q)."""
+        N, q = self.qp.N, self.qp.q
+        width = width.reshape(N, q)
+        shifted = np.zeros((N, N, q))
+        for k in range(N):
+            shifted[k, :k + 1] = width[k::-1]
+        return shifted.reshape(N, N * q)
+
+    def narrow(self, lower, upper):
+        """Move to the box ``[lower, upper]`` inside the current one."""
+        qp, c = self.qp, self.qp.cond
+        N, r = qp.N, qp.r
+        shrink = self._shifted((upper - lower) - (self.upper - self.lower))
+        columns = np.flatnonzero(shrink.any(axis=0))
+        self.spread += shrink[:, columns] @ (
+            qp._markov_gains()["absolute"][columns]) / 2
+        move = ((lower + upper) - (self.lower + self.upper)) / 2
+        self.centre += (c.C @ (c.Gamma @ move).reshape(N, r).T).T
+        self.lower, self.upper = lower.copy(), upper.copy()
+
+    def ranges(self):
+        """``(least, most)`` excess of every row, each (N, 2 p)."""
+        c = self.qp.cond
+        with np.errstate(invalid="ignore"):      # inf - inf: no bound
+            upper_side = self.centre - c.y_max
+            lower_side = c.y_min - self.centre
+        spread = self.spread
+        return (np.concatenate([upper_side - spread, lower_side - spread], axis=1),
+                np.concatenate([upper_side + spread, lower_side + spread], axis=1))
+
 
 class _Restart(Exception):
     """The factorisation lost an independent constraint (round-off)."""
@@ -451,6 +639,12 @@ class _SolveState:
         self.soft = bool(np.isfinite(rho))
         self.pool = None
         self.locked = np.zeros((self.N, 2 * self.p), dtype=bool)
+        self.row_subset = None
+        # Inputs at a bound at the optimum for certain (`_pinned`): fixed in
+        # every basis, never released.
+        self.pinned = np.zeros(self.nv, dtype=np.int8)
+        self.box = None
+        self._price = None
         self.is_exact, self.checked = False, None
 
     def rows_at_v(self):
@@ -492,11 +686,13 @@ class _SolveState:
         drop constraints whose multipliers leave ``[0, cap]`` until none
         does."""
         tol = self.qp.tolerance
+        pinned = self.pinned != 0
         for attempt in range(8):
+            want = np.where(pinned, self.pinned, want).astype(np.int8)
             self._rebuild(want, kept)
             self.exact()
             bad = (self.mu < 0) | (self.mu > self.caps)
-            bad_fixed = self.mu_fixed < 0
+            bad_fixed = (self.mu_fixed < 0) & ~self.fixed_pinned
             want = self.wanted()
             beyond = (want == 0) & ((self.v > self.upper + tol)
                                     | (self.v < self.lower - tol))
@@ -519,7 +715,7 @@ class _SolveState:
             kept = [kind for kind, drop in zip(self.kinds, bad)
                     if not drop and kind[0] == 1]
         # No dual feasible warm set in a few rounds: start cold.
-        self._rebuild(np.zeros(self.nv, dtype=np.int8), [])
+        self._rebuild(self.pinned.copy(), [])
         self.exact()
 
     def wanted(self):
@@ -539,25 +735,43 @@ class _SolveState:
         linear term it becomes here, and the dual method never looks at it
         again.  From a hot start these are most of the violated rows
         (thousands), which would otherwise saturate one by one.
+
+        Inputs pinned at a bound for certain (:meth:`_DualActiveSetQP._pinned`)
+        are fixed for the rest of the solve.  Returns whether anything was
+        locked or pinned: then the sets must be made dual feasible again
+        (:meth:`lock_certain_factor`, or the guess).
         """
         qp, tol = self.qp, self.qp.tolerance
-        # Only a row violated here can be violated everywhere.
-        _, excess, _ = self.rows_at_v()
-        stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
-        at_base, _ = qp._excess(self.base)
-        at_base = at_base[stage, index]
-        least = qp._least_fast(stage, index)
-        if least is None:
-            least = qp._least(stage, index)
-        sure = at_base + least > tol
-        if not sure.any():
-            return
-        certain = np.zeros_like(self.saturated)
-        certain[stage[sure], index[sure]] = True
+        pinned, ranges = qp._pinned(self.base, self.g, self.rho)
+        if ranges is not None:
+            least, most = ranges
+            certain = self.finite & ~self.in_set & (least > tol)
+            # The guess's line search evaluates only the rows in between,
+            # in the box with the pinned inputs fixed.
+            self.row_subset = _penalty_newton.RowSubset(
+                qp, certain, self.finite & (most > 0))
+            self.pinned = pinned
+            at = pinned != 0
+            self.box = (np.where(at & (pinned > 0), self.upper, self.lower),
+                        np.where(at & (pinned < 0), self.lower, self.upper))
+        else:
+            # Only a row violated here can be violated everywhere.
+            _, excess, _ = self.rows_at_v()
+            stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
+            at_base, _ = qp._excess(self.base)
+            sure = at_base[stage, index] + qp._least(stage, index) > tol
+            certain = np.zeros_like(self.saturated)
+            certain[stage[sure], index[sure]] = True
+        if not certain.any() and not self.pinned.any():
+            return False
         self.locked = certain
         self.saturated |= certain
+        return True
+
+    def lock_certain_factor(self):
+        """The sets made dual feasible after :meth:`lock_certain`."""
         rows = [kind for kind in self.kinds
-                if kind[0] == 1 and not certain[kind[1], kind[2]]]
+                if kind[0] == 1 and not self.locked[kind[1], kind[2]]]
         self._dual_feasible(self.wanted(), rows)
 
     def presaturate(self):
@@ -566,8 +780,9 @@ class _SolveState:
         (:func:`~._penalty_newton.penalty_newton_guess`): thousands of rows
         saturate at once instead of one pivot each.  Any saturated set is
         dual feasible; the pivots correct the guess."""
-        saturated, side, v = penalty_newton_guess(self.qp, self.base, self.g,
-                                                  self.rho, self.v)
+        saturated, side, v = penalty_newton_guess(
+            self.qp, self.base, self.g, self.rho, self.v, rows=self.row_subset,
+            box=self.box)
         self.saturated = (saturated & self.finite) | self.locked
         kept = [kind for kind in self.kinds if kind[0] == 1
                 and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]
@@ -582,7 +797,12 @@ class _SolveState:
         multipliers); a dependent constraint is skipped (`strict`: raises
         :class:`_Restart`).
         """
-        mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(want)
+        mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(
+            want, self.pinned)
+        self.fixed_pinned = self.pinned[self.fixed] != 0
+        # The fixed inputs' parts, formed once per basis (a pivot reads them
+        # every iteration; fancy-indexing there would copy them each time).
+        self.H_fixed_free = self.H_fixed[:, self.free]
         self.side = np.where(mask, want, 0).astype(np.int8)
         self.fixed_sign = self.side[self.fixed].astype(float)
         extra = [(0, int(j), float(want[j]))
@@ -598,17 +818,23 @@ class _SolveState:
             kinds = extra + list(kinds)
             normals, rhs = self._entries(kinds)
         self.normals = np.empty((self.free.size + 1, self.nv))
+        self.normals_fixed = np.empty((self.free.size + 1, self.fixed.size))
         self.rhs, self.kinds = np.empty(self.free.size + 1), []
         self.mu, self.caps = np.zeros(0), np.zeros(0)
         self.in_set = np.zeros((self.N, 2 * self.p), dtype=bool)
         self.input_set = np.zeros((2, self.nv), dtype=bool)
-        if not strict and len(kinds) > 4 and self.free.size:
-            # Many constraints: one blocked QR instead of rank-one updates.
+        if len(kinds) > 4 and self.free.size:
+            # Many constraints: one blocked QR instead of rank-one updates
+            # (a release re-factors the whole active set: a tenth of the
+            # time of adding its constraints one by one).
             self.factor = _Factor(J0)
             D = self.factor.J.T @ normals[:, self.free].T
             added = self.factor.add_block(D).tolist()
+            if strict and len(added) < len(kinds):
+                raise _Restart("dependent active set after a release")
             for j in added:
                 self.normals[len(self.kinds)] = normals[j]
+                self.normals_fixed[len(self.kinds)] = normals[j, self.fixed]
                 self.rhs[len(self.kinds)] = rhs[j]
                 self.kinds.append(kinds[j])
                 self._mark(kinds[j], True)
@@ -627,9 +853,19 @@ class _SolveState:
                     added.append(j)
                 elif strict:
                     raise _Restart("dependent active set after a release")
-        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        self.g_eff = self._priced()
         self.v = np.zeros(self.nv)
         self.mu_fixed = np.zeros(self.fixed.size)
+
+    def _priced(self):
+        """``g`` plus the saturated rows' price (a copy: the pivots update
+        it in place), remembered for the last saturated set (rebuilds and
+        exact solutions between pivots mostly share it)."""
+        if (self._price is None
+                or not np.array_equal(self._price[0], self.saturated)):
+            self._price = (self.saturated.copy(), self.qp._linear_term(
+                self.g, self.saturated, self.rho))
+        return self._price[1].copy()
 
     def _entries(self, kinds):
         """Normals and right-hand sides of constraints `kinds`."""
@@ -655,6 +891,7 @@ class _SolveState:
         m = self.m
         self.factor.add(d)
         self.normals[m] = normal
+        self.normals_fixed[m] = normal[self.fixed]
         self.rhs[m] = rhs
         self.kinds.append(kind)
         self.mu = np.append(self.mu, mu)
@@ -689,6 +926,7 @@ class _SolveState:
         self.factor.remove(j)
         m = self.m
         self.normals[j:m - 1] = self.normals[j + 1:m]
+        self.normals_fixed[j:m - 1] = self.normals_fixed[j + 1:m]
         self.rhs[j:m - 1] = self.rhs[j + 1:m]
         del self.kinds[j]
         self.mu = np.delete(self.mu, j)
@@ -719,19 +957,19 @@ class _SolveState:
     def exact(self):
         """``v`` and the multipliers from the sets (no drift)."""
         self.is_exact = True
-        self.g_eff = self.qp._linear_term(self.g, self.saturated, self.rho)
+        self.g_eff = self._priced()
         m = self.m
         fixed_values = np.where(self.fixed_sign > 0, self.upper[self.fixed],
                                 self.lower[self.fixed])
         v = np.zeros(self.nv)
         v[self.fixed] = fixed_values
-        gradient = self.g_eff[self.free] + (self.H_fixed[:, self.free].T
+        gradient = self.g_eff[self.free] + (self.H_fixed_free.T
                                             @ fixed_values)
-        b = self.rhs[:m] - self.normals[:m][:, self.fixed] @ fixed_values
+        b = self.rhs[:m] - self.normals_fixed[:m] @ fixed_values
         v[self.free], self.mu = self.factor.equality_solution(gradient, b)
         self.v = v
         full_gradient = (self.H_fixed @ v + self.g_eff[self.fixed]
-                         + self.normals[:m][:, self.fixed].T @ self.mu)
+                         + self.normals_fixed[:m].T @ self.mu)
         self.mu_fixed = -self.fixed_sign * full_gradient
 
     # -- violated constraints

@@ -14,35 +14,95 @@ over the input box: at ``v`` the violated rows ``S`` are priced linearly
 (the gradient of the penalty there), the inputs at a bound whose gradient
 points outward are held, and the Newton step of that smooth model is
 searched on a log-spaced grid along the projected path ``clip(v + t d)``
-for the least ``f`` (one batched product with every row for the whole
-grid).  A step's cost is one Cholesky factor of the free inputs' Hessian
-and ``O(p r N T)`` for the grid of ``T`` points; the saturated set it ends
-with is what the dual method starts from.  Nothing here decides the
-answer: the dual method's optimality test does.
+for the least ``f`` (one batched product for the whole grid, with only the
+rows that are neither violated everywhere in the box nor nowhere:
+:class:`RowSubset`).  A step's cost is one Cholesky factor of the free
+inputs' Hessian and ``O(p r N T)`` for the grid of ``T`` points; the steps
+stop after :data:`ROUNDS` or once one gains less than :data:`STALL`.  The
+saturated set it ends with is what the dual method starts from.  Nothing
+here decides the answer: the dual method's optimality test does.
 """
 
 import numpy as np
 import scipy.linalg
 
-#: Projected Newton steps of the warm start (0: no warm start).
+#: Most projected Newton steps of the warm start (0: no warm start).
 ROUNDS = 15
+
+#: Relative decrease of the objective below which a round ends the guess
+#: (on the reference plate's hot start the later rounds gain 1e-6 each).
+STALL = 1e-5
 
 #: Step lengths searched along the projected path (fractions of the
 #: Newton step: the penalty's linear term makes the full step overshoot by
 #: orders of magnitude, so the grid spans seven decades).
 STEPS = np.logspace(-7, 0, 22)
 
-#: Grid points evaluated at once.
-_CHUNK = 4
+#: Grid points evaluated at once: the whole grid (the products are bound
+#: by reading the row normals, not by the points: one pass over the rows
+#: for all 22 points costs less than three passes for four each).
+_CHUNK = STEPS.size
 
 #: Row values held at once by the grid search (elements, 32 MB).
 _BLOCK = 2**22
 
 
-def _penalty(qp, base, W, rho):
+class RowSubset:
+    """The rows whose penalty the guess has to evaluate, for one solve.
+
+    Over the input box a row's value ``s C_i x_k - b_i`` lies in a range
+    (:meth:`~._dual_active_set._DualActiveSetQP._excess_range`): a row
+    whose largest value is not positive never contributes, and one whose
+    least value is positive (violated whatever the inputs do) contributes
+    its value, a linear function of the states summed into one vector.
+    Only the others are evaluated row by row.  From a hot start that is a
+    third of the rows or fewer.  Valid for points inside the box only (the
+    guess's iterates and grid points are clipped to it).
+
+    Parameters
+    ----------
+    qp : _DualActiveSetQP
+        Its output matrix and bounds are read.
+    certain, possible : numpy.ndarray of bool, (N, 2 p)
+        The rows violated everywhere in the box, and those violated
+        somewhere in it (`certain` a subset).
+    """
+
+    def __init__(self, qp, certain, possible):
+        c, p = qp.cond, qp.p
+        signed = np.vstack([c.C, -c.C])
+        bound = np.concatenate([c.y_max, -c.y_min])
+        uncertain = possible & ~certain
+        self.stages = []
+        for k in range(qp.N):
+            rows = np.flatnonzero(uncertain[k])
+            if rows.size:
+                self.stages.append((k, signed[rows], bound[rows][:, None],
+                                    float(bound[rows].sum())))
+        weights = certain[:, :p].astype(float) - certain[:, p:]
+        self.linear = (weights @ c.C).ravel()                    # (N r,)
+        self.constant = -float(np.where(certain, bound, 0.0).sum())
+        self.N, self.r = qp.N, qp.r
+
+    def penalty(self, X, rho):
+        """``rho * sum max(0, a_i' w - b_i)`` for the states ``X`` (N r, T)
+        of points inside the box."""
+        total = self.linear @ X + self.constant
+        stages = X.reshape(self.N, self.r, -1)
+        for k, rows, bound, bound_sum in self.stages:
+            # max(0, y - b) = max(y, b) - b, in place on the product.
+            values = rows @ stages[k]
+            total += np.maximum(values, bound, out=values).sum(axis=0) - bound_sum
+        return rho * total
+
+
+def _penalty(qp, base, W, rho, rows=None):
     """``rho * sum max(0, a_i' w - b_i)`` for each column ``w`` of `W`
-    (every row, one product per block of columns)."""
+    (every row, one product per block of columns; `rows`: a
+    :class:`RowSubset`, for points inside the box)."""
     c, N, r = qp.cond, qp.N, qp.r
+    if rows is not None:
+        return rows.penalty(base[:, None] + c.Gamma @ W, rho)
     p = c.C.shape[0]
     width = max(1, _BLOCK // max(1, p * N))
     total = np.empty(W.shape[1])
@@ -57,13 +117,14 @@ def _penalty(qp, base, W, rho):
     return total
 
 
-def _objective(qp, base, g, W, rho):
+def _objective(qp, base, g, W, rho, rows=None):
     H = qp.cond.H
     return (0.5 * np.einsum("it,it->t", W, H @ W) + g @ W
-            + _penalty(qp, base, W, rho))
+            + _penalty(qp, base, W, rho, rows))
 
 
-def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
+def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
+                         box=None):
     """Saturated rows and inputs at a bound after `rounds` projected Newton
     steps from `v` on the exact-penalty objective.
 
@@ -79,6 +140,11 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
         The start (clipped to the input box).
     rounds : int, optional
         Newton steps (default :data:`ROUNDS`).
+    rows : RowSubset, optional
+        The rows to evaluate in the line search (default: every row).
+    box : tuple of numpy.ndarray, optional
+        ``(lower, upper)`` input bounds to search in (default the QP's):
+        the box with the inputs known to sit at a bound fixed there.
 
     Returns
     -------
@@ -91,40 +157,51 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None):
     """
     c = qp.cond
     rounds = ROUNDS if rounds is None else rounds
-    lower, upper = c.du_min, c.du_max
+    lower, upper = (c.du_min, c.du_max) if box is None else box
     v = np.clip(v, lower, upper)
     H = c.H
-    current = _objective(qp, base, g, v[:, None], rho)[0]
+    current = _objective(qp, base, g, v[:, None], rho, rows)[0]
+    factored = None
     for _ in range(rounds):
-        saturated, side, gradient = _linearised(qp, base, g, rho, v)
-        free = side == 0
+        saturated, side, gradient = _linearised(qp, base, g, rho, v, lower,
+                                                upper)
+        free = (side == 0) & (lower < upper)
         if not free.any():
             break
         d = np.zeros_like(v)
-        chol = scipy.linalg.cho_factor(H[np.ix_(free, free)],
-                                       check_finite=False)
+        if factored is None or not np.array_equal(factored[0], free):
+            # (Consecutive rounds mostly hold the same inputs.)
+            factored = (free, scipy.linalg.cho_factor(H[np.ix_(free, free)],
+                                                      check_finite=False))
+        chol = factored[1]
         d[free] = -scipy.linalg.cho_solve(chol, gradient[free],
                                           check_finite=False)
-        best, value = _search(qp, base, g, rho, v, d, current)
+        best, value = _search(qp, base, g, rho, v, d, current, rows, lower,
+                              upper)
         if best is None:
             break                         # no descent along the path
+        # A round that lowers the objective by less than STALL (relative)
+        # ends the guess: the rows it still moves are a handful, which the
+        # pivots correct for less than the remaining rounds cost.
+        stalled = current - value <= STALL * abs(value)
         v, current = best, value
-    saturated, side, _ = _linearised(qp, base, g, rho, v)
+        if stalled:
+            break
+    saturated, side, _ = _linearised(qp, base, g, rho, v, lower, upper)
     return saturated, side, v
 
 
-def _search(qp, base, g, rho, v, d, current):
+def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     """The least objective on the grid ``clip(v + t d)``, ``t`` in
-    :data:`STEPS` ascending, in chunks of `_CHUNK` points; the search stops
-    once a whole chunk lies above the best (the objective along the path
-    rises again: the long steps, which move every row, are mostly never
-    evaluated).  None when nothing is below `current`."""
+    :data:`STEPS` ascending, in chunks of `_CHUNK` points (the whole grid
+    at once by default); with smaller chunks the search stops once a whole
+    chunk lies above the best.  None when nothing is below `current`."""
     c = qp.cond
     best, value = None, current
     for start in range(0, STEPS.size, _CHUNK):
         W = np.clip(v[:, None] + STEPS[None, start:start + _CHUNK] * d[:, None],
-                    c.du_min[:, None], c.du_max[:, None])
-        values = _objective(qp, base, g, W, rho)
+                    lower[:, None], upper[:, None])
+        values = _objective(qp, base, g, W, rho, rows)
         j = int(np.argmin(values))
         if not values[j] < value:
             if best is not None:
@@ -134,7 +211,7 @@ def _search(qp, base, g, rho, v, d, current):
     return best, value
 
 
-def _linearised(qp, base, g, rho, v):
+def _linearised(qp, base, g, rho, v, lower, upper):
     """The violated rows at `v`, the inputs held at a bound (gradient
     pointing out of the box) and the gradient of the smooth model."""
     c = qp.cond
@@ -142,7 +219,10 @@ def _linearised(qp, base, g, rho, v):
     saturated = excess > 0                # never at an infinite bound
     gradient = c.H @ v + qp._linear_term(g, saturated, rho)
     side = np.zeros(v.size, dtype=np.int8)
-    side[(v <= c.du_min) & (gradient > 0)] = -1
-    side[(v >= c.du_max) & (gradient < 0)] = 1
+    side[(v <= lower) & (gradient > 0)] = -1
+    side[(v >= upper) & (gradient < 0)] = 1
+    # An input the box fixes (known to sit at that bound) is held there.
+    fixed = (lower == upper) & (side == 0)
+    side[fixed] = np.where(upper[fixed] == qp.cond.du_max[fixed], 1, -1)
     return saturated, side, gradient
 
