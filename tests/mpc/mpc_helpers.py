@@ -152,3 +152,13 @@ def hot_start_against(ours, peer, system, x, steps):
         records.append((ours.last, peer.last))
         x = system.A @ x + system.B @ u
     return records
+
+
+def reference_plate_steps(mpc, steps, plant=None):
+    """`steps` closed-loop steps of `mpc` on `plant` (default the reference
+    plate) from the zero field; returns the plant and the field after them."""
+    plant = dc.HeatPlant2D() if plant is None else plant
+    x = np.zeros(plant.grid_shape)
+    for _ in range(steps):
+        x = plant.step(x, mpc.control(plant.observe(x)))
+    return plant, x

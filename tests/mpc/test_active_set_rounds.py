@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
+from mpc_helpers import reference_plate_steps
 from dmdctrl.mpc._active_set import _ActiveSetPredictor
 
 
@@ -95,12 +96,9 @@ def test_touching_rows_without_multiplier_are_not_predicted(monkeypatch,
         return certified[-1]
 
     monkeypatch.setattr(_ActiveSetPredictor, "solve", keeping_solve)
-    plant = dc.HeatPlant2D()
     mpc = dc.MPC(reference_model, horizon=40)
     mpc.set_target(dc.gaussian_field())
-    x = np.zeros(plant.grid_shape)
-    for _ in range(12):
-        x = plant.step(x, mpc.control(plant.observe(x)))
+    reference_plate_steps(mpc, 12)
     assert mpc.last.status == "ACTIVE_SET_VERIFIED"
     predictor = mpc._predictor
     touching = certified[-1].excess >= -1e3 * predictor.tolerance

@@ -3,17 +3,12 @@ empty set (dual active-set steps on the prediction's Riccati store), then
 certified by the prediction's KKT check -- against PIQP with every output
 row and against Clarabel."""
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import dmdctrl as dc
 from dmdctrl.mpc import _active_set
-
-sys.path.insert(0, str(Path(__file__).parent / "mpc"))
-from mpc_helpers import cvxpy_tracking, random_system  # noqa: E402
+from mpc_helpers import cvxpy_tracking, random_system, reference_plate_steps
 
 
 def all_rows_peer(model, **options):
@@ -112,14 +107,11 @@ def test_a_search_that_runs_out_falls_back_to_piqp(monkeypatch,
 
 
 def test_reset_searches_again(reference_model):
-    plant = dc.HeatPlant2D()
     mpc = dc.MPC(reference_model, horizon=10)
     fresh = dc.MPC(reference_model, horizon=10)
     for controller in (mpc, fresh):
         controller.set_target(dc.gaussian_field())
-    x = np.zeros(plant.grid_shape)
-    for _ in range(3):
-        x = plant.step(x, mpc.control(plant.observe(x)))
+    plant, x = reference_plate_steps(mpc, 3)
     mpc.reset()
     mpc.control(plant.observe(x))
     fresh.control(plant.observe(x))
@@ -140,12 +132,9 @@ def test_a_new_target_keeps_the_factors_and_searches_again(reference_model):
     # The LQ factor and the stored Schur entries depend on the model, the
     # weights and the horizon only: a new target takes them over, and its
     # first step equals a fresh controller's.
-    plant = dc.HeatPlant2D()
     mpc = dc.MPC(reference_model, horizon=10)
     mpc.set_target(dc.gaussian_field())
-    x = np.zeros(plant.grid_shape)
-    for _ in range(3):
-        x = plant.step(x, mpc.control(plant.observe(x)))
+    plant, x = reference_plate_steps(mpc, 3)
     stores = mpc._predictor._stores
     mpc.set_target(0.8 * dc.gaussian_field())
     assert mpc._predictor._stores is stores and mpc._predictor.prediction is None
