@@ -20,8 +20,10 @@
    controller): one
    filter update and the median / worst MPC step on the nominal plate,
    each as a ratio to the plain MPC's median step in the same run
-   (``--rounds`` interleaved rounds: the ratio's range over them shows the
-   load's noise), and the peak RSS.
+   (``--rounds`` rounds, every controller on its own plate and all of them
+   in lockstep, step by step, so that the machine's load reaches them
+   alike: the ratio's range over the rounds shows what noise is left; "per
+   step" is the median of the step-by-step ratios), and the peak RSS.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_estimation.py [--steps 100] [--only-models]``
 """
