@@ -68,6 +68,13 @@ def _certified_result(certified):
         polished=False, states=certified.states, inputs=certified.inputs)
 
 
+#: Pixels above which the working set's uncertified steps go to the dual
+#: active-set method before PIQP (:meth:`MPC._large_image_step`): 2,500
+#: pixels of the reference plate run on PIQP's working set, 6,400 of the
+#: same physics already took tens of seconds a step there.
+_LARGE_IMAGE_PIXELS = 4096
+
+
 class MPC:
     """Tracking MPC of a linear model's outputs on PIQP's sparse QP.
 
@@ -509,10 +516,32 @@ class MPC:
             self._hot = self._new_dual()
         return self._dual_step(dx0, self._hot)
 
-    def _dual_step(self, dx0, qp=None):
+    def _large_image_step(self, dx0):
+        """Working set on a large image: a step the prediction did not
+        certify, by the dual active-set method, or None (PIQP).
+
+        Above ``_LARGE_IMAGE_PIXELS`` pixels PIQP's working set stalls when
+        thousands of pixels come near their bounds together: its hard QP
+        grows to thousands of rows and stops at the iteration cap, and the
+        soft fallback needs a slack per violated row (measured on the
+        reference physics at 10,000 pixels: more than 15 minutes for 15
+        steps from the zero field).  The dual method adds one independent
+        row at a time and prices saturated rows linearly (8.3 ms median, 3.6
+        s worst on the same run).  Same optimum; below the threshold
+        nothing changes.
+        """
+        if (self._predictor is None or self.n_outputs <= _LARGE_IMAGE_PIXELS
+                or self.horizon * self.n_inputs > _CONDENSED_LIMIT):
+            return None
+        if self._hot is None:
+            self._hot = self._new_dual()
+        return self._dual_step(dx0, self._hot, predict=True)
+
+    def _dual_step(self, dx0, qp=None, predict=False):
         """The step by the dual active-set method (`qp`, default the
         controller's), or None (PIQP needed: the iteration cap or a
-        numerical failure)."""
+        numerical failure).  With `predict`, an unrelaxed optimum is also
+        the predictor's guess for the next step (its touching rows, shifted)."""
         qp = self._dual if qp is None else qp
         solution = qp.solve(dx0, self.penalty if self.soft else np.inf)
         if solution is None:
@@ -521,6 +550,8 @@ class MPC:
             # hard QP has no solution).
             qp.forget()
             return None
+        if predict and not solution.relaxed:
+            self._predictor.predict_from(solution.inputs, solution.outputs)
         return StepResult(
             status="DUAL_ACTIVE_SET", iterations=solution.iterations,
             objective=solution.objective, solves=0, setups=0,
@@ -689,7 +720,8 @@ class MPC:
             step = self._interior_point_step(dx0)
         else:
             step = (self._dual_step(dx0) if self._dual is not None else
-                    self._hot_step(dx0) or self._predicted_step(dx0))
+                    self._hot_step(dx0) or self._predicted_step(dx0)
+                    or self._large_image_step(dx0))
             if step is None:
                 step = self._piqp_step(dx0, self._equality_rhs(x0), initial_cost)
         return self._record(step, x0, self.target.x, self.target.u, initial,
