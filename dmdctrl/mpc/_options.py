@@ -161,7 +161,9 @@ class MPCSolverOptions:
         package docstring, "BLAS threads".
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         How the tracking QP is solved: PIQP on a working set of the pixel
-        rows with the certified active-set prediction (default), or the
+        rows with the certified active-set prediction (default; above 4,096
+        pixels the steps the prediction does not certify go to the dual
+        active-set method first, where PIQP's working set stalls), or the
         dual active-set (Goldfarb-Idnani) method on the condensed QP, whose
         active set stays linearly independent however many pixels touch
         their bounds (:ref:`mpc-dual-active-set`; for large images and hot
