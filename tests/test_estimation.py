@@ -491,6 +491,13 @@ def test_steady_output_std_matches_the_dense_pixel_covariance(disturbance):
     expected = 2.0 * _dense_steady_output_std(kf, sys, u_s, disturbance, True)
     np.testing.assert_allclose(kf.output_backoff(u_s), expected,
                                rtol=1e-5, atol=1e-6 * expected.max())
+    # On a few pixels: their rows only, in double precision.
+    pixels = np.array([5, 0, 7])
+    np.testing.assert_allclose(kf.output_backoff(u_s, pixels=pixels),
+                               expected[pixels], rtol=1e-9, atol=1e-12)
+    for bad in ([0.5], [8], [-1], [[1, 2]]):
+        with pytest.raises(ValueError, match="pixels"):
+            kf.output_backoff(u_s, pixels=bad)
     assert np.all(kf.steady_output_std(u_s) > 0)
     # A larger input: for 'combined' its gains' error grows the std.
     u_large = 3.0 * u_s
