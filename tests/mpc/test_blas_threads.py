@@ -103,3 +103,31 @@ def test_bad_blas_threads(system, bad):
         dc.closed_loop(plant, dc.MPC(system), reference=np.zeros((5, 5)),
                        blas_threads=bad)
     assert dc.MPC(system, blas_threads=np.int64(2)).blas_threads == 2
+
+
+def test_a_blas_loaded_after_the_first_limit_is_limited_too():
+    # A fresh interpreter: the limit is entered once before `import
+    # control`, which loads another OpenBLAS; inside the next limit every
+    # loaded BLAS must run one thread (each starts at two).
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "from threadpoolctl import threadpool_info\n"
+        "from dmdctrl._threads import limited_blas\n"
+        "def counts():\n"
+        "    return sorted((i['filepath'], i['num_threads'])\n"
+        "                  for i in threadpool_info() if i['user_api'] == 'blas')\n"
+        "with limited_blas(1):\n"
+        "    pass\n"
+        "before = len(counts())\n"
+        "import control\n"
+        "with limited_blas(1):\n"
+        "    inside = counts()\n"
+        "print(before, len(inside), max(n for _, n in inside))\n")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-c", script], env=env, text=True,
+                         capture_output=True, check=True).stdout.split()
+    before, after, most = map(int, out)
+    assert after >= before and most == 1
