@@ -48,6 +48,11 @@ _COLD_START_FROM = 200
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
 _RICCATI_FROM = 200
 
+#: A fixed input the Riccati solve leaves farther than this many tolerances
+#: (relative to the bounds' scale) from its bound was dropped as dependent
+#: by an inconsistent set: that round is not certified.
+_HELD_TOLERANCE = 1e3
+
 
 @dataclasses.dataclass(frozen=True)
 class _ActiveFactor:
@@ -717,7 +722,8 @@ class _ActiveSetPredictor:
         return values
 
     def _riccati_equality_solution(self, factor, side, dx0, unconstrained):
-        """:meth:`_equality_solution` on the Riccati path, with the states.
+        """:meth:`_equality_solution` on the Riccati path, with the states and
+        whether every fixed input is at its bound in them.
 
         With the constraints' values at the unconstrained minimiser
         (`unconstrained`, :meth:`_riccati_unconstrained`), ``S lambda = C
@@ -759,7 +765,7 @@ class _ActiveSetPredictor:
                            else input_terms + priced.reshape(N, q))
         elif not factor.eliminated.any():
             v = inputs0.ravel() + self._fixed_values(fixed, side)
-            return v, lam, mu, states0
+            return v, lam, mu, states0, True
         eliminated = factor.eliminated.any()
         solved = riccati.solve(dx0, state_terms=state_terms,
                                input_terms=input_terms, drift=drift,
@@ -769,10 +775,16 @@ class _ActiveSetPredictor:
             # All fixed inputs are eliminated (never some of each).
             mu = -flat_side[fixed] * solved[2].ravel()[fixed]
         # The fixed inputs exactly at their bounds (the equality constraints
-        # hold them there to round-off).
+        # hold them there to round-off).  One the reduction dropped as
+        # dependent is held there only if the dependent set is consistent:
+        # else the states came from other inputs, and `consistent` (False)
+        # keeps the round from being certified.
         v = inputs.ravel()
-        v[fixed] = self._fixed_values(fixed, side)[fixed]
-        return v, lam, mu, states
+        held = self._fixed_values(fixed, side)[fixed]
+        consistent = not held.size or np.abs(v[fixed] - held).max() <= (
+            _HELD_TOLERANCE * self.tolerance * max(1.0, np.abs(held).max()))
+        v[fixed] = held
+        return v, lam, mu, states, consistent
 
     def _equality_solution(self, factor, side, g, base):
         """Minimiser with the active set as equalities, and its multipliers."""
@@ -936,11 +948,12 @@ class _ActiveSetPredictor:
                 return None
             self._recent = factor
             if self.riccati:
-                v, lam, mu, states = self._riccati_equality_solution(
+                v, lam, mu, states, consistent = self._riccati_equality_solution(
                     factor, side, dx0, unconstrained)
             else:
                 v, lam, mu = self._equality_solution(factor, side, g, base)
                 states = (base + self.Gamma @ v).reshape(self.N, self.r)
+                consistent = True
             low = v < self.du_min - tol
             high = v > self.du_max + tol
             scale = max(1.0, np.abs(lam).max(initial=0.0), np.abs(mu).max(initial=0.0))
@@ -962,8 +975,9 @@ class _ActiveSetPredictor:
             outputs, excess = self._excess(states)
             worst = excess.reshape(self.N, 2, p).max(axis=2).T      # (2, N)
             violated = worst > tol
-            if not (low.any() or high.any() or violated.any()
-                    or negative_rows.any() or negative_inputs.any()):
+            if consistent and not (low.any() or high.any() or violated.any()
+                                   or negative_rows.any()
+                                   or negative_inputs.any()):
                 inputs = v.reshape(self.N, self.q)
                 cost = self._cost(dx0, states, inputs)
                 self._predict_from_multipliers(factor, side, lam, mu, scale,

@@ -123,8 +123,9 @@ def test_equality_solutions_agree_with_fixed_inputs(seed, input_constraints,
     v_d, lam_d, mu_d = dense._equality_solution(factor_dense, side,
                                                 dense.G @ base, base)
     assert factor_riccati.eliminated.any() == (input_constraints == 0)
-    v_r, lam_r, mu_r, states = riccati._riccati_equality_solution(
+    v_r, lam_r, mu_r, states, consistent = riccati._riccati_equality_solution(
         factor_riccati, side, dx0, riccati._riccati_unconstrained(dx0))
+    assert consistent          # a consistent set: its inputs are the states'
     np.testing.assert_allclose(v_r, v_d, rtol=1e-10, atol=1e-11)
     np.testing.assert_allclose(lam_r, lam_d, rtol=1e-9, atol=1e-10)
     np.testing.assert_allclose(mu_r, mu_d, rtol=1e-9, atol=1e-10)
@@ -206,3 +207,42 @@ def test_prediction_beyond_the_dense_limit_certifies_the_piqp_optimum():
             1.0, abs(peer.last.objective))
         x = system.A @ x + system.B @ u
     assert "ACTIVE_SET_VERIFIED" in statuses
+
+
+def test_a_round_with_an_inconsistent_dependent_input_is_not_certified(
+        reference_model, monkeypatch):
+    # Horizon 40, camera noise 0.03: at the second step one round's reduced
+    # set drops a fixed input as dependent whose bound the other rows do not
+    # hold.  That round must not certify (its states are not those of the
+    # inputs snapped to their bounds); a later round does, and equals PIQP
+    # with every output row.
+    from dmdctrl.mpc._active_set import _ActiveSetPredictor
+
+    flags = []
+    original = _ActiveSetPredictor._riccati_equality_solution
+
+    def recorded(self, *args):
+        solution = original(self, *args)
+        flags.append(solution[4])
+        return solution
+
+    monkeypatch.setattr(_ActiveSetPredictor, "_riccati_equality_solution",
+                        recorded)
+    plant = dc.HeatPlant2D()
+    mpc = dc.MPC(reference_model, horizon=40)
+    peer = dc.MPC(reference_model, horizon=40, constraints="all",
+                  active_set_prediction=False)
+    for controller in (mpc, peer):
+        controller.set_target(dc.gaussian_field())
+    rng = np.random.default_rng(0)
+    x = np.zeros(plant.grid_shape)
+    for _ in range(2):
+        y = plant.observe(x)
+        y = y + 0.03 * rng.standard_normal(y.shape)
+        flags.clear()
+        u = mpc.control(y)
+        x = plant.step(x, u)
+    assert False in flags and flags[-1]
+    peer.control(y)
+    assert mpc.last.status == "ACTIVE_SET_VERIFIED"
+    assert mpc.last.objective == pytest.approx(peer.last.objective, rel=1e-8)
