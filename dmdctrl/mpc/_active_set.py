@@ -781,8 +781,10 @@ class _ActiveSetPredictor:
         # keeps the round from being certified.
         v = inputs.ravel()
         held = self._fixed_values(fixed, side)[fixed]
-        consistent = not held.size or np.abs(v[fixed] - held).max() <= (
-            _HELD_TOLERANCE * self.tolerance * max(1.0, np.abs(held).max()))
+        # (Eliminated inputs are not variables of the solve: exact as given.)
+        consistent = eliminated or not held.size or np.abs(
+            v[fixed] - held).max() <= (_HELD_TOLERANCE * self.tolerance
+                                       * max(1.0, np.abs(held).max()))
         v[fixed] = held
         return v, lam, mu, states, consistent
 
