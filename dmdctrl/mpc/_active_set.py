@@ -365,11 +365,12 @@ class _ActiveSetPredictor:
     def Gamma(self):
         """``(N r, N q)``: the states' response to the stacked inputs."""
         r, q, N = self.r, self.q, self.N
+        # Block lower-triangular Toeplitz: N distinct blocks A^d B.
+        markov = [power @ self._B for power in self._powers[:N]]
         Gamma = np.zeros((N * r, N * q))
         for k in range(N):
             for j in range(k + 1):
-                Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = (
-                    self._powers[k - j] @ self._B)
+                Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = markov[k - j]
         return Gamma
 
     @functools.cached_property
@@ -381,14 +382,43 @@ class _ActiveSetPredictor:
         return np.kron(np.eye(self.N), self._R)
 
     @functools.cached_property
+    def _weighted_Gamma(self):
+        """``Qbar Gamma``, block row by block row (``Qbar`` is block
+        diagonal: ``N r^2 N q`` flops instead of ``(N r)^2 N q``)."""
+        r, N = self.r, self.N
+        weighted = np.empty_like(self.Gamma)
+        for k in range(N):
+            rows = slice(k * r, (k + 1) * r)
+            weight = self.Q if k < N - 1 else self._QN
+            weighted[rows] = weight @ self.Gamma[rows]
+        return weighted
+
+    @functools.cached_property
     def H(self):
-        """The condensed Hessian ``2 (Gamma' Qbar Gamma + Rbar)``."""
-        return 2 * (self.Gamma.T @ self.Qbar @ self.Gamma + self.Rbar)
+        """The condensed Hessian ``2 (Gamma' Qbar Gamma + Rbar)``.
+
+        By block rows of the upper triangle: block ``(i, j)``, ``j >= i``,
+        sums over the stages ``k >= j`` only (``Gamma`` is block lower
+        triangular), about a sixth of the flops of the dense products
+        (measured at ``N = 40``, ``r = 40``, ``q = 36``: H and G 535 ms ->
+        100 ms; at ``N = 10``: 9.4 -> 2.5 ms).
+        """
+        r, q, N = self.r, self.q, self.N
+        Gamma, weighted = self.Gamma, self._weighted_Gamma
+        H = np.empty((N * q, N * q))
+        for i in range(N):
+            columns = slice(i * q, (i + 1) * q)
+            block = Gamma[i * r:, columns].T @ weighted[i * r:, i * q:]
+            H[columns, i * q:] = block
+            H[i * q:, columns] = block.T
+        H += self.Rbar
+        H += H.T
+        return H
 
     @functools.cached_property
     def G(self):
         """``2 Gamma' Qbar``: the gradient is ``G (Phi dx_0 + D)`` at v = 0."""
-        return 2 * self.Gamma.T @ self.Qbar
+        return 2 * np.ascontiguousarray(self._weighted_Gamma.T)
 
     def _set_drift(self, residual):
         """``D = [sum_{i <= k} A^i residual]_k`` (in place: readers keep it)."""

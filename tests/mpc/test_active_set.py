@@ -22,3 +22,34 @@ def test_active_set_prediction_equals_piqp_over_a_closed_loop(system, reference)
     # PIQP still solves the steps where the active set changes too much.
     assert statuses.count("ACTIVE_SET_VERIFIED") > 10 and verified_rows > 0
     assert "PIQP_SOLVED" in statuses
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 7])
+def test_condensed_matrices_equal_the_dense_products(horizon):
+    # Gamma, H = 2 (Gamma' Qbar Gamma + Rbar) and G = 2 Gamma' Qbar are built
+    # from their block structure; the dense products are the reference, and
+    # Gamma against a simulation of the stacked inputs.
+    from dmdctrl.mpc._active_set import _ActiveSetPredictor
+    from mpc_helpers import random_system
+
+    rng = np.random.default_rng(horizon)
+    r, q, p = 4, 3, 20
+    system = random_system(horizon, r=r, q=q, p=p)
+    F = rng.standard_normal((r, r))
+    Q, QN = F @ F.T + np.eye(r), 3 * np.eye(r)
+    F = rng.standard_normal((q, q))
+    R = F @ F.T + 0.1 * np.eye(q)
+    c = _ActiveSetPredictor(system.A, system.B, system.C, Q, QN, R, horizon,
+                            -np.ones(q), np.ones(q), -np.ones(p), np.ones(p),
+                            np.zeros(r), 1e-9, backend="dense")
+    v = rng.standard_normal(horizon * q)
+    x, states = np.zeros(r), []
+    for k in range(horizon):
+        x = system.A @ x + system.B @ v[k * q:(k + 1) * q]
+        states.append(x)
+    np.testing.assert_allclose(c.Gamma @ v, np.concatenate(states), atol=1e-12)
+    dense = 2 * (c.Gamma.T @ c.Qbar @ c.Gamma + c.Rbar)
+    np.testing.assert_allclose(c.H, dense, rtol=1e-13, atol=1e-12)
+    assert np.array_equal(c.H, c.H.T)
+    np.testing.assert_allclose(c.G, 2 * c.Gamma.T @ c.Qbar, rtol=1e-13,
+                               atol=1e-12)
