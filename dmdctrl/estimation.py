@@ -752,18 +752,10 @@ class KalmanFilter:
 
     def _steady_excess(self, u, excess=True):
         """``S = J(u) P_dd J(u)'`` (``r x r``) of :meth:`steady_output_std`."""
-        q = self.n_inputs
+        r, q = self.n_states, self.n_inputs
         u = np.asarray(u, dtype=float)
         if u.shape != (q,) or not np.all(np.isfinite(u)):
             raise ValueError(f"u must be {q} finite inputs, got {u!r}")
-        J, P = self._excess_factors(u, excess)
-        S = J @ P @ J.T
-        return 0.5 * (S + S.T)
-
-    def _excess_factors(self, u, excess=True):
-        """``J(u)`` and ``P_dd`` (minus the steady filter's with `excess`)
-        with ``S = J P_dd J'`` (`u` checked)."""
-        r, q = self.n_states, self.n_inputs
         response, reference, posterior = self._steady_response_terms()
         J = response.copy()
         if self._gain_model:
@@ -771,7 +763,8 @@ class KalmanFilter:
         P = (posterior if self.steady_state else self.covariance)[r:, r:]
         if excess:
             P = P - reference
-        return J, P
+        S = J @ P @ J.T
+        return 0.5 * (S + S.T)
 
     def output_backoff(self, u, pixels=None):
         """The tightening of an MPC's upper output bounds:
@@ -838,9 +831,6 @@ class KalmanFilter:
             # The column sums as a product with ones (BLAS gemv): a
             # reduction into float64 costs as much as the product itself.
             variance = (np.ones(M.shape[0], dtype=np.float32) @ M).astype(float)
-        return self._backoff_from_variance(variance)
-
-    def _backoff_from_variance(self, variance):
         return self.uncertainty_backoff * np.sqrt(np.maximum(variance, 0.0))
 
     @property

@@ -11,7 +11,6 @@ import functools
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
 from ._cold_start import cold_start_active_set
 from ._layout import _stage_cost, _stage_excess
@@ -372,10 +371,6 @@ class _ActiveSetPredictor:
             for j in range(k + 1):
                 Gamma[k * r:(k + 1) * r, j * q:(j + 1) * q] = markov[k - j]
         return Gamma
-
-    @functools.cached_property
-    def Qbar(self):
-        return sp.block_diag([self.Q] * (self.N - 1) + [self._QN]).toarray()
 
     @functools.cached_property
     def Rbar(self):

@@ -16,7 +16,6 @@ the search's updates can change whether the set is found, never the answer.
 import numpy as np
 import scipy.linalg
 
-from ._layout import _stage_excess
 
 #: Primal-dual rounds for the input box alone, the search's warm start.
 _BOX_ROUNDS = 8
@@ -212,8 +211,7 @@ def cold_start_active_set(predictor, dx0, max_steps):
     while True:
         # An all-rows check at the minimiser: the violated rows (the most
         # violated per stage) and inputs become the candidates.
-        _, excess = _stage_excess(states, predictor._C_rows, predictor.y_min,
-                                  predictor.y_max)
+        _, excess = predictor._excess(states)
         excess = excess.copy()
         for slot in active:
             if pool.stage[slot] >= 0:

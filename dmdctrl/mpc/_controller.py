@@ -512,9 +512,14 @@ class MPC:
             # (Above the dense limit the dual method's condensed Hessian
             # would not fit: PIQP's soft working set takes the step.)
             return None
+        return self._dual_step(dx0, self._working_set_dual())
+
+    def _working_set_dual(self):
+        """The dual active-set QP of the working set's hot-start and
+        large-image steps (made on first use)."""
         if self._hot is None:
             self._hot = self._new_dual()
-        return self._dual_step(dx0, self._hot)
+        return self._hot
 
     def _large_image_step(self, dx0):
         """Working set on a large image: a step the prediction did not
@@ -533,9 +538,7 @@ class MPC:
         if (self._predictor is None or self.n_outputs <= _LARGE_IMAGE_PIXELS
                 or self.horizon * self.n_inputs > _CONDENSED_LIMIT):
             return None
-        if self._hot is None:
-            self._hot = self._new_dual()
-        return self._dual_step(dx0, self._hot, predict=True)
+        return self._dual_step(dx0, self._working_set_dual(), predict=True)
 
     def _dual_step(self, dx0, qp=None, predict=False):
         """The step by the dual active-set method (`qp`, default the

@@ -182,7 +182,7 @@ class _DualActiveSetQP:
     """The condensed tracking QP, solved by the dual active-set method.
 
     `condensed` (an ``_ActiveSetPredictor``) provides ``Phi``, ``Gamma``,
-    ``D``, ``H``, ``G``, ``Qbar``, ``Rbar``, ``Q``, ``C`` and the deviation
+    ``D``, ``H``, ``G``, ``Q``, ``C``, the stage cost and the deviation
     bounds (read at every solve, so a re-centred predictor is followed).
 
     The inputs fixed at a bound by the warm start are eliminated: the
@@ -1049,7 +1049,7 @@ class _SolveState:
         v = self.v
         X, excess, outputs = self.rows_at_v()     # the last check's
         positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
-        cost = float(dx0 @ c.Q @ dx0 + X @ c.Qbar @ X + v @ c.Rbar @ v)
+        cost = float(c._cost(dx0, X.reshape(c.N, c.r), v.reshape(c.N, c.q)))
         # The L1 price of the saturated rows (an active row sits on its
         # bound: its round-off excess times rho is no cost).  Relaxed: some
         # row needs slack (a saturated row may also sit at its kink).

@@ -66,15 +66,12 @@ class UncertaintyBackoff:
         #: Pixels whose back-off is exact (bool ``(p,)``; None: all of them).
         self.exact = None
         self._next = None
-        self._S = self._bound = self._target_input = None
+        self._S = self._bound = None
 
     def compute(self, u):
         """The back-off at the target input `u`: exact on the pixels that
         came near their bound last step (every pixel on the first)."""
-        self._target_input = u
-        J, P = self.estimator._excess_factors(u)
-        S = J @ P @ J.T
-        S = self._S = 0.5 * (S + S.T)
+        S = self._S = self.estimator._steady_excess(u)
         # ||S||_F >= lambda_max(S) >= C_i S C_i' / ||C_i||^2.
         self._bound = (self.estimator.uncertainty_backoff
                        * np.sqrt(np.linalg.norm(S)) * self._row_norms)

@@ -162,3 +162,13 @@ def reference_plate_steps(mpc, steps, plant=None):
     for _ in range(steps):
         x = plant.step(x, mpc.control(plant.observe(x)))
     return plant, x
+
+
+def dense_state_weight(condensed):
+    """``Qbar``, the block-diagonal state weight of a condensed QP (an
+    ``_ActiveSetPredictor``) as a dense ``(N r, N r)`` matrix: the reference
+    its stage-by-stage products are checked against."""
+    import scipy.linalg
+
+    N = condensed.N
+    return scipy.linalg.block_diag(*([condensed.Q] * (N - 1) + [condensed._QN]))

@@ -30,7 +30,7 @@ def test_condensed_matrices_equal_the_dense_products(horizon):
     # from their block structure; the dense products are the reference, and
     # Gamma against a simulation of the stacked inputs.
     from dmdctrl.mpc._active_set import _ActiveSetPredictor
-    from mpc_helpers import random_system
+    from mpc_helpers import dense_state_weight, random_system
 
     rng = np.random.default_rng(horizon)
     r, q, p = 4, 3, 20
@@ -48,8 +48,9 @@ def test_condensed_matrices_equal_the_dense_products(horizon):
         x = system.A @ x + system.B @ v[k * q:(k + 1) * q]
         states.append(x)
     np.testing.assert_allclose(c.Gamma @ v, np.concatenate(states), atol=1e-12)
-    dense = 2 * (c.Gamma.T @ c.Qbar @ c.Gamma + c.Rbar)
+    Qbar = dense_state_weight(c)
+    dense = 2 * (c.Gamma.T @ Qbar @ c.Gamma + c.Rbar)
     np.testing.assert_allclose(c.H, dense, rtol=1e-13, atol=1e-12)
     assert np.array_equal(c.H, c.H.T)
-    np.testing.assert_allclose(c.G, 2 * c.Gamma.T @ c.Qbar, rtol=1e-13,
+    np.testing.assert_allclose(c.G, 2 * c.Gamma.T @ Qbar, rtol=1e-13,
                                atol=1e-12)

@@ -16,7 +16,8 @@ def counted_rounds(monkeypatch):
     excess, solve = _ActiveSetPredictor._excess, _ActiveSetPredictor.solve
 
     def counting_excess(self, states):
-        counts[-1] += 1
+        if counts:      # (the cold start's own checks precede any solve)
+            counts[-1] += 1
         return excess(self, states)
 
     def counting_solve(self, dx0, rounds=6):

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from dmdctrl.mpc import _dual_active_set, _penalty_newton
-from mpc_helpers import CLARABEL, controllers, hot_start_against, random_system
+from mpc_helpers import (CLARABEL, controllers, dense_state_weight,
+                         hot_start_against, random_system)
 
 DUAL = {"method": "dual_active_set"}
 ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
@@ -130,7 +131,8 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale):
     qp.forget()
     solution = qp.solve(qp.dx0, RHO)
     assert solution is not None
-    constant = float(qp.dx0 @ c.Q @ qp.dx0 + base @ c.Qbar @ base)
+    constant = float(qp.dx0 @ c.Q @ qp.dx0
+                     + base @ dense_state_weight(c) @ base)
     assert solution.objective == pytest.approx(objective + constant, rel=1e-8)
     np.testing.assert_allclose(solution.inputs.ravel(), v, atol=1e-6)
 

@@ -11,7 +11,8 @@ from dmdctrl.mpc import _uncertainty_backoff
 
 def _loop(model, steps=30):
     """The robustness study's offset-free MPC on the reference plate; the
-    inputs, the last back-off and its exact pixels per step."""
+    inputs, the controller, the exact pixels per step and the input the
+    last back-off was computed at (the previous target's, as commanded)."""
     kf = dc.KalmanFilter(model, disturbance="combined",
                          residual_std=dc.estimation.residual_walk_std(2.5e-3, 0.01),
                          uncertainty_backoff=2.0)
@@ -21,12 +22,14 @@ def _loop(model, steps=30):
     x = np.zeros(plant.grid_shape)
     inputs, exact = [], []
     for _ in range(steps):
+        previous_target = mpc.target.u.copy()
         u = mpc.control(plant.observe(x))
         x = plant.step(x, u)
         inputs.append(u)
         state = mpc._offset_free._backoff
         exact.append(None if state.exact is None else state.exact.copy())
-    return np.array(inputs), mpc, exact
+    return (np.array(inputs), mpc, exact,
+            mpc._offset_free.command(previous_target))
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +47,7 @@ def exact_everywhere(reference_model):
 
 def test_backoff_on_the_bound_gives_the_exact_steps(reference_model,
                                                     exact_everywhere):
-    inputs, mpc, exact = _loop(reference_model)
+    inputs, mpc, exact, backoff_input = _loop(reference_model)
     # (To the single precision of the every-pixel product: about 1e-7 of
     # the largest variance, 2e-8 on inputs of up to 10.)
     np.testing.assert_allclose(inputs, exact_everywhere[0], rtol=0, atol=1e-6)
@@ -54,7 +57,7 @@ def test_backoff_on_the_bound_gives_the_exact_steps(reference_model,
     # exact pixels.
     kf = mpc.estimator
     state = mpc._offset_free._backoff
-    full = np.minimum(kf.output_backoff(state._target_input), state._gap)
+    full = np.minimum(kf.output_backoff(backoff_input), state._gap)
     assert np.all(state.values >= full - 1e-9)
     np.testing.assert_allclose(state.values[exact[-1]], full[exact[-1]],
                                rtol=1e-6, atol=1e-12)
@@ -75,6 +78,6 @@ def test_pixels_that_reach_their_bound_are_solved_again_exactly(
 
     monkeypatch.setattr(_uncertainty_backoff.UncertaintyBackoff, "unresolved",
                         counted)
-    inputs, _, _ = _loop(reference_model)
+    inputs = _loop(reference_model)[0]
     np.testing.assert_allclose(inputs, exact_everywhere[0], rtol=0, atol=1e-6)
     assert any(solves)
