@@ -160,6 +160,53 @@ class _Factor:
         self.R[:, m - 1] = 0.0
         self.m = m - 1
 
+    def add_variable(self, coupling, diagonal, normal_entries):
+        """Append a variable (a fixed input released): the factor of the
+        Hessian and active normals grown by one row and column, in
+        O(n^2 + n m^2) instead of a new factorisation.
+
+        With ``H_new = [[H, h], [h', h_jj]]`` and ``t = J' h``, the
+        Cholesky factor of ``H_new`` grows by ``delta = sqrt(h_jj - t't)``
+        and ``J_ext = [[J, -J t / delta], [0, 1 / delta]]`` satisfies
+        ``J_ext' H_new J_ext = I``.  The active normals gain their entries
+        ``n_j`` in the new variable: ``J_ext' N_new = [R; 0; rho']`` with
+        ``rho = (n_j - R' t_1) / delta``, and a QR of the small ``[R; rho']``
+        (``m + 1`` rows) re-triangularises it, applied to the ``m + 1``
+        columns of ``J_ext`` it mixes.
+
+        Parameters
+        ----------
+        coupling : numpy.ndarray, (n,)
+            ``h``: the Hessian's entries between the new and the current
+            variables (in the factor's row order).
+        diagonal : float
+            ``h_jj``.
+        normal_entries : numpy.ndarray, (m,)
+            The active normals' entries in the new variable.
+        """
+        n, m = self.J.shape[0], self.m
+        t = self.J.T @ coupling
+        schur = diagonal - t @ t
+        if not schur > 1e-12 * abs(diagonal):
+            raise np.linalg.LinAlgError(
+                "released input: Hessian not positive definite in the factor")
+        delta = np.sqrt(schur)
+        J = np.zeros((n + 1, n + 1), order="F")
+        J[:n, :n] = self.J
+        J[:n, n] = (self.J @ t) / -delta
+        J[n, n] = 1.0 / delta
+        R = np.zeros((n + 1, n + 1))
+        if m:
+            small = np.empty((m + 1, m))
+            small[:m] = self.R[:m, :m]
+            small[m] = (normal_entries - t[:m] @ self.R[:m, :m]) / delta
+            rotation, triangle = scipy.linalg.qr(small, mode="full",
+                                                 check_finite=False)
+            columns = np.append(np.arange(m), n)
+            J[:, columns] = J[:, columns] @ rotation
+            R[:m, :m] = triangle[:m]
+        self.J, self.R = J, R
+
     def split(self, d):
         """Primal direction ``z`` and multiplier change ``r`` of a normal
         with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``)."""
@@ -445,7 +492,7 @@ class _DualActiveSetQP:
         self.reason = None
         try:
             return self._solve(dx0, rho)
-        except (np.linalg.LinAlgError, _Restart) as error:
+        except np.linalg.LinAlgError as error:
             self.reason = f"numerical: {error}"
             self.forget()
             return None
@@ -622,10 +669,6 @@ class _RowRanges:
                 np.concatenate([upper_side + spread, lower_side + spread], axis=1))
 
 
-class _Restart(Exception):
-    """The factorisation lost an independent constraint (round-off)."""
-
-
 class _SolveState:
     """The sets and iterates of one :meth:`_DualActiveSetQP.solve`."""
 
@@ -788,15 +831,10 @@ class _SolveState:
                 and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]
         self._dual_feasible(side, kept)
 
-    def _rebuild(self, want, kinds, normals=None, rhs=None, mu=None,
-                 strict=False):
+    def _rebuild(self, want, kinds):
         """Factor a basis for the fixed inputs `want` and the general
-        constraints `kinds` (the fixed inputs the basis lacks first).
-
-        `normals`, `rhs`, `mu` of `kinds` if known (else formed, zero
-        multipliers); a dependent constraint is skipped (`strict`: raises
-        :class:`_Restart`).
-        """
+        constraints `kinds` (the fixed inputs the basis lacks first, zero
+        multipliers); a dependent constraint is skipped."""
         mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(
             want, self.pinned)
         self.fixed_pinned = self.pinned[self.fixed] != 0
@@ -807,16 +845,8 @@ class _SolveState:
         self.fixed_sign = self.side[self.fixed].astype(float)
         extra = [(0, int(j), float(want[j]))
                  for j in np.flatnonzero((want != 0) & ~mask)]
-        values = np.zeros(len(extra) + len(kinds))
-        if normals is not None:
-            unit_normals, unit_rhs = self._entries(extra)
-            normals = np.vstack([unit_normals, normals])
-            rhs = np.concatenate([unit_rhs, rhs])
-            values[len(extra):] = mu
-            kinds = extra + list(kinds)
-        else:
-            kinds = extra + list(kinds)
-            normals, rhs = self._entries(kinds)
+        kinds = extra + list(kinds)
+        normals, rhs = self._entries(kinds)
         self.normals = np.empty((self.free.size + 1, self.nv))
         self.normals_fixed = np.empty((self.free.size + 1, self.fixed.size))
         self.rhs, self.kinds = np.empty(self.free.size + 1), []
@@ -825,34 +855,26 @@ class _SolveState:
         self.input_set = np.zeros((2, self.nv), dtype=bool)
         if len(kinds) > 4 and self.free.size:
             # Many constraints: one blocked QR instead of rank-one updates
-            # (a release re-factors the whole active set: a tenth of the
-            # time of adding its constraints one by one).
+            # (a tenth of the time of adding them one by one).
             self.factor = _Factor(J0)
             D = self.factor.J.T @ normals[:, self.free].T
             added = self.factor.add_block(D).tolist()
-            if strict and len(added) < len(kinds):
-                raise _Restart("dependent active set after a release")
             for j in added:
                 self.normals[len(self.kinds)] = normals[j]
                 self.normals_fixed[len(self.kinds)] = normals[j, self.fixed]
                 self.rhs[len(self.kinds)] = rhs[j]
                 self.kinds.append(kinds[j])
                 self._mark(kinds[j], True)
-            self.mu = values[added]
+            self.mu = np.zeros(len(added))
             self.caps = np.array([self.rho if kinds[j][0] == 1 else np.inf
                                   for j in added])
         else:
             self.factor = _Factor(J0)
-            added = []
-            for j, (kind, normal, b, value) in enumerate(
-                    zip(kinds, normals, rhs, values)):
+            for kind, normal, b in zip(kinds, normals, rhs):
                 d = self.factor.project(normal[self.free])
                 tail = np.linalg.norm(d[self.factor.m:])
                 if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
-                    self._append(kind, normal, b, value, d)
-                    added.append(j)
-                elif strict:
-                    raise _Restart("dependent active set after a release")
+                    self._append(kind, normal, b, 0.0, d)
         self.g_eff = self._priced()
         self.v = np.zeros(self.nv)
         self.mu_fixed = np.zeros(self.fixed.size)
@@ -935,23 +957,31 @@ class _SolveState:
 
     def release(self, j):
         """Fixed input `j` (its multiplier reached 0) becomes free; the
-        iterates stay (the other fixed inputs the new basis lacks become
-        general constraints with their multipliers)."""
-        want = self.side.copy()
-        want[self.fixed[j]] = 0
-        v, mu_fixed = self.v, np.delete(self.mu_fixed, j)
-        fixed = np.delete(self.fixed, j)
+        iterates, the active set and its multipliers stay (the input's
+        multiplier is 0).  The factor grows by the input's row and column
+        (:meth:`_Factor.add_variable`) instead of being re-factored: the
+        free set's Cholesky factor and the active normals' QR would
+        otherwise be formed anew at every release."""
+        index = int(self.fixed[j])
         m = self.m
-        kinds, normals = list(self.kinds), self.normals[:m].copy()
-        rhs, mu = self.rhs[:m].copy(), self.mu.copy()
-        saved_fixed = dict(zip(fixed.tolist(), mu_fixed))
-        self._rebuild(want, kinds, normals, rhs, mu, strict=True)
-        # Multipliers: general ones kept (the lacking fixed inputs first,
-        # with theirs), fixed ones looked up.
-        lacking = [saved_fixed[kind[1]] for kind in self.kinds[:len(self.kinds) - m]]
-        self.mu = np.concatenate([lacking, mu])
-        self.v = v
-        self.mu_fixed = np.array([saved_fixed[i] for i in self.fixed.tolist()])
+        self.factor.add_variable(self.H_fixed_free[j], self.qp.cond.H[index, index],
+                                 self.normals_fixed[:m, j])
+        self.free = np.append(self.free, index)
+        self.fixed = np.delete(self.fixed, j)
+        self.H_fixed = np.delete(self.H_fixed, j, axis=0)
+        self.H_fixed_free = self.H_fixed[:, self.free]
+        self.fixed_pinned = np.delete(self.fixed_pinned, j)
+        self.fixed_sign = np.delete(self.fixed_sign, j)
+        self.side[index] = 0
+        self.mu_fixed = np.delete(self.mu_fixed, j)
+        # One more free variable: room for one more general constraint.
+        normals = np.empty((self.free.size + 1, self.nv))
+        normals[:m] = self.normals[:m]
+        normals_fixed = np.empty((self.free.size + 1, self.fixed.size))
+        normals_fixed[:m] = np.delete(self.normals_fixed[:m], j, axis=1)
+        rhs = np.empty(self.free.size + 1)
+        rhs[:m] = self.rhs[:m]
+        self.normals, self.normals_fixed, self.rhs = normals, normals_fixed, rhs
 
     # -- iterates
     def exact(self):

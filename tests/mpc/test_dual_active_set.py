@@ -48,6 +48,50 @@ def test_factor_updates_keep_the_goldfarb_idnani_invariants():
     np.testing.assert_allclose(mu, expected[n:], atol=1e-10)
 
 
+@pytest.mark.parametrize("active", [0, 1, 5, 9])
+def test_added_variable_equals_a_fresh_factorisation(active):
+    """A released input grows the factor (no re-factorisation): the grown
+    J, R keep J' H J = I and J' N = [R; 0] on the enlarged variables, and
+    the equality-constrained minimiser equals a dense KKT solve."""
+    rng = np.random.default_rng(active)
+    n = 11
+    M = rng.standard_normal((n + 1, n + 1))
+    H = M @ M.T + np.eye(n + 1)
+    # The released variable is index 4 of the full problem; the factor's
+    # rows follow the free list, the new variable last.
+    order = np.array([j for j in range(n + 1) if j != 4] + [4])
+    free = order[:n]
+    U = np.linalg.cholesky(H[np.ix_(free, free)]).T
+    factor = _Factor(np.linalg.inv(U))
+    normals = rng.standard_normal((active, n + 1))
+    for a in normals:
+        factor.add(factor.project(a[free]))
+    factor.add_variable(H[free, 4], H[4, 4], normals[:, 4])
+    H_new, N_new = H[np.ix_(order, order)], normals[:, order].T
+    J, R, m = factor.J, factor.R[:active, :active], factor.m
+    assert J.shape == (n + 1, n + 1) and m == active and J.flags.f_contiguous
+    np.testing.assert_allclose(J.T @ H_new @ J, np.eye(n + 1), atol=1e-10)
+    product = J.T @ N_new
+    np.testing.assert_allclose(product[:m], R, atol=1e-10)
+    np.testing.assert_allclose(product[m:], 0.0, atol=1e-10)
+    assert np.allclose(R, np.triu(R))
+    g, b = rng.standard_normal(n + 1), rng.standard_normal(m)
+    v, mu = factor.equality_solution(g, b)
+    kkt = np.block([[H_new, N_new], [N_new.T, np.zeros((m, m))]])
+    expected = np.linalg.solve(kkt, np.concatenate([-g, b]))
+    np.testing.assert_allclose(v, expected[:n + 1], atol=1e-9)
+    np.testing.assert_allclose(mu, expected[n + 1:], atol=1e-9)
+    # Further updates work on the grown factor.
+    a = rng.standard_normal(n + 1)
+    factor.add(factor.project(a[order]))
+    factor.remove(0)
+    N_after = np.column_stack([N_new, a[order]])[:, 1:]
+    product = factor.J.T @ N_after
+    np.testing.assert_allclose(product[factor.m:], 0.0, atol=1e-10)
+    np.testing.assert_allclose(factor.J.T @ H_new @ factor.J, np.eye(n + 1),
+                               atol=1e-10)
+
+
 @pytest.mark.parametrize("soft", [False, True])
 def test_dual_equals_clarabel_and_all_rows_over_a_closed_loop(system, reference,
                                                               soft):
