@@ -517,9 +517,7 @@ class _DualActiveSetQP:
         checks = 0
         iterations = 0
         while True:
-            entry = s.violated_input()
-            if entry is None:
-                entry = s.from_pool()
+            entry = s.most_violated()
             if entry is None:
                 # Every row checked; when none is violated, once more from
                 # the exact solution of the sets (no drift of the updates).
@@ -1003,44 +1001,59 @@ class _SolveState:
         self.mu_fixed = -self.fixed_sign * full_gradient
 
     # -- violated constraints
-    def violated_input(self):
-        """The most violated input bound (not active), or None."""
+    def most_violated(self):
+        """The violated constraint to add next, or None: among the input
+        bounds that are not active and the pool's rows, the one farthest
+        away by steepest edge -- the violation over the length of the
+        normal's part outside the active span, in the metric of ``H``.
+
+        Nearly parallel rows of neighbouring pixels then do not push each
+        other out in turn, and an input bound competes with the rows on
+        the same scale: taken first whenever violated, input bounds were
+        added and dropped again as the rows entered (measured on the
+        reference plate's hot start: 377 -> 298 pivots in its slowest
+        step, 338 -> 161 in another)."""
         tol = self.qp.tolerance
+        factor = self.factor
         over = self.v - self.upper
         under = self.lower - self.v
         over[self.side != 0] = under[self.side != 0] = -np.inf
         over[self.input_set[0]] = under[self.input_set[1]] = -np.inf
-        j_over, j_under = int(np.argmax(over)), int(np.argmax(under))
-        if max(over[j_over], under[j_under]) <= tol:
+        worst = np.maximum(over, under)
+        inputs = np.flatnonzero(worst > tol)
+        input_score = -np.inf
+        if inputs.size:
+            # A free input's bound normal is a unit vector: its projection
+            # is the input's row of J.
+            position = np.empty(self.nv, dtype=np.intp)
+            position[self.free] = np.arange(self.free.size)
+            tails = factor.J[position[inputs], factor.m:]
+            scores = worst[inputs] / np.maximum(
+                np.sqrt(np.einsum("ij,ij->i", tails, tails)), 1e-300)
+            best_input = int(np.argmax(scores))
+            input_score = scores[best_input]
+        if self.pool is not None:
+            kinds, normals, rhs, used = self.pool
+            values = normals @ self.v - rhs
+            values[used] = -np.inf
+            open_ = np.flatnonzero(values > tol)
+            if open_.size:
+                tails = factor.J[:, factor.m:].T @ normals[open_][:, self.free].T
+                scores = values[open_] / np.maximum(
+                    np.sqrt(np.einsum("ij,ij->j", tails, tails)), 1e-300)
+                best_row = int(np.argmax(scores))
+                if scores[best_row] > input_score:
+                    best = int(open_[best_row])
+                    used[best] = True
+                    return kinds[best], normals[best], rhs[best], values[best]
+        if not inputs.size:
             return None
-        j, sign, violation = ((j_over, 1.0, over[j_over])
-                              if over[j_over] >= under[j_under]
-                              else (j_under, -1.0, under[j_under]))
+        j = int(inputs[best_input])
+        sign = 1.0 if over[j] >= under[j] else -1.0
         normal = np.zeros(self.nv)
         normal[j] = sign
         rhs = self.upper[j] if sign > 0 else -self.lower[j]
-        return (0, j, sign), normal, rhs, violation
-
-    def from_pool(self):
-        """The most violated row of the pool, or None."""
-        if self.pool is None:
-            return None
-        kinds, normals, rhs, used = self.pool
-        values = normals @ self.v - rhs
-        values[used] = -np.inf
-        open_ = np.flatnonzero(values > self.qp.tolerance)
-        if not open_.size:
-            return None
-        # Steepest edge: the violation over the length of the normal's
-        # part outside the active span (in the metric of H), i.e. the
-        # distance to the row; nearly parallel rows of neighbouring pixels
-        # then do not push each other out in turn.
-        tails = self.factor.J[:, self.factor.m:].T @ normals[open_][:, self.free].T
-        length = np.sqrt((tails ** 2).sum(axis=0))
-        score = values[open_] / np.maximum(length, 1e-300)
-        best = int(open_[np.argmax(score)])
-        used[best] = True
-        return kinds[best], normals[best], rhs[best], values[best]
+        return (0, j, sign), normal, rhs, worst[j]
 
     def fill_pool(self):
         """Check every row; the most violated of each stage and side form
