@@ -568,17 +568,18 @@ class _DualActiveSetQP:
             # (general constraints) or 0 (fixed inputs; pinned ones stay).
             dual = release = np.inf
             general = released = -1
+            # (Masked divisions in place: a pivot is tens of small array
+            # operations, each gather and scatter costs a few microseconds.)
             if m:
                 limits = np.full(m, np.inf)
-                falling, rising = step < 0, step > 0
-                limits[falling] = s.mu[falling] / -step[falling]
-                limits[rising] = (s.caps[rising] - s.mu[rising]) / step[rising]
+                np.divide(s.mu, -step, out=limits, where=step < 0)
+                np.divide(s.caps - s.mu, step, out=limits, where=step > 0)
                 general = int(np.argmin(limits))
                 dual = limits[general]
             falling = (fixed_step < 0) & ~s.fixed_pinned
             if falling.any():
                 fixed_limits = np.full(fixed_step.size, np.inf)
-                fixed_limits[falling] = s.mu_fixed[falling] / -fixed_step[falling]
+                np.divide(s.mu_fixed, -fixed_step, out=fixed_limits, where=falling)
                 released = int(np.argmin(fixed_limits))
                 release = fixed_limits[released]
             saturation = cap_new - mu_new
