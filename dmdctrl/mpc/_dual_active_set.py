@@ -380,19 +380,23 @@ class _DualActiveSetQP:
             c, N, r, q = self.cond, self.N, self.r, self.q
             # Gamma's first block column holds A^d B: one product with C.
             markov = c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
-            by_pixel = c.C @ markov.reshape(r, N * q)               # (p, N q)
             H = c.H
             # min(0, a_ij) and max(0, a_ij) of the rows of both sides (the
             # lower side's normal is -G, min(0, -G) = -max(0, G)), stacked
-            # (2 p, N q): one product per update.
-            p = by_pixel.shape[0]
+            # (2 p, N q): one product per update.  Formed in place, with no
+            # temporary of the tables' size: at this size the first step's
+            # cost is touching fresh memory, not the arithmetic.
+            p = c.C.shape[0]
             low, high = np.empty((2 * p, N * q)), np.empty((2 * p, N * q))
+            by_pixel = high[:p]                                     # (p, N q)
+            np.matmul(c.C, markov.reshape(r, N * q), out=by_pixel)
+            absolute = np.abs(by_pixel.T, out=np.empty((N * q, p)))
             np.minimum(by_pixel, 0.0, out=low[:p])
-            np.maximum(by_pixel, 0.0, out=high[:p])
+            np.maximum(by_pixel, 0.0, out=by_pixel)
             np.negative(high[:p], out=low[p:])
             np.negative(low[:p], out=high[p:])
             self._gains = {
-                "absolute": np.ascontiguousarray(np.abs(by_pixel).T),
+                "absolute": absolute,
                 "low": low, "high": high,
                 "H_positive": np.maximum(H, 0.0),
                 "H_negative": np.minimum(H, 0.0)}
