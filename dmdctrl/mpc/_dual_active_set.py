@@ -440,8 +440,8 @@ class _DualActiveSetQP:
         # stage b <= k, so its min(0, a_ij) is the negative part of G for
         # the upper side and minus the positive part for the lower.
         low_gains, high_gains = gains["low"], gains["high"]
-        H = c.H
         H_positive, H_negative = gains["H_positive"], gains["H_negative"]
+        H_absolute = H_positive - H_negative
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         uncertain = np.zeros((N, 2 * p))
         low_part, high_part = np.zeros((N, N * q)), np.zeros((N, N * q))
@@ -470,7 +470,7 @@ class _DualActiveSetQP:
             high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
                              + rho * most_price)
             # A margin for round-off in the sums (relative to their terms).
-            margin = 1e-9 * (np.abs(g) + (H_positive - H_negative)
+            margin = 1e-9 * (np.abs(g) + H_absolute
                              @ np.maximum(np.abs(lower), np.abs(upper))
                              + np.abs(linear) + rho * (np.abs(least_price)
                                                        + np.abs(most_price))) + tol
