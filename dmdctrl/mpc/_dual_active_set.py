@@ -291,12 +291,8 @@ class _DualActiveSetQP:
         H = self.cond.H
         U = scipy.linalg.cholesky(H[np.ix_(free, free)], lower=False,
                                   check_finite=False)
-        # U^-1 in place (LAPACK trtri, a third of the flops of solving
-        # against the identity).
-        J0, info = (scipy.linalg.lapack.dtrtri(U, lower=0, overwrite_c=1)
-                    if free.size else (U, 0))
-        if info != 0:
-            raise np.linalg.LinAlgError(f"singular basis factor (trtri {info})")
+        J0 = scipy.linalg.solve_triangular(U, np.eye(free.size),
+                                           check_finite=False)
         basis = (wanted.copy(), free, fixed, J0, H[fixed])
         size = J0.nbytes + basis[4].nbytes
         while self.bases and size + sum(
