@@ -236,8 +236,9 @@ class _DualActiveSetQP:
     factorisation lives in the free inputs (``H_ff = U'U``, ``J_0 = U^-1``,
     cached per free set), the other active constraints (pixel rows, input
     bounds met during the solve) are its general constraints, and a fixed
-    input whose multiplier reaches 0 is released (a refactorisation).  The
-    active set of the last solve, shifted one stage, starts the next one.
+    input whose multiplier reaches 0 is released (the factor grows by its
+    row and column, :meth:`_Factor.add_variable`).  The active set of the
+    last solve, shifted one stage, starts the next one.
     """
 
     def __init__(self, condensed, tolerance, max_iterations, bases=None):
