@@ -92,6 +92,16 @@ def test_added_variable_equals_a_fresh_factorisation(active):
                                atol=1e-10)
 
 
+def test_added_variable_on_an_empty_free_set():
+    """Every input fixed, one released: the factor of the 1 x 1 Hessian."""
+    factor = _Factor(np.zeros((0, 0)))
+    factor.add_variable(np.zeros(0), 4.0, np.zeros(0))
+    np.testing.assert_allclose(factor.J, [[0.5]])
+    assert factor.m == 0 and factor.J.flags.f_contiguous
+    with pytest.raises(np.linalg.LinAlgError, match="positive definite"):
+        _Factor(np.eye(1)).add_variable(np.ones(1), 1.0, np.zeros(0))
+
+
 @pytest.mark.parametrize("soft", [False, True])
 def test_dual_equals_clarabel_and_all_rows_over_a_closed_loop(system, reference,
                                                               soft):
