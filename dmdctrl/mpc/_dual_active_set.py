@@ -207,11 +207,13 @@ class _Factor:
             R[:m, :m] = triangle[:m]
         self.J, self.R = J, R
 
-    def split(self, d):
+    def split(self, d, primal=True):
         """Primal direction ``z`` and multiplier change ``r`` of a normal
-        with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``)."""
+        with ``J' a = d`` (GI's step: ``z = -J_2 d_2``, ``r = -R^-1 d_1``);
+        ``z = 0`` without `primal` (a normal in the active span)."""
         m = self.m
-        z = -(self.J[:, m:] @ d[m:])
+        z = (-(self.J[:, m:] @ d[m:]) if primal
+             else np.zeros(self.J.shape[0]))
         return z, -_upper_solve(self.R[:m, :m], d[:m])
 
     def equality_solution(self, g, b):
@@ -559,12 +561,10 @@ class _DualActiveSetQP:
         for iteration in range(1, budget + 1):
             factor, m = s.factor, s.factor.m
             d = factor.project(normal_free)
-            z_free, step = factor.split(d)
             tail_squared = float(d[m:] @ d[m:])
             dependent = tail_squared <= _DEPENDENT ** 2 * max(float(d @ d), 1e-300)
-            if dependent:
-                # No primal move: only the multipliers shift.
-                z_free[:] = 0.0
+            # Dependent: no primal move, only the multipliers shift.
+            z_free, step = factor.split(d, primal=not dependent)
             full = np.inf if dependent else violation / tail_squared
             fixed_step = -s.fixed_sign * (
                 s.H_fixed_free @ z_free + normal_fixed
