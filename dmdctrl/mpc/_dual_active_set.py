@@ -567,7 +567,8 @@ class _DualActiveSetQP:
             z_free, step = factor.split(d, primal=not dependent)
             full = np.inf if dependent else violation / tail_squared
             fixed_step = -s.fixed_sign * (
-                s.H_fixed_free @ z_free + normal_fixed
+                (normal_fixed if dependent
+                 else s.H_fixed_free @ z_free + normal_fixed)
                 + s.normals_fixed[:m].T @ step)
             # The step lengths at which a multiplier reaches 0 or its cap
             # (general constraints) or 0 (fixed inputs; pinned ones stay).
