@@ -244,7 +244,7 @@ class MPC:
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
-        self._interior = self._certified_excess = None
+        self._interior = self._large_interior = self._certified_excess = None
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -426,11 +426,14 @@ class MPC:
         self._hot = None
         if dual:
             self._dual = self._new_dual()
-        self._interior = None
+        self._interior = self._large_interior = None
         if self.method == "interior_point":
-            self._interior = _InteriorPointQP(
-                self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
-                self.tolerance)
+            self._interior = self._new_interior()
+
+    def _new_interior(self):
+        """An interior-point QP for the model and weights."""
+        return _InteriorPointQP(self.A, self.B, self.C, self.Q, self.QN,
+                                self.R, self.horizon, self.tolerance)
 
     def _new_dual(self):
         """A dual active-set QP on the predictor."""
@@ -523,22 +526,41 @@ class MPC:
 
     def _large_image_step(self, dx0):
         """Working set on a large image: a step the prediction did not
-        certify, by the dual active-set method, or None (PIQP).
+        certify, by the dual active-set method from the last step's sets,
+        or by the interior-point method on a working set of rows (no last
+        sets, or the dual method failed); None below the threshold.
 
         Above ``_LARGE_IMAGE_PIXELS`` pixels PIQP's working set stalls when
         thousands of pixels come near their bounds together: its hard QP
         grows to thousands of rows and stops at the iteration cap, and the
         soft fallback needs a slack per violated row (measured on the
         reference physics at 10,000 pixels: more than 15 minutes for 15
-        steps from the zero field).  The dual method adds one independent
-        row at a time and prices saturated rows linearly (8.3 ms median, 3.6
-        s worst on the same run).  Same optimum; below the threshold
-        nothing changes.
+        steps from the zero field).  Warm from the last step's sets, the
+        dual method adds one independent row at a time and prices saturated
+        rows linearly (tens of milliseconds).  Without them (the first step,
+        the plate at its lower bound everywhere), it churns through the
+        thousands of nearly parallel pixel rows at their bound (10,000
+        pixels: 5,000 pivots, 2.5 s; 25,600 pixels: its cap of 22,600
+        pivots after 110 s), where the interior-point method's iterations
+        do not depend on how the rows are arranged.  Same optimum; below
+        the threshold nothing changes.
         """
         if (self._predictor is None or self.n_outputs <= _LARGE_IMAGE_PIXELS
                 or self.horizon * self.n_inputs > _CONDENSED_LIMIT):
             return None
-        return self._dual_step(dx0, self._working_set_dual(), predict=True)
+        dual = self._working_set_dual()
+        step = None
+        if not dual.is_cold:
+            step = self._dual_step(dx0, dual, predict=True)
+        if step is None:
+            if self._large_interior is None:
+                self._large_interior = self._new_interior()
+            step, solution = self._interior_step(dx0, self._large_interior,
+                                                 working_set=True)
+            # Its sets start the dual method of the next step.
+            dual.warm_from(solution.input_side, solution.binding,
+                           solution.saturated)
+        return step
 
     def _dual_step(self, dx0, qp=None, predict=False):
         """The step by the dual active-set method (`qp`, default the
@@ -567,20 +589,31 @@ class MPC:
 
         A step whose first stage misses a bound whatever ``u_0`` does (a
         hot start) has no hard solution: it goes to the interior-point
-        method's soft QP directly.  A hard-QP (or slack-free soft) result
-        hands its working rows to the predictor, which polishes it to the
-        exact active-set solution and predicts the next step.
+        method's soft QP directly.
         """
         hot = self._first_stage_infeasible(dx0)
         if not hot:
             step = self._predicted_step(dx0)
             if step is not None:
                 return step
+        return self._interior_step(dx0, self._interior)[0]
+
+    def _interior_step(self, dx0, qp, working_set=False):
+        """The step by the interior-point QP `qp` with every row (or on a
+        working set of rows,
+        :meth:`~._interior_point._InteriorPointQP.solve_working_set`), and
+        the solution.
+
+        A hard-QP (or slack-free soft) result hands its working rows to the
+        predictor, which polishes it to the exact active-set solution and
+        predicts the next step.
+        """
         u_s, y_s = self.target.u, self.target.y
         (u_low, u_high), (y_low, y_high) = self._u_bounds, self._y_bounds
-        solution = self._interior.solve(
-            dx0, u_low - u_s, u_high - u_s, y_low - y_s, y_high - y_s,
-            self._residual, self.penalty if self.soft else None)
+        solve = qp.solve_working_set if working_set else qp.solve
+        solution = solve(dx0, u_low - u_s, u_high - u_s, y_low - y_s,
+                         y_high - y_s, self._residual,
+                         self.penalty if self.soft else None)
         states, inputs = solution.states, solution.inputs
         objective, max_violation = solution.objective, solution.max_violation
         polished = self._polish(dx0, inputs, solution.outputs,
@@ -590,10 +623,11 @@ class MPC:
             objective, max_violation = polished.objective, polished.max_violation
         return StepResult(
             status="INTERIOR_POINT", iterations=solution.iterations,
-            objective=objective, solves=1, setups=0,
+            objective=objective, solves=solution.rounds, setups=0,
             rows=solution.rows, max_violation=max_violation,
             slack=solution.slack, relaxed=solution.relaxed,
-            polished=polished is not None, states=states, inputs=inputs)
+            polished=polished is not None, states=states,
+            inputs=inputs), solution
 
     def _polish(self, dx0, inputs, outputs, candidates, relaxed):
         """A solver's step certified exactly on its active set by the
@@ -739,7 +773,8 @@ class MPC:
             self._tracking.reset()
         if self._predictor is not None:
             self._predictor.forget()
-        for qp in (self._dual, self._hot, self._interior):
+        for qp in (self._dual, self._hot, self._interior,
+                   self._large_interior):
             if qp is not None:
                 qp.forget()
 

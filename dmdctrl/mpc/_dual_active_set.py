@@ -255,6 +255,24 @@ class _DualActiveSetQP:
         self.bases[wanted.tobytes()] = basis
         return basis
 
+    @property
+    def is_cold(self):
+        """True without sets to start from (none solved since
+        :meth:`forget`)."""
+        return not (self._warm_rows or self._warm_side.any()
+                    or self._saturated.any())
+
+    def warm_from(self, side, active, saturated):
+        """Start the next solve from another solver's optimum: its inputs
+        at a bound `side` (N, q: -1 / +1 lower / upper), its `active` rows
+        at their bound and its `saturated` rows (violated, priced), each
+        (N, 2 p) bool, as if this QP had solved the step (the next solve
+        shifts them one stage and makes them dual feasible)."""
+        self._warm_side = np.asarray(side, dtype=np.int8).ravel().copy()
+        self._warm_rows = [(int(k), int(i), 1.0)
+                           for k, i in np.argwhere(active & ~saturated)]
+        self._saturated = np.array(saturated, dtype=bool)
+
     # -------------------------------------------------------------- rows
     def _excess(self, X):
         """Row values ``s C_i x_k - b_i`` of every row, (N, 2 p), and the

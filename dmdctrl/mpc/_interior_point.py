@@ -63,6 +63,24 @@ _HARD_ATTEMPT = 60
 #: The penalty of the feasibility probe after a hard solve failed.
 _PROBE_PENALTY = 1e8
 
+#: Most violated rows of each stage and side that join a working set per
+#: round (:meth:`_InteriorPointQP.solve_working_set`).
+_WORKING_ROWS_PER_STAGE = 80
+
+#: Working-set rounds before every row is solved at once.
+_WORKING_ROUNDS = 30
+
+#: A stage and side whose rows are still violated after a round grows its
+#: rows by this factor (10,000 px from the plate at its lower bound: 16
+#: rounds and 590 iterations doubling, 12 and 483 at four times).
+_WORKING_SET_GROWTH = 4
+
+#: Relative accuracy of a working-set round.  The solves on a few thousand
+#: nearly parallel rows at their kinks stall at the last digits of
+#: _ACCURACY (the Riccati factor of weights beyond 1e20 loses definiteness);
+#: 1e-9 leaves the objective within 1e-11 of the every-row solve's.
+_WORKING_SET_ACCURACY = 1e-9
+
 
 @dataclasses.dataclass(frozen=True)
 class InteriorPointSolution:
@@ -79,6 +97,13 @@ class InteriorPointSolution:
     priced: int               # rows priced linearly
     iterations: int           # Newton iterations
     candidates: np.ndarray    # (N, 2 p) bool: the active rows (for a polish)
+    excess: np.ndarray        # (N, 2 p): every row's excess at the optimum
+    priced_rows: np.ndarray   # (N, 2 p) bool: the rows priced linearly
+    input_side: np.ndarray = None  # (N, q) int8: -1 / +1 at a lower / upper bound
+    binding: np.ndarray = None     # (N, 2 p) bool: every row at its bound
+                                   # with a multiplier (candidates uncapped)
+    saturated: np.ndarray = None   # (N, 2 p) bool: the rows paid for
+    rounds: int = 1           # working-set rounds (solve_working_set)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,7 +133,13 @@ class _Iterate:
 class _RowSet:
     """The output rows of one solve, as flat indices into the stage-major
     ``(N, 2 p)`` layout ``[upper rows | lower rows]``: values, gradients and
-    pixel weights for all of them by products with ``C``."""
+    the Newton system's pixel terms for all of them by products with ``C``.
+
+    Every row of the horizon: products with all of ``C``.  A subset (a
+    working set, :meth:`_InteriorPointQP.solve_working_set`): the signed
+    rows ``a_i = +-C_pixel`` gathered stage by stage, so that an iteration
+    costs ``O(rows r)``, not ``O(N p r)``.
+    """
 
     def __init__(self, qp, mask, y_low, y_high):
         N, p = qp.N, qp.p
@@ -119,30 +150,57 @@ class _RowSet:
         self.bound = np.broadcast_to(bound, (N, 2 * p)).ravel()[self.flat]
         self.size = self.flat.size
         self._all = self.size == 2 * N * p
+        if not self._all:
+            index = self.flat % (2 * p)
+            sign = np.where(index < p, 1.0, -1.0)
+            self._pixel = index % p
+            self._normals = qp.C[self._pixel] * sign[:, None]      # (rows, r)
+            # flat is sorted, hence stage-major: one slice per stage.
+            edges = np.searchsorted(self.stage, np.arange(N + 1))
+            self._slices = [slice(edges[k], edges[k + 1]) for k in range(N)]
 
     def values(self, states):
-        """``a_i' x_k`` of every row (one ``(N x r)(r x p)`` product)."""
+        """``a_i' x_k`` of every row."""
+        if not self._all:
+            return np.einsum("ij,ij->i", self._normals, states[self.stage])
         outputs = states @ self.qp._C_rows
-        full = np.concatenate([outputs, -outputs], axis=1).ravel()
-        return full if self._all else full[self.flat]
-
-    def _scattered(self, z):
-        if self._all:
-            return z.reshape(self.N, 2 * self.p)
-        full = np.zeros(2 * self.N * self.p)
-        full[self.flat] = z
-        return full.reshape(self.N, 2 * self.p)
+        return np.concatenate([outputs, -outputs], axis=1).ravel()
 
     def gradient(self, z):
         """``sum_i z_i a_i`` per stage, (N, r)."""
-        full = self._scattered(z)
+        if not self._all:
+            total = np.zeros((self.N, self.qp.r))
+            for k, part in enumerate(self._slices):
+                if part.stop > part.start:
+                    total[k] = z[part] @ self._normals[part]
+            return total
+        full = z.reshape(self.N, 2 * self.p)
         p = self.p
         return (full[:, :p] - full[:, p:]) @ self.qp.C
 
-    def pixel_weights(self, w):
-        """Per stage and pixel the weights of its two rows added, (N, p)."""
-        full = self._scattered(w)
-        return full[:, :self.p] + full[:, self.p:]
+    def add_newton_terms(self, Q_stages, w):
+        """``Q_k += C' D_k C`` (``D_k`` the rows' weights `w` of stage
+        ``k``, a pixel's upper and lower rows added), in place."""
+        if not self._all:
+            for k, part in enumerate(self._slices):
+                if part.stop > part.start:
+                    block = self._normals[part]
+                    Q_stages[k] += (block.T * w[part]) @ block
+            return
+        full = w.reshape(self.N, 2 * self.p)
+        pixels = full[:, :self.p] + full[:, self.p:]               # (N, p)
+        C = self.qp.C
+        # Late in a solve the weights of the rows far from their bound
+        # (or saturated) are 1e-20 of the active rows': they change no
+        # bit of the sum and are skipped (half the pixels or more).
+        negligible = pixels < 1e-16 * pixels.max(axis=1, keepdims=True)
+        for k in range(self.N):
+            kept = np.flatnonzero(~negligible[k])
+            if 2 * kept.size < self.p:
+                block = C[kept]
+                Q_stages[k] += (block.T * pixels[k, kept]) @ block
+            else:
+                Q_stages[k] += (self.qp._C_rows * pixels[k]) @ C
 
 
 class _InteriorPointQP:
@@ -244,7 +302,8 @@ class _InteriorPointQP:
 
     # --------------------------------------------------------- solving
     # --------------------------------------------------------- solving
-    def solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty):
+    def solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty,
+              members=None, start=None, try_hard=True, accuracy=_ACCURACY):
         """The optimum of the tracking QP with every pixel row.
 
         Parameters
@@ -261,6 +320,13 @@ class _InteriorPointQP:
             ``rho`` of the soft QP; None: the hard QP.  The soft QP is
             tried hard first (as PIQP's soft fallback): without slacks,
             and its result can be polished by the active-set predictor.
+        members : (N, 2 p) bool array, optional
+            Solve with these rows only (a working set; default every row).
+        start : (N, q) array, optional
+            The inputs to start from (default the last solve's, one stage
+            on, or the unconstrained optimum).
+        try_hard : bool, optional
+            False: a soft QP is solved with its slacks at once.
 
         Returns
         -------
@@ -273,19 +339,20 @@ class _InteriorPointQP:
         MPCError
             The iteration cap was reached.
         """
+        arguments = (dx0, du_min, du_max, y_low, y_high, residual)
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            unavoidable = self.unavoidable_rows(dx0, du_min, du_max, y_low,
-                                                y_high, residual)
-            if penalty is not None and not unavoidable.any():
+            unavoidable = self.unavoidable_rows(*arguments)
+            if penalty is not None and try_hard and not unavoidable.any():
                 try:
-                    return self._solve(dx0, du_min, du_max, y_low, y_high,
-                                       residual, None, unavoidable,
-                                       min(_HARD_ATTEMPT, self.max_iterations))
+                    return self._solve(*arguments, None, unavoidable, members,
+                                       start, min(_HARD_ATTEMPT,
+                                                  self.max_iterations),
+                                       accuracy)
                 except (_NotConverged, MPCInfeasibleError):
                     pass
             try:
-                return self._solve(dx0, du_min, du_max, y_low, y_high,
-                                   residual, penalty, unavoidable)
+                return self._solve(*arguments, penalty, unavoidable, members,
+                                   start, accuracy=accuracy)
             except _NotConverged as failure:
                 if penalty is not None:
                     raise MPCError(str(failure)) from None
@@ -294,8 +361,8 @@ class _InteriorPointQP:
             # with a large rho, a slack-free optimum is the hard optimum;
             # slack that stays means no input sequence meets every row.
             try:
-                probe = self._solve(dx0, du_min, du_max, y_low, y_high,
-                                    residual, _PROBE_PENALTY, unavoidable)
+                probe = self._solve(*arguments, _PROBE_PENALTY, unavoidable,
+                                    members, start, accuracy=accuracy)
             except _NotConverged:
                 raise MPCError(message) from None
         if probe.relaxed:
@@ -305,8 +372,65 @@ class _InteriorPointQP:
                 f"{probe.slack:.3g}")
         return probe
 
+    def solve_working_set(self, dx0, du_min, du_max, y_low, y_high, residual,
+                          penalty, guess=None):
+        """:meth:`solve` on a working set of rows grown until no other row
+        is violated: the same optimum, at a cost per iteration set by the
+        working set, not by the pixels.
+
+        Each round solves the QP with the working set's rows only and
+        checks every row at its optimum (one ``(N x r)(r x p)`` product);
+        the (up to) ``_WORKING_ROWS_PER_STAGE`` most violated rows of each
+        stage and side then join.  A round without a violated row outside
+        the set is the optimum of the whole QP: the other rows hold with
+        zero multipliers, so its KKT conditions are the whole QP's.  Rows
+        only join, and a stage and side still violated grows its rows by
+        ``_WORKING_SET_GROWTH``: the rounds grow like the log of the rows
+        needed, capped by ``_WORKING_ROUNDS`` (then every row is solved at
+        once).  Each round is solved to ``_WORKING_SET_ACCURACY``.
+
+        Parameters
+        ----------
+        guess : (N, 2 p) bool array, optional
+            Rows to start with (e.g. the last step's active rows, shifted).
+
+        Other parameters, returns and raises as :meth:`solve`.
+        """
+        N, p = self.N, self.p
+        members = (np.zeros((N, 2 * p), dtype=bool) if guess is None
+                   else np.array(guess, dtype=bool))
+        finite = np.concatenate([np.isfinite(y_high), np.isfinite(y_low)])
+        arguments = (dx0, du_min, du_max, y_low, y_high, residual, penalty)
+        start, try_hard = None, True
+        for round_ in range(1, _WORKING_ROUNDS + 1):
+            solution = self.solve(*arguments, members=members, start=start,
+                                  try_hard=try_hard,
+                                  accuracy=_WORKING_SET_ACCURACY)
+            # Slack paid on the working set: its hard QP has no solution,
+            # nor has any larger set's (no hard attempt in later rounds).
+            try_hard = try_hard and not solution.relaxed
+            start = solution.inputs
+            with np.errstate(invalid="ignore"):
+                violated = ((solution.excess > self.tolerance)
+                            & finite[None, :] & ~members & ~solution.priced_rows)
+            if not violated.any():
+                return dataclasses.replace(solution, rounds=round_)
+            score = np.where(violated, solution.excess, -np.inf)
+            for side in (slice(0, p), slice(p, 2 * p)):
+                block, held = score[:, side], members[:, side]
+                counts = np.minimum(np.maximum(
+                    _WORKING_ROWS_PER_STAGE,
+                    (_WORKING_SET_GROWTH - 1) * held.sum(axis=1)), p)
+                for k in np.flatnonzero(np.isfinite(block).any(axis=1)):
+                    top = np.argpartition(-block[k], counts[k] - 1)[:counts[k]]
+                    held[k, top[np.isfinite(block[k, top])]] = True
+        solution = self.solve(*arguments, start=start, try_hard=try_hard,
+                              accuracy=_WORKING_SET_ACCURACY)
+        return dataclasses.replace(solution, rounds=_WORKING_ROUNDS + 1)
+
     def _solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty,
-               unavoidable, max_iterations=None):
+               unavoidable, members=None, start=None, max_iterations=None,
+               accuracy=_ACCURACY):
         N, p = self.N, self.p
         soft = penalty is not None
         if not soft and unavoidable.any():
@@ -317,9 +441,14 @@ class _InteriorPointQP:
                 f"bound at stage {stage + 1} whatever the inputs do")
         priced = unavoidable if soft else np.zeros_like(unavoidable)
         finite = np.concatenate([np.isfinite(y_high), np.isfinite(y_low)])
-        rows = _RowSet(self, finite[None, :] & ~priced, y_low, y_high)
+        mask = finite[None, :] & ~priced
+        if members is not None:
+            mask &= members
+        rows = _RowSet(self, mask, y_low, y_high)
         linear = self._priced_terms(priced, penalty)
-        if self._previous is not None:
+        if start is not None:
+            start = _Trajectory(states=None, inputs=start)
+        elif self._previous is not None:
             # The last step's inputs, one stage on: a start near the
             # optimum (about a tenth fewer iterations on a hot start); the
             # states follow from them (_start simulates).
@@ -329,7 +458,7 @@ class _InteriorPointQP:
             start = self._unconstrained(dx0, linear, residual)
         iterate, iterations = self._interior_point(
             rows, linear, dx0, du_min, du_max, residual, penalty, start,
-            max_iterations or self.max_iterations)
+            max_iterations or self.max_iterations, accuracy)
         outputs, excess = self._excess(iterate.states, y_low, y_high)
         if (excess[priced] <= self.tolerance).any():
             # Cannot happen (a priced row misses its bound whatever the
@@ -363,7 +492,7 @@ class _InteriorPointQP:
         # field has thousands of dependent rows at the bound, whose
         # multipliers the interior point spreads over all of them; the
         # predictor certifies an independent subset of the candidates.
-        candidates = np.abs(excess) <= 1e3 * self.tolerance
+        touching = np.abs(excess) <= 1e3 * self.tolerance
         multipliers = np.zeros(excess.size)
         multipliers[rows.flat] = iterate.lam
         multipliers = multipliers.reshape(excess.shape)
@@ -372,14 +501,25 @@ class _InteriorPointQP:
         # A touching row with a negligible multiplier does not bind (a field
         # held exactly on its bound by u = u_s): no candidate.
         significant = max(1e-7, 1e-3 * float(multipliers.max(initial=0.0)))
-        candidates &= ((multipliers >= kth[:, None])
-                       & (multipliers > significant))
+        candidates = (touching & (multipliers >= kth[:, None])
+                      & (multipliers > significant))
         return InteriorPointSolution(
             inputs=inputs, states=states, outputs=outputs.T, objective=cost,
             max_violation=float(positive.max(initial=0.0)), slack=slack,
             relaxed=slack > 0.0, rows=int(np.count_nonzero(candidates)),
             priced=int(np.count_nonzero(priced)), iterations=iterations,
-            candidates=candidates)
+            candidates=candidates, excess=excess, priced_rows=priced,
+            input_side=self._input_side(iterate),
+            binding=touching & (multipliers > significant),
+            saturated=priced | (excess > 1e3 * self.tolerance))
+
+    @staticmethod
+    def _input_side(iterate):
+        """-1 / +1 for the inputs at their lower / upper bound, (N, q): a
+        bound whose multiplier exceeds its slack (an interior point is at
+        no bound exactly)."""
+        return np.where(iterate.lam_high > iterate.t_high, 1, np.where(
+            iterate.lam_low > iterate.t_low, -1, 0)).astype(np.int8)
 
     # ------------------------------------------------ the Newton steps
     def _start(self, rows, dx0, du_min, du_max, residual, penalty, previous,
@@ -438,25 +578,14 @@ class _InteriorPointQP:
     def _newton_weights(self, rows, weight):
         """The stage matrices ``2 Q_k + C' D_k C`` (``D_k`` the pixels'
         weights, upper and lower rows added): one ``(r x p)(p x r)``
-        product a stage."""
+        product a stage (of the working set's rows for a subset)."""
         Q_stages = self._state_weights.copy()
         if rows.size:
-            pixels = rows.pixel_weights(weight)                  # (N, p)
-            # Late in a solve the weights of the rows far from their bound
-            # (or saturated) are 1e-20 of the active rows': they change no
-            # bit of the sum and are skipped (half the pixels or more).
-            negligible = pixels < 1e-16 * pixels.max(axis=1, keepdims=True)
-            for k in range(self.N):
-                kept = np.flatnonzero(~negligible[k])
-                if 2 * kept.size < self.p:
-                    block = self.C[kept]
-                    Q_stages[k] += (block.T * pixels[k, kept]) @ block
-                else:
-                    Q_stages[k] += (self._C_rows * pixels[k]) @ self.C
+            rows.add_newton_terms(Q_stages, weight)
         return Q_stages
 
     def _interior_point(self, rows, linear, dx0, du_min, du_max, residual,
-                        penalty, previous, max_iterations):
+                        penalty, previous, max_iterations, accuracy=_ACCURACY):
         """Mehrotra's predictor-corrector; returns the converged iterate
         and the iterations used."""
         N, q = self.N, self.q
@@ -493,11 +622,11 @@ class _InteriorPointQP:
             scale = 1.0 + max(np.abs(g_x).max(initial=0.0),
                               np.abs(g_u).max(initial=0.0))
             objective = 1.0 + self._magnitude(it, linear)
-            if (primal <= _ACCURACY * bound_scale
-                    and dual <= _ACCURACY * scale
+            if (primal <= accuracy * bound_scale
+                    and dual <= accuracy * scale
                     and (not soft or np.abs(r_soft).max(initial=0.0)
-                         <= _ACCURACY * penalty)
-                    and complementarity <= 10 * _ACCURACY * objective):
+                         <= accuracy * penalty)
+                    and complementarity <= 10 * accuracy * objective):
                 return it, iteration - 1
             if not np.isfinite(complementarity) or (
                     not soft and it.lam.max(initial=0.0) > 1e14 * scale):
