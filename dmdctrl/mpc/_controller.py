@@ -74,6 +74,14 @@ def _certified_result(certified):
 #: same physics already took tens of seconds a step there.
 _LARGE_IMAGE_PIXELS = 4096
 
+#: Pixels up to which a large image's step without a last step's sets (the
+#: first) is still the dual method's (:meth:`MPC._large_image_step`); above,
+#: the interior point's on a working set.  Measured on the reference physics
+#: from the zero field: 10,000 pixels, dual 2.5 s (5,065 pivots) against the
+#: interior point's 2.2-3.4 s; 25,600 pixels, the dual method's cap of
+#: 22,600 pivots after 110 s against 14 s.
+_COLD_DUAL_PIXELS = 16384
+
 
 class MPC:
     """Tracking MPC of a linear model's outputs on PIQP's sparse QP.
@@ -526,9 +534,10 @@ class MPC:
 
     def _large_image_step(self, dx0):
         """Working set on a large image: a step the prediction did not
-        certify, by the dual active-set method from the last step's sets,
-        or by the interior-point method on a working set of rows (no last
-        sets, or the dual method failed); None below the threshold.
+        certify, by the dual active-set method, or by the interior-point
+        method on a working set of rows (above ``_COLD_DUAL_PIXELS`` pixels
+        without a last step's sets, or when the dual method fails); None
+        below the threshold.
 
         Above ``_LARGE_IMAGE_PIXELS`` pixels PIQP's working set stalls when
         thousands of pixels come near their bounds together: its hard QP
@@ -542,24 +551,25 @@ class MPC:
         thousands of nearly parallel pixel rows at their bound (10,000
         pixels: 5,000 pivots, 2.5 s; 25,600 pixels: its cap of 22,600
         pivots after 110 s), where the interior-point method's iterations
-        do not depend on how the rows are arranged.  Same optimum; below
-        the threshold nothing changes.
+        do not depend on how the rows are arranged (its optimum to relative
+        accuracy 1e-9, polished to the exact one when no slack is paid).
+        Below ``_LARGE_IMAGE_PIXELS`` nothing changes.
         """
         if (self._predictor is None or self.n_outputs <= _LARGE_IMAGE_PIXELS
                 or self.horizon * self.n_inputs > _CONDENSED_LIMIT):
             return None
         dual = self._working_set_dual()
-        step = None
-        if not dual.is_cold:
+        if not dual.is_cold or self.n_outputs <= _COLD_DUAL_PIXELS:
             step = self._dual_step(dx0, dual, predict=True)
-        if step is None:
-            if self._large_interior is None:
-                self._large_interior = self._new_interior()
-            step, solution = self._interior_step(dx0, self._large_interior,
-                                                 working_set=True)
-            # Its sets start the dual method of the next step.
-            dual.warm_from(solution.input_side, solution.binding,
-                           solution.saturated)
+            if step is not None:
+                return step
+        if self._large_interior is None:
+            self._large_interior = self._new_interior()
+        step, solution = self._interior_step(dx0, self._large_interior,
+                                             working_set=True)
+        # Its sets start the dual method of the next step.
+        dual.warm_from(solution.input_side, solution.binding,
+                       solution.saturated)
         return step
 
     def _dual_step(self, dx0, qp=None, predict=False):

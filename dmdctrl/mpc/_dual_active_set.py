@@ -262,16 +262,29 @@ class _DualActiveSetQP:
         return not (self._warm_rows or self._warm_side.any()
                     or self._saturated.any())
 
-    def warm_from(self, side, active, saturated):
-        """Start the next solve from another solver's optimum: its inputs
-        at a bound `side` (N, q: -1 / +1 lower / upper), its `active` rows
-        at their bound and its `saturated` rows (violated, priced), each
-        (N, 2 p) bool, as if this QP had solved the step (the next solve
-        shifts them one stage and makes them dual feasible)."""
-        self._warm_side = np.asarray(side, dtype=np.int8).ravel().copy()
-        self._warm_rows = [(int(k), int(i), 1.0)
-                           for k, i in np.argwhere(active & ~saturated)]
-        self._saturated = np.array(saturated, dtype=bool)
+    def warm_from(self, side, active, saturated, same_step=False):
+        """Start a solve from another solver's optimum: its inputs at a
+        bound `side` (N, q: -1 / +1 lower / upper), its `active` rows at
+        their bound and its `saturated` rows (violated, priced), each
+        (N, 2 p) bool.
+
+        By default the sets are kept as if this QP had solved the step:
+        the next solve shifts them one stage.  With `same_step` they start
+        a solve of the same step (a crossover from an approximate optimum
+        to the exact one; the last stage's rows are not carried).
+        """
+        N, q = self.N, self.q
+        side = np.asarray(side, dtype=np.int8).reshape(N, q)
+        saturated = np.array(saturated, dtype=bool)
+        rows = np.argwhere(active & ~saturated)
+        if same_step:
+            # One stage back, so that the solve's shift restores them.
+            side = np.concatenate([side[:1], side[:-1]])
+            saturated = np.concatenate([saturated[:1], saturated[:-1]])
+            rows[:, 0] += 1
+        self._warm_side = side.ravel().copy()
+        self._warm_rows = [(int(k), int(i), 1.0) for k, i in rows if k < N]
+        self._saturated = saturated
 
     # -------------------------------------------------------------- rows
     def _excess(self, X):
