@@ -60,6 +60,13 @@ _ACCURACY = 1e-11
 #: feasible ones converged in 10-50 iterations on the reference plate).
 _HARD_ATTEMPT = 60
 
+#: Relative accuracy accepted when the Newton step breaks down before
+#: _ACCURACY is reached (the Riccati factor of barrier weights beyond 1e20
+#: is not definite).  Reference plate from its zero field, every row: the
+#: breakdown came at iteration 17; 1e-10 was reached at iteration 21 and
+#: its objective is 5e-12 from the exact (active-set) optimum's.
+_BREAKDOWN_ACCURACY = 1e-8
+
 #: The penalty of the feasibility probe after a hard solve failed.
 _PROBE_PENALTY = 1e8
 
@@ -622,11 +629,11 @@ class _InteriorPointQP:
             scale = 1.0 + max(np.abs(g_x).max(initial=0.0),
                               np.abs(g_u).max(initial=0.0))
             objective = 1.0 + self._magnitude(it, linear)
-            if (primal <= accuracy * bound_scale
-                    and dual <= accuracy * scale
-                    and (not soft or np.abs(r_soft).max(initial=0.0)
-                         <= accuracy * penalty)
-                    and complementarity <= 10 * accuracy * objective):
+            reached = max(primal / bound_scale, dual / scale,
+                          np.abs(r_soft).max(initial=0.0) / penalty
+                          if soft else 0.0,
+                          complementarity / (10 * objective))
+            if reached <= accuracy:
                 return it, iteration - 1
             if not np.isfinite(complementarity) or (
                     not soft and it.lam.max(initial=0.0) > 1e14 * scale):
@@ -650,6 +657,12 @@ class _InteriorPointQP:
                                        self._newton_weights(rows, weight),
                                        R_stages)
             except np.linalg.LinAlgError:
+                if reached <= _BREAKDOWN_ACCURACY:
+                    # Rows at their bound to round-off (thousands of
+                    # nearly parallel pixels at the plate's ambient bound):
+                    # weights beyond 1e20 leave no definite Newton step,
+                    # and the iterate is as accurate as double allows.
+                    return it, iteration - 1
                 # Weights beyond double range: a hard QP without a solution
                 # drives its multipliers to infinity (decided by the probe).
                 break

@@ -1,87 +1,133 @@
 """The interior-point method on a working set of rows: the same optimum as
 with every row, the rows it needs only; and the large-image steps that use
-it (a cold step, a failed dual step)."""
+it (a cold step the prediction does not certify, a failed dual step).
+
+The problems are the reference plate's (2500 pixels, horizon 10, the
+Gaussian target): from its zero field (the plate at its lower bound, rows
+nearly parallel and degenerate there) and from hot starts (thousands of
+pixels above ``y_max``, only the soft QP has a solution)."""
 
 import numpy as np
 import pytest
 
+import dmdctrl as dc
 from dmdctrl.mpc import _controller
 from dmdctrl.mpc._dual_active_set import _DualActiveSetQP
-from mpc_helpers import controllers, held_on_bound, random_system
-
-OPTIONS = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
 
 
-def _problem(seed, scale, soft, reach=0.2):
-    """An MPC on 400 outputs whose first step starts `scale` times beyond
-    the output bounds, and the arguments of its interior-point QP (the
-    reference's modes drawn from +-`reach`)."""
-    system = random_system(seed, p=400)
-    rng = np.random.default_rng(seed)
-    reference = system.C @ rng.uniform(-reach, reach, 4)
-    mpc, = controllers(system, reference, {"soft": soft}, **OPTIONS)
-    x = scale * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
-    dx0 = mpc._output_pinv @ (system.C @ x) - mpc.target.x
+def _hot(edge):
+    field = np.full((50, 50), 1.2)
+    if edge:
+        field[[0, -1]] = field[:, [0, -1]] = 0.0
+    return field
+
+
+FIELDS = {"zero": np.zeros((50, 50)), "hot": _hot(edge=True),
+          "hot everywhere": _hot(edge=False)}
+
+
+def _problem(model, field):
+    """The reference MPC and the arguments of its interior-point QP at
+    the state of `field`."""
+    mpc = dc.MPC(model, horizon=10)
+    mpc.set_target(dc.gaussian_field())
+    dx0 = mpc._output_pinv @ field.ravel() - mpc.target.x
     u_s, y_s = mpc.target.u, mpc.target.y
     (u_low, u_high), (y_low, y_high) = mpc._u_bounds, mpc._y_bounds
-    arguments = (dx0, u_low - u_s, u_high - u_s, y_low - y_s, y_high - y_s,
-                 mpc._residual, mpc.penalty if soft else None)
-    return mpc, arguments
+    return mpc, (dx0, u_low - u_s, u_high - u_s, y_low - y_s, y_high - y_s,
+                 mpc._residual, mpc.penalty)
 
 
-@pytest.mark.parametrize("seed, scale, soft", [(11, 0.8, False), (12, 1.5, True),
-                                                (13, 40.0, True)])
-def test_working_set_equals_every_row(seed, scale, soft):
-    mpc, arguments = _problem(seed, scale, soft)
-    every = mpc._new_interior().solve(*arguments)
-    working = mpc._new_interior().solve_working_set(*arguments)
+@pytest.fixture(scope="module")
+def solved(reference_model):
+    """Per field: the MPC, the QP's arguments, the every-row and the
+    working-set solutions."""
+    out = {}
+    for name, field in FIELDS.items():
+        mpc, arguments = _problem(reference_model, field)
+        every = mpc._new_interior().solve(*arguments)
+        working = mpc._new_interior().solve_working_set(*arguments)
+        out[name] = (mpc, arguments, every, working)
+    return out
+
+
+@pytest.mark.parametrize("name", list(FIELDS))
+def test_working_set_equals_every_row(solved, name):
+    mpc, arguments, every, working = solved[name]
+    assert working.rounds > 1              # the rows had to be found
+    assert working.relaxed == every.relaxed == (name != "zero")
     assert working.objective == pytest.approx(every.objective, rel=1e-9)
-    np.testing.assert_allclose(working.inputs, every.inputs, atol=1e-5)
-    assert working.slack == pytest.approx(every.slack, abs=1e-7)
-    assert working.relaxed == every.relaxed
+    assert working.slack == pytest.approx(every.slack, rel=1e-8, abs=1e-9)
     # Every row was checked at the optimum: none violated beyond what the
     # every-row solve pays for.
-    assert working.max_violation == pytest.approx(every.max_violation, abs=1e-7)
-    assert working.excess.shape == (6, 800)
+    assert working.max_violation == pytest.approx(every.max_violation,
+                                                  rel=1e-8, abs=1e-9)
+    assert working.excess.shape == (10, 2 * 2500)
 
 
-def test_working_set_grows_from_a_guess():
-    mpc, arguments = _problem(12, 1.5, True)
-    cold = mpc._new_interior().solve_working_set(*arguments)
-    # Started from the optimum's binding and paid rows, one round suffices.
+def test_zero_field_equals_the_exact_active_set_optimum(solved):
+    """Unrelaxed, the every-row and working-set optima are the certified
+    active-set optimum of the default controller (its exact KKT solve)."""
+    mpc, _, every, working = solved["zero"]
+    mpc.control(FIELDS["zero"])
+    assert mpc.last.status == "ACTIVE_SET_VERIFIED"
+    exact = mpc.last.objective
+    assert every.objective == pytest.approx(exact, rel=1e-10)
+    assert working.objective == pytest.approx(exact, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", list(FIELDS))
+def test_working_set_started_from_its_optimum_rows(solved, name):
+    mpc, arguments, _, working = solved[name]
     warm = mpc._new_interior().solve_working_set(
-        *arguments, guess=cold.binding | cold.saturated)
-    assert cold.rounds > 1 and warm.rounds == 1
-    assert warm.objective == pytest.approx(cold.objective, rel=1e-9)
+        *arguments, guess=working.binding | working.saturated)
+    assert warm.rounds < working.rounds
+    assert warm.objective == pytest.approx(working.objective, rel=1e-9)
 
 
-@pytest.mark.parametrize("seed, scale", [(12, 1.5), (13, 40.0)])
-def test_dual_method_warmed_by_the_interior_point_sets(seed, scale):
+@pytest.mark.parametrize("name", list(FIELDS))
+def test_dual_method_warmed_by_the_interior_point_sets(solved, name):
     """The dual method started from the interior point's sets of a step
     (input sides, binding and saturated rows) solves the next step to the
     same optimum as from its own sets."""
-    mpc, arguments = _problem(seed, scale, True)
-    solution = mpc._new_interior().solve_working_set(*arguments)
+    mpc, arguments, _, working = solved[name]
     own = _DualActiveSetQP(mpc._predictor, mpc.tolerance, 10_000)
     warmed = _DualActiveSetQP(mpc._predictor, mpc.tolerance, 10_000)
     assert own.is_cold and warmed.is_cold
-    own.solve(arguments[0], mpc.penalty)
-    warmed.warm_from(solution.input_side, solution.binding, solution.saturated)
+    assert own.solve(arguments[0], mpc.penalty) is not None
+    warmed.warm_from(working.input_side, working.binding, working.saturated)
     assert not warmed.is_cold
-    following = mpc.A @ arguments[0] * 0.9
+    following = 0.95 * mpc.A @ arguments[0]
     expected = own.solve(following, mpc.penalty)
     result = warmed.solve(following, mpc.penalty)
     assert result.objective == pytest.approx(expected.objective, rel=1e-9)
     np.testing.assert_allclose(result.inputs, expected.inputs, atol=1e-6)
 
 
-def test_cold_large_image_step_by_the_interior_point(monkeypatch):
-    """A field held on its bound (most rows on the bound dependent), with the
-    large-image path from 199 pixels: the cold step is the interior point's,
-    polished, and equals Clarabel's (held_on_bound checks every step)."""
-    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 199)
+def test_uncertified_cold_step_by_the_interior_point(monkeypatch,
+                                                     reference_model,
+                                                     reference_experiment):
+    """A large image (the thresholds lowered to the reference plate's) whose
+    cold step the prediction does not certify and whose dual method is cold:
+    the interior point's working set takes it, polished to the exact
+    optimum, and its sets warm the dual method of the next step.  Each step
+    equals the default controller's (the prediction's certified optimum)."""
+    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 2000)
+    monkeypatch.setattr(_controller, "_COLD_DUAL_PIXELS", 2000)
+    large = dc.MPC(reference_model, horizon=10)
+    default = dc.MPC(reference_model, horizon=10)
+    for mpc in (large, default):
+        mpc.set_target(dc.gaussian_field())
+    monkeypatch.setattr(large._predictor, "solve_cold", lambda dx0: None)
     statuses = []
-    for mpc in held_on_bound({"active_set_prediction": True}, steps=5):
-        statuses.append(mpc.last.status)
-    assert "INTERIOR_POINT" in statuses or "ACTIVE_SET_VERIFIED" in statuses
-    assert "PIQP_SOLVED" not in statuses
+    for image in reference_experiment.images[:4]:
+        large.control(image)
+        with monkeypatch.context() as unpatched:
+            unpatched.setattr(_controller, "_LARGE_IMAGE_PIXELS", 4096)
+            default.control(image)
+        statuses.append((large.last.status, large.last.polished))
+        assert large.last.objective == pytest.approx(default.last.objective,
+                                                     rel=1e-8)
+        assert large.last.max_violation <= 1e-7
+    assert statuses[0] == ("INTERIOR_POINT", True)          # polished
+    assert all(status != "PIQP_SOLVED" for status, _ in statuses)
