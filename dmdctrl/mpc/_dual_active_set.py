@@ -260,6 +260,8 @@ class _DualActiveSetQP:
         self._warm_side = np.zeros(self.nv, dtype=np.int8)
         self._warm_rows = []
         self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
+        # The problem the sets are the optimum of: (dx0, rho), or None.
+        self._solved = None
 
     # ----------------------------------------------------- factorisation
     def _basis(self, want, required=None):
@@ -335,6 +337,7 @@ class _DualActiveSetQP:
         self._warm_side = side.ravel().copy()
         self._warm_rows = [(int(k), int(i), 1.0) for k, i in rows if k < N]
         self._saturated = saturated
+        self._solved = None
 
     # -------------------------------------------------------------- rows
     def _excess(self, X):
@@ -540,7 +543,8 @@ class _DualActiveSetQP:
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
-        s.warm_start(self._warm_side, self._warm_rows, self._saturated)
+        s.warm_start(self._warm_side, self._warm_rows, self._saturated,
+                     shift=not self._repeats(dx0, rho))
         if s.soft and s.many_violated():
             changed = s.lock_certain()
             if s.locked.any() and _penalty_newton.ROUNDS > 0:
@@ -577,7 +581,25 @@ class _DualActiveSetQP:
         solution = s.result(dx0, iterations, checks)
         self._warm_side, self._warm_rows = s.warm_sets()
         self._saturated = s.saturated.copy()
+        self._solved = (np.array(dx0, dtype=float), rho)
         return solution
+
+    def _repeats(self, dx0, rho):
+        """True when `dx0` is the last solve's initial state to within
+        1e3 tolerances (and `rho` its penalty): its sets, unshifted, are
+        then the optimum's or next to it.
+
+        A loop whose state does not move (its optimal plan is no input at
+        all: measured on the reference physics at 160 x 160 pixels from the
+        zero field, whose model's heater responses dip below the ambient
+        lower bound) solves the same QP every step; the sets shifted one
+        stage are another plan's and took 13,000-20,000 pivots a step
+        (2.4-5 s), unshifted none.
+        """
+        if self._solved is None or self._solved[1] != rho:
+            return False
+        return bool(np.max(np.abs(dx0 - self._solved[0]), initial=0.0)
+                    <= 1e3 * self.tolerance)
 
     def _pivot(self, s, entry, rho, budget):
         """Goldfarb-Idnani's step for one violated constraint: raise its
@@ -743,27 +765,34 @@ class _SolveState:
         return np.count_nonzero(wrong) > 4 * _POOL_PER_STAGE * self.N
 
     # -- sets
-    def warm_start(self, side, rows, saturated):
-        """The last solve's sets, shifted one stage, made dual feasible."""
+    def warm_start(self, side, rows, saturated, shift=True):
+        """The last solve's sets, shifted one stage (unless not `shift`:
+        the same step again), made dual feasible."""
         q, N = self.qp.q, self.N
         side = side.reshape(N, q)
-        want = np.concatenate([side[1:], side[-1:]]).ravel().copy()
+        lag = 1 if shift else 0
+        if shift:
+            side = np.concatenate([side[1:], side[-1:]])
+            saturated = np.concatenate([saturated[1:],
+                                        np.zeros_like(saturated[:1])])
+        want = side.ravel().copy()
         # An input cannot be fixed at an infinite bound.
         want[(want > 0) & ~np.isfinite(self.upper)] = 0
         want[(want < 0) & ~np.isfinite(self.lower)] = 0
-        self.saturated = (np.concatenate([saturated[1:],
-                                          np.zeros_like(saturated[:1])])
-                          & self.finite) if self.soft else np.zeros(
-                              (N, 2 * self.p), dtype=bool)
-        kept = [(1, k - 1, i, sign) for k, i, sign in rows
-                if k > 0 and self.finite[0, i]
-                and (sign < 0) == bool(self.saturated[k - 1, i])]
-        self._dual_feasible(want, kept)
+        self.saturated = (saturated & self.finite) if self.soft else np.zeros(
+            (N, 2 * self.p), dtype=bool)
+        kept = [(1, k - lag, i, sign) for k, i, sign in rows
+                if k >= lag and self.finite[0, i]
+                and (sign < 0) == bool(self.saturated[k - lag, i])]
+        self._dual_feasible(want, kept, guess_bounds=shift)
 
-    def _dual_feasible(self, want, kept):
+    def _dual_feasible(self, want, kept, guess_bounds=True):
         """Factor the inputs fixed in `want` and the pixel rows `kept`;
         drop constraints whose multipliers leave ``[0, cap]`` until none
-        does."""
+        does.  With `guess_bounds`, free inputs beyond a bound are first
+        fixed there (a guess for a shifted or cold start; the sets of the
+        same QP's optimum are not second-guessed: their free inputs are
+        beyond a bound by round-off only)."""
         tol = self.qp.tolerance
         pinned = self.pinned != 0
         for attempt in range(8):
@@ -775,7 +804,7 @@ class _SolveState:
             want = self.wanted()
             beyond = (want == 0) & ((self.v > self.upper + tol)
                                     | (self.v < self.lower - tol))
-            if attempt < 2 and beyond.any() and not (bad.any()
+            if guess_bounds and attempt < 2 and beyond.any() and not (bad.any()
                                                      or bad_fixed.any()):
                 # Free inputs beyond a bound (a cold start, the new last
                 # stage): fixed there as a guess, released if wrong.

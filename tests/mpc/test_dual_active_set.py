@@ -196,6 +196,37 @@ def test_warm_start_round_trip(system, reference):
                                                     rel=1e-10, abs=1e-12)
 
 
+def test_the_same_state_again_starts_from_its_own_sets(reference_model):
+    """The reference plate's hot start solved twice from the same state (a
+    loop that does not move, a frame read twice): the second solve starts
+    from the first's sets unshifted -- no pivot -- and has its optimum; a
+    state beyond 1e3 tolerances away is the next step (shifted sets), and
+    equals a cold solve."""
+    from dmdctrl.mpc._dual_active_set import _DualActiveSetQP
+    mpc = dc.MPC(reference_model, horizon=10)
+    mpc.set_target(dc.gaussian_field())
+    hot = np.full((50, 50), 1.2)
+    hot[[0, -1]] = hot[:, [0, -1]] = 0.0
+    dx0 = mpc.project(hot.ravel()) - mpc.target.x
+    qp = _DualActiveSetQP(mpc._predictor, mpc.tolerance, 20_000)
+    first = qp.solve(dx0, mpc.penalty)
+    assert first.relaxed and first.iterations > 50
+    nudge = np.zeros_like(dx0)
+    nudge[0] = 0.5e3 * mpc.tolerance
+    assert qp._repeats(dx0 + nudge, mpc.penalty)
+    assert not qp._repeats(dx0 + 3 * nudge, mpc.penalty)
+    assert not qp._repeats(dx0, 2 * mpc.penalty)
+    again = qp.solve(dx0, mpc.penalty)
+    assert again.iterations == 0
+    assert again.objective == pytest.approx(first.objective, rel=1e-12)
+    np.testing.assert_allclose(again.inputs, first.inputs, atol=1e-9)
+    moved = 0.9 * dx0
+    warm = qp.solve(moved, mpc.penalty)
+    cold = _DualActiveSetQP(mpc._predictor, mpc.tolerance, 20_000).solve(
+        moved, mpc.penalty)
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-10)
+
+
 def test_method_is_checked(system):
     with pytest.raises(ValueError, match="method must be"):
         dc.MPC(system, method="simplex")
