@@ -406,33 +406,25 @@ class _DualActiveSetQP:
         """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
         row ranges and the pinning test multiply with, formed once per QP
         (the model's, not the target's): 'absolute' ``|G_d|`` as
-        (N q, p), 'low' / 'high' the least and largest ``a_ij`` of the rows
-        of both sides as (2 p, N q), and the positive and negative parts of
+        (N q, p), 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
+        stored: ``C`` times it), and the positive and negative parts of
         the Hessian ``H``."""
         if self._gains is None:
             c, N, r, q = self.cond, self.N, self.r, self.q
             # Gamma's first block column holds A^d B: one product with C.
-            markov = c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
-            H = c.H
-            # min(0, a_ij) and max(0, a_ij) of the rows of both sides (the
-            # lower side's normal is -G, min(0, -G) = -max(0, G)), stacked
-            # (2 p, N q): one product per update.  Formed in place, with no
-            # temporary of the tables' size: at this size the first step's
-            # cost is touching fresh memory, not the arithmetic.
-            p = c.C.shape[0]
-            low, high = np.empty((2 * p, N * q)), np.empty((2 * p, N * q))
-            by_pixel = high[:p]                                     # (p, N q)
-            np.matmul(c.C, markov.reshape(r, N * q), out=by_pixel)
-            absolute = np.abs(by_pixel.T, out=np.empty((N * q, p)))
-            np.minimum(by_pixel, 0.0, out=low[:p])
-            np.maximum(by_pixel, 0.0, out=by_pixel)
-            np.negative(high[:p], out=low[p:])
-            np.negative(low[:p], out=high[p:])
+            markov = np.ascontiguousarray(
+                c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
+            ).reshape(r, N * q)
+            # Formed in place, with no temporary of the table's size: at
+            # this size the first step's cost is touching fresh memory,
+            # not the arithmetic.
+            absolute = np.empty((N * q, c.C.shape[0]))
+            np.matmul(markov.T, c.C.T, out=absolute)
+            np.abs(absolute, out=absolute)
             self._gains = {
-                "absolute": absolute,
-                "low": low, "high": high,
-                "H_positive": np.maximum(H, 0.0),
-                "H_negative": np.minimum(H, 0.0)}
+                "absolute": absolute, "markov": markov,
+                "H_positive": np.maximum(c.H, 0.0),
+                "H_negative": np.minimum(c.H, 0.0)}
         return self._gains
 
     def _pinned(self, base, g, rho):
@@ -468,35 +460,40 @@ class _DualActiveSetQP:
         if not np.isfinite(rho):
             return side, parts.ranges()
         gains = self._markov_gains()
-        # Rows of both sides against the signed gains' parts: a row of
-        # stage k on side s has a_ij = s (C A^(k-b) B)_i for input j of
-        # stage b <= k, so its min(0, a_ij) is the negative part of G for
-        # the upper side and minus the positive part for the lower.
-        low_gains, high_gains = gains["low"], gains["high"]
+        # A row of stage k on side s (+1 upper, -1 lower) has a_ij =
+        # s G_i for input j of stage b <= k (G = C A^(k-b) B), so
+        # min(0, a_ij) = (s G_i - |G_i|) / 2 and max(0, a_ij) =
+        # (s G_i + |G_i|) / 2: over a set of rows, the signed sum is
+        # (w C) A^d B with w the rows' signs per pixel (O(N p r), low
+        # rank), and only the absolute part needs the pixels' table, once
+        # for both sides (the upper and lower rows' |a_ij| are equal).
+        absolute, markov = gains["absolute"], gains["markov"]
         H_positive, H_negative = gains["H_positive"], gains["H_negative"]
         H_absolute = H_positive - H_negative
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         uncertain = np.zeros((N, 2 * p))
-        low_part, high_part = np.zeros((N, N * q)), np.zeros((N, N * q))
+        absolute_part = np.zeros((N, N * q))
         for _ in range(self.nv + 1):       # each round pins an input
             least, most = parts.ranges()
             certain = finite & (least > tol)
             now = (finite & ~certain & (most > -tol)).astype(float)
             # The sums over the uncertain rows of min(0, a_ij) and
-            # max(0, a_ij), updated by the rows that changed (few after
-            # the first round).
+            # max(0, a_ij): the signed part afresh, the absolute part
+            # updated by the pixels whose rows changed (few after the
+            # first round).
+            signed = ((now[:, :p] - now[:, p:]) @ c.C) @ markov
             changed = np.flatnonzero((now != uncertain).any(axis=0))
-            if changed.size > p:              # most rows: no gather
+            if changed.size > p // 2:          # most pixels: no gather
                 delta = now - uncertain
-                low_part += delta @ low_gains
-                high_part += delta @ high_gains
+                absolute_part += (delta[:, :p] + delta[:, p:]) @ absolute.T
             elif changed.size:
-                delta = now[:, changed] - uncertain[:, changed]
-                low_part += delta @ low_gains[changed]
-                high_part += delta @ high_gains[changed]
+                pixels = np.unique(changed % p)
+                delta = (now[:, pixels] - uncertain[:, pixels]
+                         + now[:, pixels + p] - uncertain[:, pixels + p])
+                absolute_part += delta @ absolute[:, pixels].T
             uncertain = now
-            least_price = _by_input_stage(low_part, N, q)
-            most_price = _by_input_stage(high_part, N, q)
+            least_price = _by_input_stage((signed - absolute_part) / 2, N, q)
+            most_price = _by_input_stage((signed + absolute_part) / 2, N, q)
             linear = self._linear_term(np.zeros(self.nv), certain, rho)
             low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
                             + rho * least_price)
