@@ -18,7 +18,8 @@ from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
 from ._options import MPCProblem, MPCSolverOptions, script_target_weight
-from ._results import MPCSolveInfo, StepResult, SteadyStateTarget
+from ._results import (MPCError, MPCInfeasibleError, MPCSolveInfo,
+                       StepResult, SteadyStateTarget)
 from ._working_set import (KKT_SOLVERS, _OutputBoundQP, _SoftenedQP,
                            FirstStageReach)
 
@@ -553,6 +554,10 @@ class MPC:
         pivots after 110 s), where the interior-point method's iterations
         do not depend on how the rows are arranged (its optimum to relative
         accuracy 1e-9, polished to the exact one when no slack is paid).
+        A working set whose round does not converge (measured once, at
+        25,600 pixels with 200 rows joining per stage: 40,648 rows and the
+        iteration cap) is followed by the interior point with every row,
+        and a failure of that by PIQP's working set (None).
         Below ``_LARGE_IMAGE_PIXELS`` nothing changes.
         """
         if (self._predictor is None or self.n_outputs <= _LARGE_IMAGE_PIXELS
@@ -565,8 +570,20 @@ class MPC:
                 return step
         if self._large_interior is None:
             self._large_interior = self._new_interior()
-        step, solution = self._interior_step(dx0, self._large_interior,
-                                             working_set=True)
+        for working_set in (True, False):
+            try:
+                step, solution = self._interior_step(
+                    dx0, self._large_interior, working_set=working_set)
+                break
+            except MPCInfeasibleError:
+                raise
+            except MPCError:
+                # A working-set round that does not converge (thousands of
+                # nearly parallel rows joined at once): every row at once,
+                # then PIQP's working set.
+                continue
+        else:
+            return None
         # Its sets start the dual method of the next step.
         dual.warm_from(solution.input_side, solution.binding,
                        solution.saturated)

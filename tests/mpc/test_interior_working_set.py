@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
-from dmdctrl.mpc import _controller
+from dmdctrl.mpc import _controller, _interior_point
 from dmdctrl.mpc._dual_active_set import _DualActiveSetQP
 
 
@@ -104,6 +104,26 @@ def test_dual_method_warmed_by_the_interior_point_sets(solved, name):
     np.testing.assert_allclose(result.inputs, expected.inputs, atol=1e-6)
 
 
+def _large_controllers(monkeypatch, model):
+    """The reference MPC with the large-image route from 2000 pixels and
+    a prediction that never certifies a cold step, and the default MPC."""
+    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 2000)
+    monkeypatch.setattr(_controller, "_COLD_DUAL_PIXELS", 2000)
+    large = dc.MPC(model, horizon=10)
+    default = dc.MPC(model, horizon=10)
+    for mpc in (large, default):
+        mpc.set_target(dc.gaussian_field())
+    monkeypatch.setattr(large._predictor, "solve_cold", lambda dx0: None)
+    return large, default
+
+
+def _default_objective(monkeypatch, default, image):
+    with monkeypatch.context() as unpatched:
+        unpatched.setattr(_controller, "_LARGE_IMAGE_PIXELS", 4096)
+        default.control(image)
+    return default.last.objective
+
+
 def test_uncertified_cold_step_by_the_interior_point(monkeypatch,
                                                      reference_model,
                                                      reference_experiment):
@@ -112,22 +132,34 @@ def test_uncertified_cold_step_by_the_interior_point(monkeypatch,
     the interior point's working set takes it, polished to the exact
     optimum, and its sets warm the dual method of the next step.  Each step
     equals the default controller's (the prediction's certified optimum)."""
-    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 2000)
-    monkeypatch.setattr(_controller, "_COLD_DUAL_PIXELS", 2000)
-    large = dc.MPC(reference_model, horizon=10)
-    default = dc.MPC(reference_model, horizon=10)
-    for mpc in (large, default):
-        mpc.set_target(dc.gaussian_field())
-    monkeypatch.setattr(large._predictor, "solve_cold", lambda dx0: None)
+    large, default = _large_controllers(monkeypatch, reference_model)
     statuses = []
     for image in reference_experiment.images[:4]:
         large.control(image)
-        with monkeypatch.context() as unpatched:
-            unpatched.setattr(_controller, "_LARGE_IMAGE_PIXELS", 4096)
-            default.control(image)
         statuses.append((large.last.status, large.last.polished))
-        assert large.last.objective == pytest.approx(default.last.objective,
-                                                     rel=1e-8)
+        assert large.last.objective == pytest.approx(
+            _default_objective(monkeypatch, default, image), rel=1e-8)
         assert large.last.max_violation <= 1e-7
     assert statuses[0] == ("INTERIOR_POINT", True)          # polished
     assert all(status != "PIQP_SOLVED" for status, _ in statuses)
+
+
+@pytest.mark.parametrize("failing, status", [
+    (("solve_working_set",), "INTERIOR_POINT"),
+    (("solve_working_set", "solve"), "PIQP_SOLVED")])
+def test_a_failed_interior_point_falls_back(monkeypatch, reference_model,
+                                            failing, status):
+    """A working set that does not converge: every row at once; that
+    failing too, PIQP's working set -- not an error."""
+    large, default = _large_controllers(monkeypatch, reference_model)
+
+    def fails(*args, **kwargs):
+        raise dc.MPCError("the interior-point method did not converge")
+
+    for name in failing:
+        monkeypatch.setattr(_interior_point._InteriorPointQP, name, fails)
+    image = np.zeros((50, 50))
+    large.control(image)
+    assert large.last.status == status
+    assert large.last.objective == pytest.approx(
+        _default_objective(monkeypatch, default, image), rel=1e-8)
