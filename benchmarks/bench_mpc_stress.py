@@ -38,7 +38,11 @@ few steps (``--quick``: 2, default: 3, ``--full``: every step): the largest
 relative objective difference (target 1e-8; objectives below 1 compared
 absolutely), and the peer's median step time as a ratio to ours.  At the
 larger images the peer is checked on the first and last step only
-(``--peer-cap``: skipped when one peer step would take longer).
+(``--peer-cap``: skipped when one peer step would take longer, estimated
+from its measured steps: about 160 us per row from the zero field -- 32 s
+at 10,000 pixels, 58 s at 65,536 -- and from a hot start growing with the
+pixels as well, its soft QP a slack per violated row: 31 s at 10,000
+pixels, more than 15 minutes at 65,536).
 
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
@@ -147,9 +151,12 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
     which = (range(count) if args.full and not large else
              sorted({0, 1, count - 1} if not (args.quick or large)
                     else {0, count - 1}))
-    rows = 2 * int(np.prod(plant.image_shape)) * horizon
+    pixels = int(np.prod(plant.image_shape))
+    rows = 2 * pixels * horizon
     difference = peer_time = np.nan
-    if not large or rows * 3e-5 <= args.peer_cap:     # ~30 us per row
+    estimate = 1.6e-4 * rows * (max(1.0, pixels / 1e4) if x0 is not None
+                                else 1.0)
+    if not large or estimate <= args.peer_cap:
         try:
             difference, peer_time = agreement(
                 lambda: make(constraints="all", active_set_prediction=False),
