@@ -169,7 +169,12 @@ class _RowSet:
     def values(self, states):
         """``a_i' x_k`` of every row."""
         if not self._all:
-            return np.einsum("ij,ij->i", self._normals, states[self.stage])
+            # A product per stage: no (rows, r) gather of the states.
+            values = np.empty(self.size)
+            for k, part in enumerate(self._slices):
+                if part.stop > part.start:
+                    np.matmul(self._normals[part], states[k], out=values[part])
+            return values
         outputs = states @ self.qp._C_rows
         return np.concatenate([outputs, -outputs], axis=1).ravel()
 
@@ -191,8 +196,11 @@ class _RowSet:
         if not self._all:
             for k, part in enumerate(self._slices):
                 if part.stop > part.start:
-                    block = self._normals[part]
-                    Q_stages[k] += (block.T * w[part]) @ block
+                    weights = w[part]
+                    # As for every row below: the negligible weights skipped.
+                    kept = weights >= 1e-16 * weights.max()
+                    block = self._normals[part][kept]
+                    Q_stages[k] += (block.T * weights[kept]) @ block
             return
         full = w.reshape(self.N, 2 * self.p)
         pixels = full[:, :self.p] + full[:, self.p:]               # (N, p)
