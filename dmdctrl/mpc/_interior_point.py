@@ -137,6 +137,15 @@ class _Iterate:
     lam_high: np.ndarray
 
 
+def _gram(rows, weights):
+    """``rows' diag(weights) rows`` for nonnegative `weights`: as ``S' S``
+    with ``S = sqrt(weights) rows``, which NumPy's product of an array's
+    transpose with itself computes as a symmetric rank-k update (half
+    the flops of the general product)."""
+    scaled = rows * np.sqrt(weights)[:, None]
+    return scaled.T @ scaled
+
+
 class _RowSet:
     """The output rows of one solve, as flat indices into the stage-major
     ``(N, 2 p)`` layout ``[upper rows | lower rows]``: values, gradients and
@@ -199,8 +208,8 @@ class _RowSet:
                     weights = w[part]
                     # As for every row below: the negligible weights skipped.
                     kept = weights >= 1e-16 * weights.max()
-                    block = self._normals[part][kept]
-                    Q_stages[k] += (block.T * weights[kept]) @ block
+                    Q_stages[k] += _gram(self._normals[part][kept],
+                                         weights[kept])
             return
         full = w.reshape(self.N, 2 * self.p)
         pixels = full[:, :self.p] + full[:, self.p:]               # (N, p)
@@ -212,10 +221,9 @@ class _RowSet:
         for k in range(self.N):
             kept = np.flatnonzero(~negligible[k])
             if 2 * kept.size < self.p:
-                block = C[kept]
-                Q_stages[k] += (block.T * pixels[k, kept]) @ block
+                Q_stages[k] += _gram(C[kept], pixels[k, kept])
             else:
-                Q_stages[k] += (self.qp._C_rows * pixels[k]) @ C
+                Q_stages[k] += _gram(C, pixels[k])
 
 
 class _InteriorPointQP:
