@@ -79,8 +79,9 @@ _LARGE_IMAGE_PIXELS = 4096
 #: first) is still the dual method's (:meth:`MPC._large_image_step`); above,
 #: the interior point's on a working set.  Measured on the reference physics
 #: from the zero field: 10,000 pixels, dual 2.5 s (5,065 pivots) against the
-#: interior point's 2.2-3.4 s; 25,600 pixels, the dual method's cap of
-#: 22,600 pivots after 110 s against 14 s.
+#: interior point's 2.2-3.4 s on a loaded machine, 0.8-1.1 s each idle;
+#: 25,600 pixels, the dual method's cap of 22,600 pivots after 110 s against
+#: 14 s loaded, 4.5 s idle.
 _COLD_DUAL_PIXELS = 16384
 
 

@@ -482,15 +482,13 @@ class _DualActiveSetQP:
             # updated by the pixels whose rows changed (few after the
             # first round).
             signed = ((now[:, :p] - now[:, p:]) @ c.C) @ markov
-            changed = np.flatnonzero((now != uncertain).any(axis=0))
-            if changed.size > p // 2:          # most pixels: no gather
-                delta = now - uncertain
-                absolute_part += (delta[:, :p] + delta[:, p:]) @ absolute.T
-            elif changed.size:
-                pixels = np.unique(changed % p)
-                delta = (now[:, pixels] - uncertain[:, pixels]
-                         + now[:, pixels + p] - uncertain[:, pixels + p])
-                absolute_part += delta @ absolute[:, pixels].T
+            delta = now - uncertain
+            delta = delta[:, :p] + delta[:, p:]       # per pixel, both sides
+            pixels = np.flatnonzero(delta.any(axis=0))
+            if pixels.size > p // 2:           # most pixels: no gather
+                absolute_part += delta @ absolute.T
+            elif pixels.size:
+                absolute_part += delta[:, pixels] @ absolute[:, pixels].T
             uncertain = now
             least_price = _by_input_stage((signed - absolute_part) / 2, N, q)
             most_price = _by_input_stage((signed + absolute_part) / 2, N, q)

@@ -137,6 +137,12 @@ class _Iterate:
     lam_high: np.ndarray
 
 
+#: A row (or pixel) weight below this fraction of its stage's largest is
+#: left out of the Newton terms: it changes no bit of the sum (late in a
+#: solve, the rows far from their bound or saturated: half or more).
+_NEGLIGIBLE_WEIGHT = 1e-16
+
+
 def _gram(rows, weights):
     """``rows' diag(weights) rows`` for nonnegative `weights`: as ``S' S``
     with ``S = sqrt(weights) rows``, which NumPy's product of an array's
@@ -206,18 +212,15 @@ class _RowSet:
             for k, part in enumerate(self._slices):
                 if part.stop > part.start:
                     weights = w[part]
-                    # As for every row below: the negligible weights skipped.
-                    kept = weights >= 1e-16 * weights.max()
+                    kept = weights >= _NEGLIGIBLE_WEIGHT * weights.max()
                     Q_stages[k] += _gram(self._normals[part][kept],
                                          weights[kept])
             return
         full = w.reshape(self.N, 2 * self.p)
         pixels = full[:, :self.p] + full[:, self.p:]               # (N, p)
         C = self.qp.C
-        # Late in a solve the weights of the rows far from their bound
-        # (or saturated) are 1e-20 of the active rows': they change no
-        # bit of the sum and are skipped (half the pixels or more).
-        negligible = pixels < 1e-16 * pixels.max(axis=1, keepdims=True)
+        negligible = pixels < _NEGLIGIBLE_WEIGHT * pixels.max(axis=1,
+                                                              keepdims=True)
         for k in range(self.N):
             kept = np.flatnonzero(~negligible[k])
             if 2 * kept.size < self.p:
@@ -350,6 +353,10 @@ class _InteriorPointQP:
             on, or the unconstrained optimum).
         try_hard : bool, optional
             False: a soft QP is solved with its slacks at once.
+        accuracy : float, optional
+            Relative accuracy of the residuals and the duality gap
+            (default ``_ACCURACY``); a Newton step that breaks down within
+            ``_BREAKDOWN_ACCURACY`` ends the solve there.
 
         Returns
         -------
