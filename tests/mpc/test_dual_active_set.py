@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
-from dmdctrl.mpc._dual_active_set import _Factor
+from dmdctrl.mpc._dual_active_set import _Factor, _most_violated_rows
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
                          held_on_bound, hot_start_against, input_offset_loop,
                          drifting_closed_loop, random_system)
@@ -46,6 +46,27 @@ def test_factor_updates_keep_the_goldfarb_idnani_invariants():
     expected = np.linalg.solve(kkt, np.concatenate([-g, b]))
     np.testing.assert_allclose(v, expected[:n], atol=1e-10)
     np.testing.assert_allclose(mu, expected[n:], atol=1e-10)
+
+
+@pytest.mark.parametrize("count", [1, 3, 50])
+def test_pool_rows_are_the_most_violated_of_each_stage_and_side(count):
+    """Against a brute-force sort of each stage's and side's rows: the
+    `count` largest violations above the tolerance, none below it."""
+    rng = np.random.default_rng(count)
+    N, p, tol = 4, 30, 1e-9
+    violation = rng.standard_normal((N, 2 * p))
+    violation[2] = -1.0                         # a stage with none violated
+    violation[0, :p] = -np.inf                  # a side blocked entirely
+    stage, index = _most_violated_rows(violation, p, count, tol)
+    chosen = set(zip(stage.tolist(), index.tolist()))
+    expected = set()
+    for k in range(N):
+        for start in (0, p):
+            block = violation[k, start:start + p]
+            order = np.argsort(-block)[:count]
+            expected |= {(k, start + int(i)) for i in order if block[i] > tol}
+    assert chosen == expected
+    assert len(chosen) == stage.size
 
 
 @pytest.mark.parametrize("active", [0, 1, 5, 9])
