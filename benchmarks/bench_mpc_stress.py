@@ -18,6 +18,8 @@ closed loop on the reference plate under the README's controller
   spacing, the reference's 6 x 6 heaters spread over the window), from the
   zero field and from a hot start: 100 x 100 pixels by default, also
   160 x 160 and 256 x 256 with ``--full`` (or ``--sides 100,160,256``).
+  The model's orders scale with the window's side (:func:`larger_model`:
+  r = 80 / 128 / 205); the reference's r = 40 rings below ambient there.
 
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
 ``--method dual_active_set`` (default: the dual active-set method),
@@ -64,10 +66,43 @@ import numpy as np
 import dmdctrl as dc
 
 
-def reference_model(plant):
+def reference_model(plant, r=40, s=50):
+    """The reference identification (r = 40, s = 50 on 50 x 50 pixels)."""
     inputs = dc.random_steps(plant.n_inputs, 4000, hold=50, seed=0)
     images = plant.observe(plant.simulate(inputs))
-    return dc.fit_dmdc(images[:3001], inputs[:, :3000], r=40, s=50)
+    return dc.fit_dmdc(images[:3001], inputs[:, :3000], r=r, s=s)
+
+
+def larger_model(plant, side):
+    """The reference identification with its orders scaled with the
+    window's side, ``r = 40 side / 50``, ``s = 50 side / 50``.
+
+    With the reference's r = 40 on a larger window the heaters' responses
+    ring below ambient (at the horizon, 10 steps, the lowest pixel of the
+    worst heater's unit-step response is -3.6 % of its peak at 100 x 100
+    pixels, -12 % at 160 x 160, -25 % at 256 x 256; the reference model's
+    -0.4 %): at 160 x 160 five heaters then cool the plate in their first
+    step, the loop from the zero field never heats (no input at all is the
+    optimum: any input dips pixels below the ambient lower bound), and
+    the first steps churn through thousands of nearly parallel rows held at
+    that bound.  Scaled (r = 80, 128, 205), it is -0.16 %, -0.14 % and
+    -0.02 %, and the loops from the zero field heat: every step certified
+    at 10,000 and 25,600 pixels (measured: 5.4 / 7.7 ms median).
+    """
+    scale = side / 50
+    return reference_model(plant, r=round(40 * scale), s=round(50 * scale))
+
+
+def heater_undershoot(model, steps=10):
+    """The lowest pixel of the worst heater's unit-step response after
+    `steps` steps, relative to that response's peak (0 for none below
+    ambient)."""
+    A, B, C = (np.asarray(matrix) for matrix in (model.A, model.B, model.basis))
+    x = np.zeros_like(B)
+    for _ in range(steps):
+        x = A @ x + B
+    response = C @ x
+    return float(min(0.0, (response.min(axis=0) / response.max(axis=0)).min()))
 
 
 def larger_plant(pixels_per_side):
@@ -249,7 +284,9 @@ def main():
                                  args.only.split(",")):
             continue                      # (the fit alone takes seconds)
         big = larger_plant(side)
-        big_model = reference_model(big)
+        big_model = larger_model(big, side)
+        print(f"{label}: model r = {big_model.r}, s = {big_model.s}, heater "
+              f"undershoot at the horizon {100 * heater_undershoot(big_model):.2f} %")
         big_hot = np.zeros(big.grid_shape)
         big_hot[1:-1, 1:-1] = 1.2
         # The reference's Gaussian, its width scaled with the image.
