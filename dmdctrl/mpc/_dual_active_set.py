@@ -38,6 +38,11 @@ from ._working_set import first_stage_reach
 #: Most violated rows per stage and side whose normals join the pool.
 _POOL_PER_STAGE = 16
 
+#: Fraction of the rows below which a pinning test's undecided rows are
+#: followed by gathers of their own entries instead of updating the
+#: whole tables of centres and spreads (one product each).
+_GATHERED_ROWS = 1 / 8
+
 #: Memory for the cached factorised bases of free input sets.
 _BASIS_BYTES = 48 * 2**20
 
@@ -252,7 +257,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._gains = None
+        self._gains = self._spread = None
         self.forget()
         self.reason = None
 
@@ -432,9 +437,20 @@ class _DualActiveSetQP:
                 "H_negative": np.minimum(c.H, 0.0)}
         return self._gains
 
+    def _box_spread(self, width, shifted):
+        """The rows' spread over an input box of `width`, (N, p): half of
+        ``sum_d |G_d| width_{k-d}`` (a copy; `shifted` stacks the widths).
+        The last width's is kept: the QP's own box is the same every step
+        (an offset-free re-centring moves it, its width stays)."""
+        if self._spread is None or not np.array_equal(self._spread[0], width):
+            self._spread = (width.copy(), shifted(width) @ (
+                self._markov_gains()["absolute"]) / 2)
+        return self._spread[1].copy()
+
     def _pinned(self, base, g, rho):
         """Inputs at a bound at the optimum whatever the others do, and
-        the rows' excess ranges over the box with them fixed.
+        the rows violated everywhere (or somewhere) in the box with them
+        fixed.
 
         Input ``j``'s subgradient is ``(H v + g)_j + sum_i lambda_i a_ij``
         with ``lambda_i = rho`` for a row violated everywhere in the box,
@@ -448,13 +464,20 @@ class _DualActiveSetQP:
         changes.  Exact: a pinned input is at that bound at the unique
         optimum, the dual method may eliminate it for good.
 
+        A smaller box only narrows a row's range: a row violated
+        everywhere stays so, one satisfied everywhere too.  After the first
+        round only the rows in between are followed (a tenth of the rows
+        from a hot start, a hundredth after the second round), their
+        values and spreads updated by the inputs just fixed.
+
         Returns
         -------
         side : numpy.ndarray of int8, (N q,)
             -1 / +1 for the inputs pinned at their lower / upper bound.
-        ranges : tuple of numpy.ndarray, or None
-            :meth:`_excess_range` in the box with the pinned inputs fixed
-            (None for an infinite input bound: nothing pinned).
+        rows : PinnedRows or None
+            The rows violated everywhere and somewhere in the box with the
+            pinned inputs fixed (None for an infinite input bound: nothing
+            pinned).
         """
         c, p, N, q, tol = self.cond, self.p, self.N, self.q, self.tolerance
         side = np.zeros(self.nv, dtype=np.int8)
@@ -462,8 +485,15 @@ class _DualActiveSetQP:
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
             return side, None
         parts = _RowRanges(self, base, lower, upper)
+        least, most = parts.ranges()
+        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
+        certain = finite & (least > tol)
+        weights = self._row_sums(*np.nonzero(certain))
         if not np.isfinite(rho):
-            return side, parts.ranges()
+            return side, PinnedRows(certain, finite & (most > 0), weights)
+        undecided = _UndecidedRows(self, parts, np.nonzero(
+            finite & ~certain & (most > -tol)))
+        del least, most
         gains = self._markov_gains()
         # A row of stage k on side s (+1 upper, -1 lower) has a_ij =
         # s G_i for input j of stage b <= k (G = C A^(k-b) B), so
@@ -472,32 +502,14 @@ class _DualActiveSetQP:
         # (w C) A^d B with w the rows' signs per pixel (O(N p r), low
         # rank), and only the absolute part needs the pixels' table, once
         # for both sides (the upper and lower rows' |a_ij| are equal).
-        absolute, markov = gains["absolute"], gains["markov"]
+        markov = gains["markov"]
         H_positive, H_negative = gains["H_positive"], gains["H_negative"]
         H_absolute = H_positive - H_negative
-        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
-        uncertain = np.zeros((N, 2 * p))
-        absolute_part = np.zeros((N, N * q))
         for _ in range(self.nv + 1):       # each round pins an input
-            least, most = parts.ranges()
-            certain = finite & (least > tol)
-            now = (finite & ~certain & (most > -tol)).astype(float)
-            # The sums over the uncertain rows of min(0, a_ij) and
-            # max(0, a_ij): the signed part afresh, the absolute part
-            # updated by the pixels whose rows changed (few after the
-            # first round).
-            signed = ((now[:, :p] - now[:, p:]) @ c.C) @ markov
-            delta = now - uncertain
-            delta = delta[:, :p] + delta[:, p:]       # per pixel, both sides
-            pixels = np.flatnonzero(delta.any(axis=0))
-            if pixels.size > p // 2:           # most pixels: no gather
-                absolute_part += delta @ absolute.T
-            elif pixels.size:
-                absolute_part += delta[:, pixels] @ absolute[:, pixels].T
-            uncertain = now
-            least_price = _by_input_stage((signed - absolute_part) / 2, N, q)
-            most_price = _by_input_stage((signed + absolute_part) / 2, N, q)
-            linear = self._linear_term(np.zeros(self.nv), certain, rho)
+            signed = undecided.signed @ markov
+            least_price = _by_input_stage((signed - undecided.absolute) / 2, N, q)
+            most_price = _by_input_stage((signed + undecided.absolute) / 2, N, q)
+            linear = rho * (c.Gamma.T @ weights.ravel())
             low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
                             + rho * least_price)
             high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
@@ -514,8 +526,31 @@ class _DualActiveSetQP:
                 break
             side[at_lower], side[at_upper] = -1, 1
             upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
-            parts.narrow(lower, upper)
-        return side, parts.ranges()
+            stage, column = undecided.narrow(lower, upper)
+            certain[stage, column] = True
+            weights += self._row_sums(stage, column)
+        possible = certain.copy()
+        possible[undecided.stage, undecided.column] = undecided.most() > 0
+        return side, PinnedRows(certain, possible, weights)
+
+    def _row_sums(self, stage, column):
+        """``sum s_i C_i`` over rows (stage, column) of each stage, (N, r):
+        the signed output rows (``s = +1`` upper, ``-1`` lower side)."""
+        c, p = self.cond, self.p
+        sums = np.zeros((self.N, self.r))
+        if not stage.size:
+            return sums
+        sign = np.where(column < p, 1.0, -1.0)
+        pixel = column % p
+        if 4 * stage.size > self.N * p:
+            # Many rows: one dense product (the counts per stage and pixel).
+            counts = np.bincount(stage * p + pixel, weights=sign,
+                                 minlength=self.N * p).reshape(self.N, p)
+            return counts @ c.C
+        for k in np.unique(stage):
+            at = stage == k
+            sums[k] = sign[at] @ c.C[pixel[at]]
+        return sums
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -696,6 +731,113 @@ def _by_input_stage(part, N, q):
     return total.ravel()
 
 
+@dataclasses.dataclass
+class PinnedRows:
+    """The rows of :meth:`_DualActiveSetQP._pinned`'s box (pinned inputs
+    fixed), each (N, 2 p) bool: `certain` violated everywhere in it,
+    `possible` somewhere; `weights` (N, r) the certain rows' signed output
+    rows summed per stage (their penalty's linear part)."""
+
+    certain: np.ndarray
+    possible: np.ndarray
+    weights: np.ndarray
+
+
+class _UndecidedRows:
+    """The rows of a pinning test neither violated nor satisfied everywhere
+    in its box (stage, column of (N, 2 p)), their values at the box's
+    centre and spreads, and their sums in the input prices: the signed
+    output rows (N, r) and the absolute Markov parameters (N, N q).
+
+    A narrower box decides some of them; only the rest are followed.
+    While they are many, the whole table of centres and spreads is
+    updated (one product each); once few, only theirs (gathers).
+    """
+
+    def __init__(self, qp, parts, rows):
+        self.qp, self.parts = qp, parts
+        self.stage, self.column = rows
+        p = qp.p
+        self.pixel = self.column % p
+        c = qp.cond
+        upper = self.column < p
+        self.sign = np.where(upper, 1.0, -1.0)
+        self.bound = np.where(upper, c.y_max[self.pixel], -c.y_min[self.pixel])
+        self.centre = parts.centre[self.stage, self.pixel]
+        self.spread = parts.spread[self.stage, self.pixel]
+        self.signed = qp._row_sums(self.stage, self.column)
+        self.absolute = self._absolute_sums(self.stage, self.pixel)
+        self.whole = True            # parts' tables are kept up to date
+
+    def _absolute_sums(self, stage, pixel):
+        """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q)."""
+        qp = self.qp
+        N, p = qp.N, qp.p
+        absolute = qp._markov_gains()["absolute"]                 # (N q, p)
+        if 4 * stage.size > N * p:
+            counts = np.bincount(stage * p + pixel,
+                                 minlength=N * p).reshape(N, p).astype(float)
+            return counts @ absolute.T
+        sums = np.zeros((N, absolute.shape[0]))
+        for k in np.unique(stage):
+            sums[k] = absolute[:, pixel[stage == k]].sum(axis=1)
+        return sums
+
+    def values(self):
+        """Their excess at the box's centre."""
+        return self.sign * self.centre - self.bound
+
+    def most(self):
+        """Their largest excess over the box."""
+        return self.values() + self.spread
+
+    def narrow(self, lower, upper):
+        """Move to the box ``[lower, upper]`` inside the current one; the
+        rows it decides leave.  Returns the (stage, column) of those now
+        violated everywhere."""
+        qp, parts = self.qp, self.parts
+        N, r, p = qp.N, qp.r, qp.p
+        if self.whole and self.stage.size < _GATHERED_ROWS * N * p:
+            self.whole = False
+        if self.whole:
+            parts.narrow(lower, upper)
+            self.centre = parts.centre[self.stage, self.pixel]
+            self.spread = parts.spread[self.stage, self.pixel]
+        else:
+            shrink = parts._shifted((upper - lower)
+                                    - (parts.upper - parts.lower))
+            columns = np.flatnonzero(shrink.any(axis=0))
+            absolute = qp._markov_gains()["absolute"]
+            self.spread = self.spread + np.einsum(
+                "uc,cu->u", shrink[self.stage][:, columns],
+                absolute[np.ix_(columns, self.pixel)]) / 2
+            move = ((lower + upper) - (parts.lower + parts.upper)) / 2
+            moved = (qp.cond.Gamma @ move).reshape(N, r)
+            self.centre = self.centre + np.einsum(
+                "ur,ur->u", qp.cond.C[self.pixel], moved[self.stage])
+            parts.lower, parts.upper = lower.copy(), upper.copy()
+        tol = qp.tolerance
+        values = self.values()
+        certain = values - self.spread > tol
+        leaving = certain | (values + self.spread <= -tol)
+        if not leaving.any():
+            return self.stage[:0], self.column[:0]
+        decided = (self.stage[certain], self.column[certain])
+        keep = ~leaving
+        if np.count_nonzero(leaving) <= np.count_nonzero(keep):
+            gone = (self.stage[leaving], self.column[leaving])
+            self.signed -= qp._row_sums(*gone)
+            self.absolute -= self._absolute_sums(gone[0], self.pixel[leaving])
+        for name in ("stage", "column", "pixel", "sign", "bound", "centre",
+                     "spread"):
+            setattr(self, name, getattr(self, name)[keep])
+        if not np.count_nonzero(leaving) <= np.count_nonzero(keep):
+            # Most rows left: the sums of the rest afresh (cheaper, exact).
+            self.signed = qp._row_sums(self.stage, self.column)
+            self.absolute = self._absolute_sums(self.stage, self.pixel)
+        return decided
+
+
 class _RowRanges:
     """Every row's value at the centre of an input box and its spread
     over the box (:meth:`_DualActiveSetQP._excess_range`), narrowed in
@@ -706,10 +848,9 @@ class _RowRanges:
         self.qp, self.base = qp, base
         self.lower, self.upper = lower.copy(), upper.copy()
         c, N, r = qp.cond, qp.N, qp.r
-        self.spread = self._shifted(self.upper - self.lower) @ (
-            qp._markov_gains()["absolute"]) / 2
-        self.centre = (c.C @ (base + c.Gamma @ ((lower + upper) / 2))
-                       .reshape(N, r).T).T                           # (N, p)
+        self.spread = qp._box_spread(self.upper - self.lower, self._shifted)
+        self.centre = ((base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
+                       @ c._C_rows)                                  # (N, p)
 
     def _shifted(self, width):
         """``S[k, (d, j)] = width_{k-d, j}`` (zero for d > k), (N, N q)."""
@@ -729,7 +870,7 @@ class _RowRanges:
         self.spread += shrink[:, columns] @ (
             qp._markov_gains()["absolute"][columns]) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
-        self.centre += (c.C @ (c.Gamma @ move).reshape(N, r).T).T
+        self.centre += (c.Gamma @ move).reshape(N, r) @ c._C_rows
         self.lower, self.upper = lower.copy(), upper.copy()
 
     def ranges(self):
@@ -866,14 +1007,16 @@ class _SolveState:
         (:meth:`lock_certain_factor`, or the guess).
         """
         qp, tol = self.qp, self.qp.tolerance
-        pinned, ranges = qp._pinned(self.base, self.g, self.rho)
-        if ranges is not None:
-            least, most = ranges
-            certain = self.finite & ~self.in_set & (least > tol)
+        pinned, rows = qp._pinned(self.base, self.g, self.rho)
+        if rows is not None:
+            # (The active rows stay in the set, priced by their multiplier.)
+            certain = rows.certain & ~self.in_set
+            held = np.nonzero(rows.certain & self.in_set)
             # The guess's line search evaluates only the rows in between,
             # in the box with the pinned inputs fixed.
             self.row_subset = _penalty_newton.RowSubset(
-                qp, certain, self.finite & (most > 0))
+                qp, certain, rows.possible,
+                weights=rows.weights - qp._row_sums(*held))
             self.pinned = pinned
             at = pinned != 0
             self.box = (np.where(at & (pinned > 0), self.upper, self.lower),

@@ -66,21 +66,27 @@ class RowSubset:
     certain, possible : numpy.ndarray of bool, (N, 2 p)
         The rows violated everywhere in the box, and those violated
         somewhere in it (`certain` a subset).
+    weights : numpy.ndarray, (N, r), optional
+        The certain rows' signed output rows summed per stage (``C_i`` for
+        an upper, ``-C_i`` for a lower row), if known.
     """
 
-    def __init__(self, qp, certain, possible):
+    def __init__(self, qp, certain, possible, weights=None):
         c, p = qp.cond, qp.p
-        signed = np.vstack([c.C, -c.C])
         bound = np.concatenate([c.y_max, -c.y_min])
         uncertain = possible & ~certain
         self.stages = []
         for k in range(qp.N):
             rows = np.flatnonzero(uncertain[k])
             if rows.size:
-                self.stages.append((k, signed[rows], bound[rows][:, None],
+                # (Gathered: a stacked [C; -C] would copy every row.)
+                normals = c.C[rows % p]
+                normals[rows >= p] *= -1.0
+                self.stages.append((k, normals, bound[rows][:, None],
                                     float(bound[rows].sum())))
-        weights = certain[:, :p].astype(float) - certain[:, p:]
-        self.linear = (weights @ c.C).ravel()                    # (N r,)
+        if weights is None:
+            weights = qp._row_sums(*np.nonzero(certain))
+        self.linear = np.asarray(weights, dtype=float).ravel()   # (N r,)
         self.constant = -float(np.where(certain, bound, 0.0).sum())
         self.N, self.r = qp.N, qp.r
 

@@ -110,22 +110,34 @@ def test_row_subset_penalty_equals_every_row_inside_the_box():
         _penalty_newton._objective(qp, base, g, W, RHO), rtol=1e-12)
 
 
+@pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
-def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale):
+def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
+                                                         monkeypatch):
     """Every pinned input is at its bound in the independent optimum, and
-    the dual method (which eliminates them) reaches that optimum."""
+    the dual method (which eliminates them) reaches that optimum.  The
+    undecided rows followed through whole tables, gathers, or the default
+    switch between them give the same rows."""
+    monkeypatch.setattr(_dual_active_set, "_GATHERED_ROWS", gathered)
     qp, base, g = _hot_qp(scale=scale)
-    side, ranges = qp._pinned(base, g, RHO)
+    side, rows = qp._pinned(base, g, RHO)
     assert np.count_nonzero(side) > 0             # the test pins something
     v, objective = _dense_penalty_solution(qp, base, g, RHO)
     c = qp.cond
     np.testing.assert_allclose(v[side < 0], c.du_min[side < 0], atol=1e-6)
     np.testing.assert_allclose(v[side > 0], c.du_max[side > 0], atol=1e-6)
-    # The ranges are those of the box with the pinned inputs fixed.
+    # The rows are those of the box with the pinned inputs fixed (only the
+    # undecided rows were followed after the first round), and the certain
+    # rows' linear part is their signed output rows' sum.
     lower = np.where(side > 0, c.du_max, c.du_min)
     upper = np.where(side < 0, c.du_min, c.du_max)
-    for pinned_range, fresh in zip(ranges, qp._excess_range(base, lower, upper)):
-        np.testing.assert_allclose(pinned_range, fresh, rtol=1e-11, atol=1e-11)
+    least, most = qp._excess_range(base, lower, upper)
+    np.testing.assert_array_equal(rows.certain, least > qp.tolerance)
+    np.testing.assert_array_equal(rows.possible, most > 0)
+    assert rows.certain.any() and not rows.possible.all()
+    p = qp.p
+    signs = rows.certain[:, :p].astype(float) - rows.certain[:, p:]
+    np.testing.assert_allclose(rows.weights, signs @ c.C, atol=1e-12)
     # The dual method's whole cost: the condensed objective plus the
     # constant terms dx0' Q dx0 + base' Qbar base.
     qp.forget()
@@ -139,11 +151,14 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale):
 
 def test_no_pinning_without_a_finite_box_or_penalty():
     qp, base, g = _hot_qp()
-    side, ranges = qp._pinned(base, g, np.inf)
-    assert not side.any() and ranges is not None
+    side, rows = qp._pinned(base, g, np.inf)
+    least, most = qp._excess_range(base)
+    assert not side.any()
+    np.testing.assert_array_equal(rows.certain, least > qp.tolerance)
+    np.testing.assert_array_equal(rows.possible, most > 0)
     qp.cond.du_max = np.full(qp.nv, np.inf)
-    side, ranges = qp._pinned(base, g, RHO)
-    assert not side.any() and ranges is None
+    side, rows = qp._pinned(base, g, RHO)
+    assert not side.any() and rows is None
 
 
 def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
@@ -153,9 +168,9 @@ def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
     original = _dual_active_set._DualActiveSetQP._pinned
 
     def counted(self, *args):
-        side, ranges = original(self, *args)
+        side, rows = original(self, *args)
         pinned_counts.append(np.count_nonzero(side))
-        return side, ranges
+        return side, rows
 
     monkeypatch.setattr(_dual_active_set._DualActiveSetQP, "_pinned", counted)
     system = random_system(11, p=400)
