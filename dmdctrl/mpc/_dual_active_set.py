@@ -257,7 +257,7 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._gains = self._spread = None
+        self._gains = self._spread = self._sums = None
         self.forget()
         self.reason = None
 
@@ -556,10 +556,26 @@ class _DualActiveSetQP:
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
         if not saturated.any():
             return g.copy()
-        p = self.p
-        weights = (saturated[:, :p].astype(float)
-                   - saturated[:, p:].astype(float)) @ self.cond.C   # (N, r)
-        return g + rho * (self.cond.Gamma.T @ weights.ravel())
+        return g + rho * (self.cond.Gamma.T @ self._saturated_sums(saturated)
+                          .ravel())
+
+    def _saturated_sums(self, saturated):
+        """:meth:`_row_sums` of the `saturated` rows, (N, r): from the last
+        call's by the rows that changed, when few did (within a solve, the
+        sets of consecutive calls differ by a few rows; the product with
+        every row is the cost of a full check)."""
+        last = self._sums
+        if last is not None and last[0].shape == saturated.shape:
+            stage, column = np.nonzero(saturated != last[0])
+            if 4 * stage.size <= saturated.size:
+                joining = saturated[stage, column]
+                sums = (last[1] + self._row_sums(stage[joining], column[joining])
+                        - self._row_sums(stage[~joining], column[~joining]))
+                self._sums = (saturated.copy(), sums)
+                return sums
+        sums = self._row_sums(*np.nonzero(saturated))
+        self._sums = (saturated.copy(), sums)
+        return sums
 
     # ------------------------------------------------------------- solve
     def solve(self, dx0, rho=np.inf):
@@ -575,6 +591,7 @@ class _DualActiveSetQP:
 
     def _solve(self, dx0, rho):
         c = self.cond
+        self._sums = None         # (the updates' round-off stays in one solve)
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
@@ -774,7 +791,10 @@ class _UndecidedRows:
         qp = self.qp
         N, p = qp.N, qp.p
         absolute = qp._markov_gains()["absolute"]                 # (N q, p)
-        if 4 * stage.size > N * p:
+        # Its pixels are columns: a gather reads a strided line per input
+        # (measured at 10,000 pixels: 20,000 rows 16.6 ms, the product
+        # with the counts 3.4 ms).
+        if 16 * stage.size > N * p:
             counts = np.bincount(stage * p + pixel,
                                  minlength=N * p).reshape(N, p).astype(float)
             return counts @ absolute.T
@@ -1049,7 +1069,7 @@ class _SolveState:
         dual feasible; the pivots correct the guess."""
         saturated, side, v = penalty_newton_guess(
             self.qp, self.base, self.g, self.rho, self.v, rows=self.row_subset,
-            box=self.box)
+            box=self.box, excess=self.rows_at_v()[1])
         self.saturated = (saturated & self.finite) | self.locked
         kept = [kind for kind in self.kinds if kind[0] == 1
                 and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]

@@ -130,7 +130,7 @@ def _objective(qp, base, g, W, rho, rows=None):
 
 
 def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
-                         box=None):
+                         box=None, excess=None):
     """Saturated rows and inputs at a bound after `rounds` projected Newton
     steps from `v` on the exact-penalty objective.
 
@@ -151,6 +151,9 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     box : tuple of numpy.ndarray, optional
         ``(lower, upper)`` input bounds to search in (default the QP's):
         the box with the inputs known to sit at a bound fixed there.
+    excess : numpy.ndarray, (N, 2 p), optional
+        Every row's excess at `v`, if known (one product with every row
+        fewer).
 
     Returns
     -------
@@ -164,13 +167,16 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     c = qp.cond
     rounds = ROUNDS if rounds is None else rounds
     lower, upper = (c.du_min, c.du_max) if box is None else box
+    start = v
     v = np.clip(v, lower, upper)
+    if not np.array_equal(v, start):
+        excess = None
     H = c.H
     current = _objective(qp, base, g, v[:, None], rho, rows)[0]
-    factored = None
+    factored = linearised = None
     for _ in range(rounds):
-        saturated, side, gradient = _linearised(qp, base, g, rho, v, lower,
-                                                upper)
+        linearised = _linearised(qp, base, g, rho, v, lower, upper, excess)
+        saturated, side, gradient = linearised
         free = (side == 0) & (lower < upper)
         if not free.any():
             break
@@ -191,9 +197,12 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
         # pivots correct for less than the remaining rounds cost.
         stalled = current - value <= STALL * abs(value)
         v, current = best, value
+        linearised = excess = None                  # (v moved)
         if stalled:
             break
-    saturated, side, _ = _linearised(qp, base, g, rho, v, lower, upper)
+    if linearised is None:
+        linearised = _linearised(qp, base, g, rho, v, lower, upper, excess)
+    saturated, side, _ = linearised
     return saturated, side, v
 
 
@@ -217,11 +226,13 @@ def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     return best, value
 
 
-def _linearised(qp, base, g, rho, v, lower, upper):
+def _linearised(qp, base, g, rho, v, lower, upper, excess=None):
     """The violated rows at `v`, the inputs held at a bound (gradient
-    pointing out of the box) and the gradient of the smooth model."""
+    pointing out of the box) and the gradient of the smooth model
+    (`excess`: the rows' at `v`, if known)."""
     c = qp.cond
-    excess, _ = qp._excess(base + c.Gamma @ v)
+    if excess is None:
+        excess, _ = qp._excess(base + c.Gamma @ v)
     saturated = excess > 0                # never at an infinite bound
     gradient = c.H @ v + qp._linear_term(g, saturated, rho)
     side = np.zeros(v.size, dtype=np.int8)

@@ -180,3 +180,27 @@ def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
     dual, per_row = controllers(system, reference, DUAL, ALL_ROWS, **OPTIONS)
     hot_start_against(dual, per_row, system, x, 6)
     assert max(pinned_counts, default=0) > 0
+
+
+def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
+    """The saturated rows' signed sums, updated by the rows that changed
+    since the last call (few: an update; many: afresh), equal the dense
+    product every time, and an update multiplies only the changed rows."""
+    qp, _, _ = _hot_qp()
+    c, p = qp.cond, qp.p
+    rng = np.random.default_rng(8)
+    saturated = rng.random((qp.N, 2 * p)) < 0.3
+    summed = []
+    original = qp._row_sums
+    monkeypatch.setattr(qp, "_row_sums",
+                        lambda stage, column: summed.append(stage.size)
+                        or original(stage, column))
+    for flips in (0, 3, 40, saturated.size // 2, 5):
+        saturated = saturated.copy()
+        saturated.flat[rng.choice(saturated.size, flips, replace=False)] ^= True
+        summed.clear()
+        dense = (saturated[:, :p].astype(float) - saturated[:, p:]) @ c.C
+        np.testing.assert_allclose(qp._saturated_sums(saturated), dense,
+                                   atol=1e-12)
+        if 0 < flips <= 40:
+            assert sum(summed) == flips
