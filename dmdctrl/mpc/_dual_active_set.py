@@ -416,7 +416,8 @@ class _DualActiveSetQP:
         """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
         row ranges and the pinning test multiply with, formed once per QP
         (the model's, not the target's): 'absolute' ``|G_d|`` as
-        (N q, p), 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
+        (p, N q) -- pixel-major, so that the rows of some pixels are read
+        contiguously --, 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
         stored: ``C`` times it), and the positive and negative parts of
         the Hessian ``H``."""
         if self._gains is None:
@@ -428,8 +429,8 @@ class _DualActiveSetQP:
             # Formed in place, with no temporary of the table's size: at
             # this size the first step's cost is touching fresh memory,
             # not the arithmetic.
-            absolute = np.empty((N * q, c.C.shape[0]))
-            np.matmul(markov.T, c.C.T, out=absolute)
+            absolute = np.empty((c.C.shape[0], N * q))
+            np.matmul(c.C, markov, out=absolute)
             np.abs(absolute, out=absolute)
             self._gains = {
                 "absolute": absolute, "markov": markov,
@@ -444,7 +445,7 @@ class _DualActiveSetQP:
         (an offset-free re-centring moves it, its width stays)."""
         if self._spread is None or not np.array_equal(self._spread[0], width):
             self._spread = (width.copy(), shifted(width) @ (
-                self._markov_gains()["absolute"]) / 2)
+                self._markov_gains()["absolute"].T) / 2)
         return self._spread[1].copy()
 
     def _pinned(self, base, g, rho):
@@ -542,8 +543,9 @@ class _DualActiveSetQP:
             return sums
         sign = np.where(column < p, 1.0, -1.0)
         pixel = column % p
-        if 4 * stage.size > self.N * p:
-            # Many rows: one dense product (the counts per stage and pixel).
+        if 16 * stage.size > self.N * p:
+            # Many rows: one dense product (the counts per stage and pixel;
+            # a gather copies r values per row).
             counts = np.bincount(stage * p + pixel, weights=sign,
                                  minlength=self.N * p).reshape(self.N, p)
             return counts @ c.C
@@ -790,17 +792,14 @@ class _UndecidedRows:
         """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q)."""
         qp = self.qp
         N, p = qp.N, qp.p
-        absolute = qp._markov_gains()["absolute"]                 # (N q, p)
-        # Its pixels are columns: a gather reads a strided line per input
-        # (measured at 10,000 pixels: 20,000 rows 16.6 ms, the product
-        # with the counts 3.4 ms).
-        if 16 * stage.size > N * p:
+        absolute = qp._markov_gains()["absolute"]                 # (p, N q)
+        if 8 * stage.size > N * p:
             counts = np.bincount(stage * p + pixel,
                                  minlength=N * p).reshape(N, p).astype(float)
-            return counts @ absolute.T
-        sums = np.zeros((N, absolute.shape[0]))
+            return counts @ absolute
+        sums = np.zeros((N, absolute.shape[1]))
         for k in np.unique(stage):
-            sums[k] = absolute[:, pixel[stage == k]].sum(axis=1)
+            sums[k] = absolute[pixel[stage == k]].sum(axis=0)
         return sums
 
     def values(self):
@@ -826,11 +825,13 @@ class _UndecidedRows:
         else:
             shrink = parts._shifted((upper - lower)
                                     - (parts.upper - parts.lower))
-            columns = np.flatnonzero(shrink.any(axis=0))
-            absolute = qp._markov_gains()["absolute"]
-            self.spread = self.spread + np.einsum(
-                "uc,cu->u", shrink[self.stage][:, columns],
-                absolute[np.ix_(columns, self.pixel)]) / 2
+            absolute = qp._markov_gains()["absolute"]             # (p, N q)
+            self.spread = self.spread.copy()
+            for k in np.flatnonzero(shrink.any(axis=1)):
+                # Their pixels' rows of |G| (contiguous) times the stage's
+                # shrink.
+                at = np.flatnonzero(self.stage == k)
+                self.spread[at] += absolute[self.pixel[at]] @ shrink[k] / 2
             move = ((lower + upper) - (parts.lower + parts.upper)) / 2
             moved = (qp.cond.Gamma @ move).reshape(N, r)
             self.centre = self.centre + np.einsum(
@@ -887,8 +888,11 @@ class _RowRanges:
         N, r = qp.N, qp.r
         shrink = self._shifted((upper - lower) - (self.upper - self.lower))
         columns = np.flatnonzero(shrink.any(axis=0))
-        self.spread += shrink[:, columns] @ (
-            qp._markov_gains()["absolute"][columns]) / 2
+        absolute = qp._markov_gains()["absolute"]                 # (p, N q)
+        if 2 * columns.size > shrink.shape[1]:
+            self.spread += shrink @ absolute.T / 2
+        elif columns.size:
+            self.spread += shrink[:, columns] @ absolute[:, columns].T / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
         self.centre += (c.Gamma @ move).reshape(N, r) @ c._C_rows
         self.lower, self.upper = lower.copy(), upper.copy()
