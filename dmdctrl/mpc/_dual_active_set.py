@@ -38,6 +38,10 @@ from ._working_set import first_stage_reach
 #: Most violated rows per stage and side whose normals join the pool.
 _POOL_PER_STAGE = 16
 
+#: Updates of the saturated rows' sums between two products with every
+#: row (:meth:`_DualActiveSetQP._saturated_sums`).
+_SUMS_UPDATES = 32
+
 #: Fraction of the rows below which a pinning test's undecided rows are
 #: followed by gathers of their own entries instead of updating the
 #: whole tables of centres and spreads (one product each).
@@ -489,7 +493,7 @@ class _DualActiveSetQP:
         least, most = parts.ranges()
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         certain = finite & (least > tol)
-        weights = self._row_sums(*np.nonzero(certain))
+        weights = self._mask_sums(certain)
         if not np.isfinite(rho):
             return side, PinnedRows(certain, finite & (most > 0), weights)
         undecided = _UndecidedRows(self, parts, np.nonzero(
@@ -534,14 +538,25 @@ class _DualActiveSetQP:
         possible[undecided.stage, undecided.column] = undecided.most() > 0
         return side, PinnedRows(certain, possible, weights)
 
-    def _row_sums(self, stage, column):
-        """``sum s_i C_i`` over rows (stage, column) of each stage, (N, r):
-        the signed output rows (``s = +1`` upper, ``-1`` lower side)."""
+    def _mask_sums(self, mask):
+        """:meth:`_row_sums` of the rows of an (N, 2 p) `mask`."""
+        p = self.p
+        if 16 * np.count_nonzero(mask) > self.N * p:
+            # (No index arrays of half a million rows.)
+            return (mask[:, :p].astype(float) - mask[:, p:]) @ self.cond.C
+        return self._row_sums(*np.nonzero(mask))
+
+    def _row_sums(self, stage, column, weight=None):
+        """``sum w_i s_i C_i`` over rows (stage, column) of each stage,
+        (N, r): the signed output rows (``s = +1`` upper, ``-1`` lower
+        side), weighted by `weight` (default 1)."""
         c, p = self.cond, self.p
         sums = np.zeros((self.N, self.r))
         if not stage.size:
             return sums
         sign = np.where(column < p, 1.0, -1.0)
+        if weight is not None:
+            sign *= weight
         pixel = column % p
         if 16 * stage.size > self.N * p:
             # Many rows: one dense product (the counts per stage and pixel;
@@ -563,20 +578,31 @@ class _DualActiveSetQP:
 
     def _saturated_sums(self, saturated):
         """:meth:`_row_sums` of the `saturated` rows, (N, r): from the last
-        call's by the rows that changed, when few did (within a solve, the
-        sets of consecutive calls differ by a few rows; the product with
-        every row is the cost of a full check)."""
+        call's by the rows that changed, when few did, or from the last
+        call's shifted one stage (a warm start's sets are the last solve's,
+        shifted).  Consecutive calls' sets differ by a few rows, and the
+        product with every row costs a full check.  At most
+        `_SUMS_UPDATES` updates follow one product, so that their round-off
+        stays at that of a few sums."""
         last = self._sums
-        if last is not None and last[0].shape == saturated.shape:
-            stage, column = np.nonzero(saturated != last[0])
-            if 4 * stage.size <= saturated.size:
-                joining = saturated[stage, column]
-                sums = (last[1] + self._row_sums(stage[joining], column[joining])
-                        - self._row_sums(stage[~joining], column[~joining]))
-                self._sums = (saturated.copy(), sums)
-                return sums
-        sums = self._row_sums(*np.nonzero(saturated))
-        self._sums = (saturated.copy(), sums)
+        if (last is not None and last[0].shape == saturated.shape
+                and last[2] < _SUMS_UPDATES):
+            candidates = [(last[0], last[1])]
+            if self.N > 1:
+                candidates.append((np.concatenate([last[0][1:], last[0][-1:]]),
+                                   np.concatenate([last[1][1:], last[1][-1:]])))
+            for before, sums in candidates:
+                changed = saturated != before
+                # An update pays when it needs no product with every row.
+                if 32 * np.count_nonzero(changed) <= saturated.size:
+                    stage, column = np.nonzero(changed)
+                    joining = saturated[stage, column]
+                    sums = sums + self._row_sums(
+                        stage, column, np.where(joining, 1.0, -1.0))
+                    self._sums = (saturated.copy(), sums, last[2] + 1)
+                    return sums
+        sums = self._mask_sums(saturated)
+        self._sums = (saturated.copy(), sums, 0)
         return sums
 
     # ------------------------------------------------------------- solve
@@ -593,7 +619,6 @@ class _DualActiveSetQP:
 
     def _solve(self, dx0, rho):
         c = self.cond
-        self._sums = None         # (the updates' round-off stays in one solve)
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)

@@ -85,7 +85,7 @@ class RowSubset:
                 self.stages.append((k, normals, bound[rows][:, None],
                                     float(bound[rows].sum())))
         if weights is None:
-            weights = qp._row_sums(*np.nonzero(certain))
+            weights = qp._mask_sums(certain)
         self.linear = np.asarray(weights, dtype=float).ravel()   # (N r,)
         self.constant = -float(np.where(certain, bound, 0.0).sum())
         self.N, self.r = qp.N, qp.r

@@ -193,8 +193,8 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
     summed = []
     original = qp._row_sums
     monkeypatch.setattr(qp, "_row_sums",
-                        lambda stage, column: summed.append(stage.size)
-                        or original(stage, column))
+                        lambda stage, column, *weight: summed.append(stage.size)
+                        or original(stage, column, *weight))
     for flips in (0, 3, 40, saturated.size // 2, 5):
         saturated = saturated.copy()
         saturated.flat[rng.choice(saturated.size, flips, replace=False)] ^= True
@@ -204,3 +204,9 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
                                    atol=1e-12)
         if 0 < flips <= 40:
             assert sum(summed) == flips
+    # The last sets shifted one stage (a warm start's): an update as well.
+    shifted = np.concatenate([saturated[1:], saturated[-1:]])
+    summed.clear()
+    dense = (shifted[:, :p].astype(float) - shifted[:, p:]) @ c.C
+    np.testing.assert_allclose(qp._saturated_sums(shifted), dense, atol=1e-12)
+    assert sum(summed) == 0
