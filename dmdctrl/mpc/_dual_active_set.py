@@ -538,6 +538,11 @@ class _DualActiveSetQP:
         possible[undecided.stage, undecided.column] = undecided.most() > 0
         return side, PinnedRows(certain, possible, weights)
 
+    def _remember_sums(self, saturated, sums):
+        """Start :meth:`_saturated_sums`'s updates from these `sums` of the
+        `saturated` rows (computed otherwise)."""
+        self._sums = (saturated.copy(), sums, 0)
+
     def _mask_sums(self, mask):
         """:meth:`_row_sums` of the rows of an (N, 2 p) `mask`."""
         p = self.p
@@ -579,8 +584,8 @@ class _DualActiveSetQP:
     def _saturated_sums(self, saturated):
         """:meth:`_row_sums` of the `saturated` rows, (N, r): from the last
         call's by the rows that changed, when few did, or from the last
-        call's shifted one stage (a warm start's sets are the last solve's,
-        shifted).  Consecutive calls' sets differ by a few rows, and the
+        call's shifted one stage, the last stage empty (a warm start's sets
+        are the last solve's, shifted so).  Consecutive calls' sets differ by a few rows, and the
         product with every row costs a full check.  At most
         `_SUMS_UPDATES` updates follow one product, so that their round-off
         stays at that of a few sums."""
@@ -589,8 +594,10 @@ class _DualActiveSetQP:
                 and last[2] < _SUMS_UPDATES):
             candidates = [(last[0], last[1])]
             if self.N > 1:
-                candidates.append((np.concatenate([last[0][1:], last[0][-1:]]),
-                                   np.concatenate([last[1][1:], last[1][-1:]])))
+                # (The warm start's shift leaves the last stage empty.)
+                candidates.append((
+                    np.concatenate([last[0][1:], np.zeros_like(last[0][:1])]),
+                    np.concatenate([last[1][1:], np.zeros_like(last[1][:1])])))
             for before, sums in candidates:
                 changed = saturated != before
                 # An update pays when it needs no product with every row.
@@ -924,13 +931,18 @@ class _RowRanges:
 
     def ranges(self):
         """``(least, most)`` excess of every row, each (N, 2 p)."""
-        c = self.qp.cond
+        c, p = self.qp.cond, self.qp.p
+        shape = (self.centre.shape[0], 2 * p)
+        least, most = np.empty(shape), np.empty(shape)
+        # In place (no temporaries of the tables' size).
         with np.errstate(invalid="ignore"):      # inf - inf: no bound
-            upper_side = self.centre - c.y_max
-            lower_side = c.y_min - self.centre
-        spread = self.spread
-        return (np.concatenate([upper_side - spread, lower_side - spread], axis=1),
-                np.concatenate([upper_side + spread, lower_side + spread], axis=1))
+            np.subtract(self.centre, c.y_max, out=most[:, :p])
+            np.subtract(c.y_min, self.centre, out=most[:, p:])
+        np.subtract(most[:, :p], self.spread, out=least[:, :p])
+        np.subtract(most[:, p:], self.spread, out=least[:, p:])
+        most[:, :p] += self.spread
+        most[:, p:] += self.spread
+        return least, most
 
 
 class _SolveState:
@@ -1082,6 +1094,13 @@ class _SolveState:
             return False
         self.locked = certain
         self.saturated |= certain
+        if rows is not None:
+            # Their price from the pinning test's sums (certain rows:
+            # hundreds of thousands at 65,536 pixels), not a product with
+            # every row.
+            qp._remember_sums(self.saturated, rows.weights
+                              + qp._mask_sums(self.saturated & ~rows.certain)
+                              - qp._mask_sums(rows.certain & ~self.saturated))
         return True
 
     def lock_certain_factor(self):

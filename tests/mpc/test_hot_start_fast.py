@@ -205,7 +205,7 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
         if 0 < flips <= 40:
             assert sum(summed) == flips
     # The last sets shifted one stage (a warm start's): an update as well.
-    shifted = np.concatenate([saturated[1:], saturated[-1:]])
+    shifted = np.concatenate([saturated[1:], np.zeros_like(saturated[:1])])
     summed.clear()
     dense = (shifted[:, :p].astype(float) - shifted[:, p:]) @ c.C
     np.testing.assert_allclose(qp._saturated_sums(shifted), dense, atol=1e-12)
