@@ -436,6 +436,14 @@ class MPC:
         self._hot = None
         if dual:
             self._dual = self._new_dual()
+        if (self.soft and self.method != "interior_point"
+                and self._predictor is not None
+                and self.n_outputs > _LARGE_IMAGE_PIXELS
+                and self.horizon * self.n_inputs <= _CONDENSED_LIMIT):
+            # The dual method's tables of the model, formed here rather than
+            # in the first hot step (65,536 pixels: about 0.5 s), once per
+            # model and weights.
+            (self._dual or self._working_set_dual()).prepare()
         self._interior = self._large_interior = None
         if self.method == "interior_point":
             self._interior = self._new_interior()
@@ -449,15 +457,20 @@ class MPC:
         """A dual active-set QP on the predictor."""
         # The dual method reads the predictor's condensed matrices (and
         # its bounds, which the offset-free re-centring moves).
-        # Its factorised bases depend on the condensed Hessian only
-        # (model and weights): kept across targets while it is equal.
-        key = hashlib.blake2b(self._predictor.H.tobytes()).digest()
-        if getattr(self, "_dual_bases", (None,))[0] != key:
-            self._dual_bases = (key, {})
+        # Its factorised bases depend on the condensed Hessian only, its
+        # tables on it and the model's Markov parameters and pixel rows
+        # (model and weights): kept across targets while they are equal.
+        predictor = self._predictor
+        key = (hashlib.blake2b(predictor.H.tobytes()).digest(),
+               hashlib.blake2b(predictor.Gamma[:, :self.n_inputs].tobytes())
+               .digest())
+        store = getattr(self, "_dual_store", None)
+        if store is None or store[0] != key or store[1] is not predictor.C:
+            store = self._dual_store = (key, predictor.C, {}, {})
         return _DualActiveSetQP(
-            self._predictor, self.tolerance,
+            predictor, self.tolerance,
             max_iterations=60 * self.horizon * self.n_inputs + 1000,
-            bases=self._dual_bases[1])
+            bases=store[2], tables=store[3])
 
     def _target_terms(self):
         """Residual and first-stage reach of the deviation QP around the target."""

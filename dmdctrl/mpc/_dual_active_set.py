@@ -253,7 +253,8 @@ class _DualActiveSetQP:
     last solve, shifted one stage, starts the next one.
     """
 
-    def __init__(self, condensed, tolerance, max_iterations, bases=None):
+    def __init__(self, condensed, tolerance, max_iterations, bases=None,
+                 tables=None):
         self.cond = condensed
         self.tolerance = tolerance
         self.max_iterations = max_iterations
@@ -261,7 +262,10 @@ class _DualActiveSetQP:
         self.p = condensed.C.shape[0]
         self.nv = self.N * self.q
         self.bases = {} if bases is None else bases
-        self._gains = self._spread = self._sums = None
+        # The model's tables (Markov parameters, the box's spread): the
+        # controller keeps them across targets while the model is the same.
+        self.tables = {} if tables is None else tables
+        self._sums = None
         self.forget()
         self.reason = None
 
@@ -418,13 +422,13 @@ class _DualActiveSetQP:
 
     def _markov_gains(self):
         """The pixel Markov parameters ``G_d = C A^d B`` in the layouts the
-        row ranges and the pinning test multiply with, formed once per QP
-        (the model's, not the target's): 'absolute' ``|G_d|`` as
+        row ranges and the pinning test multiply with, formed once per
+        model and weights (:attr:`tables`): 'absolute' ``|G_d|`` as
         (p, N q) -- pixel-major, so that the rows of some pixels are read
         contiguously --, 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
         stored: ``C`` times it), and the positive and negative parts of
         the Hessian ``H``."""
-        if self._gains is None:
+        if self.tables.get("gains") is None:
             c, N, r, q = self.cond, self.N, self.r, self.q
             # Gamma's first block column holds A^d B: one product with C.
             markov = np.ascontiguousarray(
@@ -436,21 +440,32 @@ class _DualActiveSetQP:
             absolute = np.empty((c.C.shape[0], N * q))
             np.matmul(c.C, markov, out=absolute)
             np.abs(absolute, out=absolute)
-            self._gains = {
+            self.tables["gains"] = {
                 "absolute": absolute, "markov": markov,
                 "H_positive": np.maximum(c.H, 0.0),
                 "H_negative": np.minimum(c.H, 0.0)}
-        return self._gains
+        return self.tables["gains"]
 
-    def _box_spread(self, width, shifted):
+    def _box_spread(self, width):
         """The rows' spread over an input box of `width`, (N, p): half of
-        ``sum_d |G_d| width_{k-d}`` (a copy; `shifted` stacks the widths).
-        The last width's is kept: the QP's own box is the same every step
-        (an offset-free re-centring moves it, its width stays)."""
-        if self._spread is None or not np.array_equal(self._spread[0], width):
-            self._spread = (width.copy(), shifted(width) @ (
-                self._markov_gains()["absolute"].T) / 2)
-        return self._spread[1].copy()
+        ``sum_d |G_d| width_{k-d}`` (a copy).  The last width's is kept
+        (in :attr:`tables`): the QP's own box has the same width every step
+        and every target (a target or an offset-free re-centring moves
+        it)."""
+        last = self.tables.get("spread")
+        if last is None or not np.array_equal(last[0], width):
+            last = self.tables["spread"] = (
+                width.copy(), _stacked_widths(width, self.N, self.q)
+                @ self._markov_gains()["absolute"].T / 2)
+        return last[1].copy()
+
+    def prepare(self):
+        """Form the model's tables now (the Markov parameters' and the
+        spread over the input box): the first hot or large-image step
+        would (at 65,536 pixels about 0.5 s)."""
+        c = self.cond
+        if np.isfinite(c.du_min).all() and np.isfinite(c.du_max).all():
+            self._box_spread(c.du_max - c.du_min)
 
     def _pinned(self, base, g, rho):
         """Inputs at a bound at the optimum whatever the others do, and
@@ -772,6 +787,16 @@ def _most_violated_rows(violation, p, count, tol):
     return np.divmod(flat[rank < count], 2 * p)
 
 
+def _stacked_widths(width, N, q):
+    """``S[k, (d, j)] = width_{k-d, j}`` (zero for d > k), (N, N q): the
+    input widths that reach stage ``k`` through ``G_d``."""
+    width = width.reshape(N, q)
+    shifted = np.zeros((N, N, q))
+    for k in range(N):
+        shifted[k, :k + 1] = width[k::-1]
+    return shifted.reshape(N, N * q)
+
+
 def _by_input_stage(part, N, q):
     """Sum a per-(row stage k, delay d) table (N, N q) onto the input
     stages ``b = k - d``: entry ``(b, j)`` of the result (flattened N q)."""
@@ -855,8 +880,8 @@ class _UndecidedRows:
             self.centre = parts.centre[self.stage, self.pixel]
             self.spread = parts.spread[self.stage, self.pixel]
         else:
-            shrink = parts._shifted((upper - lower)
-                                    - (parts.upper - parts.lower))
+            shrink = _stacked_widths((upper - lower)
+                                     - (parts.upper - parts.lower), N, qp.q)
             absolute = qp._markov_gains()["absolute"]             # (p, N q)
             self.spread = self.spread.copy()
             for k in np.flatnonzero(shrink.any(axis=1)):
@@ -901,24 +926,16 @@ class _RowRanges:
         self.qp, self.base = qp, base
         self.lower, self.upper = lower.copy(), upper.copy()
         c, N, r = qp.cond, qp.N, qp.r
-        self.spread = qp._box_spread(self.upper - self.lower, self._shifted)
+        self.spread = qp._box_spread(self.upper - self.lower)
         self.centre = ((base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
                        @ c._C_rows)                                  # (N, p)
-
-    def _shifted(self, width):
-        """``S[k, (d, j)] = width_{k-d, j}`` (zero for d > k), (N, N q)."""
-        N, q = self.qp.N, self.qp.q
-        width = width.reshape(N, q)
-        shifted = np.zeros((N, N, q))
-        for k in range(N):
-            shifted[k, :k + 1] = width[k::-1]
-        return shifted.reshape(N, N * q)
 
     def narrow(self, lower, upper):
         """Move to the box ``[lower, upper]`` inside the current one."""
         qp, c = self.qp, self.qp.cond
         N, r = qp.N, qp.r
-        shrink = self._shifted((upper - lower) - (self.upper - self.lower))
+        shrink = _stacked_widths((upper - lower) - (self.upper - self.lower),
+                                 N, qp.q)
         columns = np.flatnonzero(shrink.any(axis=0))
         absolute = qp._markov_gains()["absolute"]                 # (p, N q)
         if 2 * columns.size > shrink.shape[1]:

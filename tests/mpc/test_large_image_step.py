@@ -2,6 +2,7 @@
 go to the dual active-set method before PIQP -- the same optimum as PIQP
 with every output row."""
 
+import control
 import numpy as np
 
 from dmdctrl.mpc import _controller
@@ -35,3 +36,42 @@ def test_uncertified_steps_of_a_large_image_by_the_dual_method(monkeypatch):
     assert "DUAL_ACTIVE_SET" in large[hot:]
     # The dual optimum is the next step's prediction: certified again.
     assert large[-1] == small[-1] == "ACTIVE_SET_VERIFIED"
+
+
+def test_large_image_tables_formed_at_set_target_and_kept(monkeypatch):
+    """Above the large-image threshold `set_target` forms the dual method's
+    tables of the model (not the first hot step); a new target keeps them,
+    a new model or weights form them again, and the hot loop still equals
+    all-rows PIQP."""
+    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 399)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    tables = ours._working_set_dual().tables
+    absolute = tables["gains"]["absolute"]
+    dual = ours._hot._markov_gains()
+    np.testing.assert_array_equal(dual["absolute"], absolute)
+    # |C A^d B| of every delay, against the model's matrices.
+    A, B, C = ours.A, ours.B, ours.C
+    markov = [C @ np.linalg.matrix_power(A, d) @ B for d in range(6)]
+    np.testing.assert_allclose(absolute, np.abs(np.hstack(markov)), atol=1e-12)
+    assert "spread" in tables
+    ours.set_target(reference * 0.5)
+    assert ours._working_set_dual().tables is tables
+    assert ours._working_set_dual().tables["gains"]["absolute"] is absolute
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    ours.set_target(reference)
+    hot_start_against(ours, peer, system, x, 4)
+    # Another model of the same sizes: formed again, for it.
+    other = control.ss(0.9 * A, B, C, 0, 1.0)
+    ours.update_model(other)
+    renewed = ours._working_set_dual().tables
+    assert renewed is not tables
+    np.testing.assert_allclose(
+        renewed["gains"]["absolute"],
+        np.abs(np.hstack([C @ np.linalg.matrix_power(0.9 * A, d) @ B
+                          for d in range(6)])), atol=1e-12)
+    monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 4096)
+    small, = controllers(system, reference, {}, **OPTIONS)
+    assert small._hot is None                 # nothing formed below it
