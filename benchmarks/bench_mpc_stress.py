@@ -41,10 +41,17 @@ relative objective difference (target 1e-8; objectives below 1 compared
 absolutely), and the peer's median step time as a ratio to ours.  At the
 larger images the peer is checked on the first and last step only
 (``--peer-cap``: skipped when one peer step would take longer, estimated
-from its measured steps: about 160 us per row from the zero field -- 32 s
-at 10,000 pixels, 58 s at 65,536 -- and from a hot start growing with the
-pixels as well, its soft QP a slack per violated row: 31 s at 10,000
-pixels, more than 15 minutes at 65,536).
+from its measured steps: at most about 160 us per row from the zero field
+-- measured 3.5 s at 10,000 pixels with r = 80, 58 s at 65,536 with r = 40
+-- and from a hot start growing with the pixels and the cube of r as well,
+its soft QP a slack per violated row: 31 s at 10,000 pixels with r = 40,
+261 s with r = 80, more than 15 minutes at 65,536; ``--peer-cap 600``
+checks the 10,000-pixel hot start).
+
+Where that PIQP step would be too slow, the peer is the multistage
+interior-point method with every row (``method='interior_point',
+active_set_prediction=False``; estimated at 1.5 ns times ``N p r^2``, it
+checks the 25,600- and 65,536-pixel runs), marked in the statuses.
 
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.
@@ -189,17 +196,28 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
     pixels = int(np.prod(plant.image_shape))
     rows = 2 * pixels * horizon
     difference = peer_time = np.nan
-    estimate = 1.6e-4 * rows * (max(1.0, pixels / 1e4) if x0 is not None
-                                else 1.0)
+    order = np.asarray(model.A).shape[0]
+    estimate = 1.6e-4 * rows * (max(1.0, pixels / 1e4) * (order / 40) ** 3
+                                if x0 is not None else 1.0)
+    peer = None
     if not large or estimate <= args.peer_cap:
+        peer = "piqp", dict(constraints="all", active_set_prediction=False)
+    elif 1.5e-9 * horizon * pixels * order ** 2 <= args.peer_cap:
+        # PIQP too slow: the multistage interior point with every row
+        # (none of the working set's or the dual method's code; measured
+        # 1.4 s a hot step at 10,000 pixels, 28 s at 65,536).
+        peer = "interior point", dict(method="interior_point",
+                                      active_set_prediction=False)
+    if peer is not None:
         try:
             difference, peer_time = agreement(
-                lambda: make(constraints="all", active_set_prediction=False),
-                measurements, infos, which)
+                lambda: make(**peer[1]), measurements, infos, which)
         except MemoryError:
             pass
     statuses = sorted({info.status + ("/relaxed" if info.relaxed else "")
                        for info in infos})
+    if peer is not None and peer[0] != "piqp":
+        statuses.append(f"(peer: {peer[0]})")
     print(f"{name:18s} {1e3 * np.median(times):9.2f} {1e3 * times.max():9.1f} "
           f"{peak:8.1f} {max(i.rows for i in infos):7d} "
           f"{max(i.solves for i in infos):6d} "
