@@ -538,7 +538,7 @@ class MPC:
             # (Above the dense limit the dual method's condensed Hessian
             # would not fit: PIQP's soft working set takes the step.)
             return None
-        return self._dual_step(dx0, self._working_set_dual())
+        return self._dual_step(dx0, self._working_set_dual(), hot=True)
 
     def _working_set_dual(self):
         """The dual active-set QP of the working set's hot-start and
@@ -603,13 +603,16 @@ class MPC:
                        solution.saturated)
         return step
 
-    def _dual_step(self, dx0, qp=None, predict=False):
+    def _dual_step(self, dx0, qp=None, predict=False, hot=False):
         """The step by the dual active-set method (`qp`, default the
         controller's), or None (PIQP needed: the iteration cap or a
         numerical failure).  With `predict`, an unrelaxed optimum is also
-        the predictor's guess for the next step (its touching rows, shifted)."""
+        the predictor's guess for the next step (its touching rows, shifted);
+        `hot`: a step whose first stage misses a bound whatever ``u_0``
+        does (:meth:`_DualActiveSetQP.solve`)."""
         qp = self._dual if qp is None else qp
-        solution = qp.solve(dx0, self.penalty if self.soft else np.inf)
+        solution = qp.solve(dx0, self.penalty if self.soft else np.inf,
+                            hot=hot)
         if solution is None:
             # Infeasible (hard QP), the iteration cap or round-off: PIQP on
             # the working set decides (and raises MPCInfeasibleError if the

@@ -42,6 +42,9 @@ _POOL_PER_STAGE = 16
 #: row (:meth:`_DualActiveSetQP._saturated_sums`).
 _SUMS_UPDATES = 32
 
+#: Recent row masks whose sums are kept for updates.
+_SUMS_KEPT = 3
+
 #: Fraction of the rows below which a pinning test's undecided rows are
 #: followed by gathers of their own entries instead of updating the
 #: whole tables of centres and spreads (one product each).
@@ -265,7 +268,7 @@ class _DualActiveSetQP:
         # The model's tables (Markov parameters, the box's spread): the
         # controller keeps them across targets while the model is the same.
         self.tables = {} if tables is None else tables
-        self._sums = None
+        self._sums = []        # recent row masks' sums (_saturated_sums)
         self.forget()
         self.reason = None
 
@@ -276,6 +279,7 @@ class _DualActiveSetQP:
         self._saturated = np.zeros((self.N, 2 * self.p), dtype=bool)
         # The problem the sets are the optimum of: (dx0, rho), or None.
         self._solved = None
+        self._locked_last = 0           # the rows its solve locked
 
     # ----------------------------------------------------- factorisation
     def _basis(self, want, required=None):
@@ -508,7 +512,7 @@ class _DualActiveSetQP:
         least, most = parts.ranges()
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         certain = finite & (least > tol)
-        weights = self._mask_sums(certain)
+        weights = self._saturated_sums(certain)
         if not np.isfinite(rho):
             return side, PinnedRows(certain, finite & (most > 0), weights)
         undecided = _UndecidedRows(self, parts, np.nonzero(
@@ -548,15 +552,10 @@ class _DualActiveSetQP:
             upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
             stage, column = undecided.narrow(lower, upper)
             certain[stage, column] = True
-            weights += self._row_sums(stage, column)
+            weights = weights + self._row_sums(stage, column)
         possible = certain.copy()
         possible[undecided.stage, undecided.column] = undecided.most() > 0
         return side, PinnedRows(certain, possible, weights)
-
-    def _remember_sums(self, saturated, sums):
-        """Start :meth:`_saturated_sums`'s updates from these `sums` of the
-        `saturated` rows (computed otherwise)."""
-        self._sums = (saturated.copy(), sums, 0)
 
     def _mask_sums(self, mask):
         """:meth:`_row_sums` of the rows of an (N, 2 p) `mask`."""
@@ -596,58 +595,85 @@ class _DualActiveSetQP:
         return g + rho * (self.cond.Gamma.T @ self._saturated_sums(saturated)
                           .ravel())
 
-    def _saturated_sums(self, saturated):
-        """:meth:`_row_sums` of the `saturated` rows, (N, r): from the last
-        call's by the rows that changed, when few did, or from the last
-        call's shifted one stage, the last stage empty (a warm start's sets
-        are the last solve's, shifted so).  Consecutive calls' sets differ by a few rows, and the
-        product with every row costs a full check.  At most
-        `_SUMS_UPDATES` updates follow one product, so that their round-off
-        stays at that of a few sums."""
-        last = self._sums
-        if (last is not None and last[0].shape == saturated.shape
-                and last[2] < _SUMS_UPDATES):
-            candidates = [(last[0], last[1])]
+    def _saturated_sums(self, rows):
+        """:meth:`_row_sums` of the rows of an (N, 2 p) mask `rows` (the
+        saturated ones, the certain ones), (N, r), from a recent mask's
+        sums by the rows that changed when few did.
+
+        The recent masks (:data:`_SUMS_KEPT`) are compared as they are and
+        shifted one stage (a warm start's sets are the last solve's shifted,
+        the last stage empty; a hot step's certain rows the last step's,
+        its last stage much like the one before).  Consecutive calls' sets
+        differ by a few rows, and the product with every row costs a full
+        check.  At most `_SUMS_UPDATES` updates follow one product, so that
+        their round-off stays at that of a few sums.
+        """
+        for index, (before, sums, updates) in enumerate(self._sums):
+            if updates >= _SUMS_UPDATES:
+                continue
+            candidates = [(before, sums)]
             if self.N > 1:
-                # (The warm start's shift leaves the last stage empty.)
-                candidates.append((
-                    np.concatenate([last[0][1:], np.zeros_like(last[0][:1])]),
-                    np.concatenate([last[1][1:], np.zeros_like(last[1][:1])])))
-            for before, sums in candidates:
-                changed = saturated != before
+                for last in (np.zeros_like(before[:1]), before[-1:]):
+                    candidates.append((
+                        np.concatenate([before[1:], last]),
+                        np.concatenate([sums[1:], sums[-1:] if last.any()
+                                        else np.zeros_like(sums[:1])])))
+            for mask, base in candidates:
+                changed = rows != mask
                 # An update pays when it needs no product with every row.
-                if 32 * np.count_nonzero(changed) <= saturated.size:
+                if 32 * np.count_nonzero(changed) <= rows.size:
                     stage, column = np.nonzero(changed)
-                    joining = saturated[stage, column]
-                    sums = sums + self._row_sums(
+                    joining = rows[stage, column]
+                    result = base + self._row_sums(
                         stage, column, np.where(joining, 1.0, -1.0))
-                    self._sums = (saturated.copy(), sums, last[2] + 1)
-                    return sums
-        sums = self._mask_sums(saturated)
-        self._sums = (saturated.copy(), sums, 0)
-        return sums
+                    self._remember_sums(rows, result, updates + 1, index)
+                    return result
+        result = self._mask_sums(rows)
+        self._remember_sums(rows, result, 0)
+        return result
+
+    def _remember_sums(self, rows, sums, updates=0, replaces=None):
+        """Keep `sums` of the mask `rows` among the recent ones (in place of
+        entry `replaces`, whose update they are, else of the oldest)."""
+        entry = (rows.copy(), sums, updates)
+        if replaces is not None:
+            del self._sums[replaces]
+        self._sums.insert(0, entry)
+        del self._sums[_SUMS_KEPT:]
 
     # ------------------------------------------------------------- solve
-    def solve(self, dx0, rho=np.inf):
+    def solve(self, dx0, rho=np.inf, hot=False):
         """The optimum from `dx0` (hard QP for ``rho = inf``), or None
-        (:attr:`reason` says why: 'infeasible', 'iterations')."""
+        (:attr:`reason` says why: 'infeasible', 'iterations').
+
+        `hot`: the first stage misses a bound whatever ``u_0`` does (the
+        caller knows).  After a solve that locked ten times the rows that
+        count as many (:meth:`_SolveState.many_violated`), a hot step locks
+        and guesses without counting them first (a check of every row
+        fewer: 13 ms at 65,536 pixels).  Fewer locked rows (the reference
+        plate's hot start) are counted: forcing the lock there as the plate
+        leaves its bound cost 300-900 pivots a step."""
         self.reason = None
         try:
-            return self._solve(dx0, rho)
+            return self._solve(dx0, rho, hot)
         except np.linalg.LinAlgError as error:
             self.reason = f"numerical: {error}"
             self.forget()
             return None
 
-    def _solve(self, dx0, rho):
+    def _solve(self, dx0, rho, hot=False):
         c = self.cond
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
         s.warm_start(self._warm_side, self._warm_rows, self._saturated,
                      shift=not self._repeats(dx0, rho))
-        if s.soft and s.many_violated():
+        bulk = s.soft and ((hot and self._locked_last > 10 * s.many_rows)
+                           or s.many_violated())
+        self._locked_last = 0
+        if bulk:
             changed = s.lock_certain()
+            self._locked_last = int(np.count_nonzero(s.locked))
             if s.locked.any() and _penalty_newton.ROUNDS > 0:
                 # Rows violated whatever the inputs do: a hot start, whose
                 # optimum saturates thousands more (the guess finds them
@@ -984,12 +1010,17 @@ class _SolveState:
         self.is_exact, self.checked = False, None
 
     def rows_at_v(self):
-        """``(X, excess, outputs)`` at the current ``v`` (one product with
-        every row, remembered until ``v`` changes)."""
-        if self.checked is None or not np.array_equal(self.checked[0], self.v):
-            X = self.base + self.qp.cond.Gamma @ self.v
+        """``(X, excess, outputs)`` at the current ``v``."""
+        return self.rows_at(self.v)
+
+    def rows_at(self, v):
+        """``(X, excess, outputs)`` at `v` (one product with every row,
+        remembered for the last `v`: the guess's last iterate is often the
+        point its sets' exact solution returns to)."""
+        if self.checked is None or not np.array_equal(self.checked[0], v):
+            X = self.base + self.qp.cond.Gamma @ v
             excess, outputs = self.qp._excess(X)
-            self.checked = (self.v.copy(), X, excess, outputs)
+            self.checked = (np.array(v, dtype=float), X, excess, outputs)
         return self.checked[1:]
 
     def many_violated(self):
@@ -997,7 +1028,12 @@ class _SolveState:
         _, excess, _ = self.rows_at_v()
         wrong = np.where(self.saturated, excess < -self.qp.tolerance,
                          excess > self.qp.tolerance) & self.finite
-        return np.count_nonzero(wrong) > 4 * _POOL_PER_STAGE * self.N
+        return np.count_nonzero(wrong) > self.many_rows
+
+    @property
+    def many_rows(self):
+        """More wrong rows than this are many (:meth:`many_violated`)."""
+        return 4 * _POOL_PER_STAGE * self.N
 
     # -- sets
     def warm_start(self, side, rows, saturated, shift=True):
@@ -1112,12 +1148,9 @@ class _SolveState:
         self.locked = certain
         self.saturated |= certain
         if rows is not None:
-            # Their price from the pinning test's sums (certain rows:
-            # hundreds of thousands at 65,536 pixels), not a product with
-            # every row.
-            qp._remember_sums(self.saturated, rows.weights
-                              + qp._mask_sums(self.saturated & ~rows.certain)
-                              - qp._mask_sums(rows.certain & ~self.saturated))
+            # The pinning test's certain rows are most of the saturated
+            # ones now: their price is an update of its sums.
+            qp._remember_sums(rows.certain, rows.weights)
         return True
 
     def lock_certain_factor(self):
@@ -1134,7 +1167,7 @@ class _SolveState:
         dual feasible; the pivots correct the guess."""
         saturated, side, v = penalty_newton_guess(
             self.qp, self.base, self.g, self.rho, self.v, rows=self.row_subset,
-            box=self.box, excess=self.rows_at_v()[1])
+            box=self.box, excess_at=lambda v: self.rows_at(v)[1])
         self.saturated = (saturated & self.finite) | self.locked
         kept = [kind for kind in self.kinds if kind[0] == 1
                 and (kind[3] < 0) == bool(self.saturated[kind[1], kind[2]])]

@@ -130,7 +130,7 @@ def _objective(qp, base, g, W, rho, rows=None):
 
 
 def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
-                         box=None, excess=None):
+                         box=None, excess_at=None):
     """Saturated rows and inputs at a bound after `rounds` projected Newton
     steps from `v` on the exact-penalty objective.
 
@@ -151,9 +151,10 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     box : tuple of numpy.ndarray, optional
         ``(lower, upper)`` input bounds to search in (default the QP's):
         the box with the inputs known to sit at a bound fixed there.
-    excess : numpy.ndarray, (N, 2 p), optional
-        Every row's excess at `v`, if known (one product with every row
-        fewer).
+    excess_at : callable, optional
+        ``excess_at(v)``: every row's excess at ``v``, (N, 2 p) (default
+        one product with every row; a caller that remembers its last
+        checks passes its own).
 
     Returns
     -------
@@ -167,15 +168,14 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     c = qp.cond
     rounds = ROUNDS if rounds is None else rounds
     lower, upper = (c.du_min, c.du_max) if box is None else box
-    start = v
+    if excess_at is None:
+        excess_at = lambda point: qp._excess(base + c.Gamma @ point)[0]
     v = np.clip(v, lower, upper)
-    if not np.array_equal(v, start):
-        excess = None
     H = c.H
     current = _objective(qp, base, g, v[:, None], rho, rows)[0]
     factored = linearised = None
     for _ in range(rounds):
-        linearised = _linearised(qp, base, g, rho, v, lower, upper, excess)
+        linearised = _linearised(qp, g, rho, v, lower, upper, excess_at(v))
         saturated, side, gradient = linearised
         free = (side == 0) & (lower < upper)
         if not free.any():
@@ -197,11 +197,11 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
         # pivots correct for less than the remaining rounds cost.
         stalled = current - value <= STALL * abs(value)
         v, current = best, value
-        linearised = excess = None                  # (v moved)
+        linearised = None                           # (v moved)
         if stalled:
             break
     if linearised is None:
-        linearised = _linearised(qp, base, g, rho, v, lower, upper, excess)
+        linearised = _linearised(qp, g, rho, v, lower, upper, excess_at(v))
     saturated, side, _ = linearised
     return saturated, side, v
 
@@ -226,13 +226,11 @@ def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     return best, value
 
 
-def _linearised(qp, base, g, rho, v, lower, upper, excess=None):
-    """The violated rows at `v`, the inputs held at a bound (gradient
-    pointing out of the box) and the gradient of the smooth model
-    (`excess`: the rows' at `v`, if known)."""
+def _linearised(qp, g, rho, v, lower, upper, excess):
+    """The violated rows at `v` (their `excess` there), the inputs held at
+    a bound (gradient pointing out of the box) and the gradient of the
+    smooth model."""
     c = qp.cond
-    if excess is None:
-        excess, _ = qp._excess(base + c.Gamma @ v)
     saturated = excess > 0                # never at an infinite bound
     gradient = c.H @ v + qp._linear_term(g, saturated, rho)
     side = np.zeros(v.size, dtype=np.int8)

@@ -210,3 +210,47 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
     dense = (shifted[:, :p].astype(float) - shifted[:, p:]) @ c.C
     np.testing.assert_allclose(qp._saturated_sums(shifted), dense, atol=1e-12)
     assert sum(summed) == 0
+    # Another mask in between (a pinning test's certain rows): the earlier
+    # one is still kept, and a mask near it is its update.
+    other = rng.random(saturated.shape) < 0.6
+    qp._saturated_sums(other)
+    near = shifted.copy()
+    near.flat[:7] ^= True
+    summed.clear()
+    dense = (near[:, :p].astype(float) - near[:, p:]) @ c.C
+    np.testing.assert_allclose(qp._saturated_sums(near), dense, atol=1e-12)
+    assert sum(summed) == 7
+
+
+def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
+    """A hot step after a solve that locked ten times the rows that count
+    as many locks again without counting the violated rows (one check of
+    every row fewer), and the loop still equals all-rows PIQP; with the
+    count's threshold out of reach every hot step counts."""
+    monkeypatch.setattr(_dual_active_set, "_POOL_PER_STAGE", 1)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    counted = []
+    original = _dual_active_set._SolveState.many_violated
+    monkeypatch.setattr(_dual_active_set._SolveState, "many_violated",
+                        lambda self: counted.append(1) or original(self))
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    records = hot_start_against(ours, peer, system, x, 6)
+    hot = sum(record.status == "DUAL_ACTIVE_SET" for record, _ in records)
+    assert hot >= 3
+    assert ours._hot._locked_last > 0
+    assert 1 <= len(counted) < hot
+    # Every soft solve counts when the lock is never large enough.
+    solves = []
+    solve = _dual_active_set._DualActiveSetQP._solve
+    monkeypatch.setattr(_dual_active_set._DualActiveSetQP, "_solve",
+                        lambda self, *args: solves.append(1)
+                        or solve(self, *args))
+    monkeypatch.setattr(_dual_active_set._SolveState, "many_rows",
+                        property(lambda self: 10 ** 9))
+    counted.clear()
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    hot_start_against(ours, peer, system, x, 6)
+    assert len(counted) == len(solves) >= hot
