@@ -38,8 +38,8 @@ from ._working_set import first_stage_reach
 #: Most violated rows per stage and side whose normals join the pool.
 _POOL_PER_STAGE = 16
 
-#: Updates of the saturated rows' sums between two products with every
-#: row (:meth:`_DualActiveSetQP._saturated_sums`).
+#: Updates of a row set's sums between two products with every row
+#: (:meth:`_DualActiveSetQP._cached_sums`).
 _SUMS_UPDATES = 32
 
 #: Recent row masks whose sums are kept for updates.
@@ -268,7 +268,7 @@ class _DualActiveSetQP:
         # The model's tables (Markov parameters, the box's spread): the
         # controller keeps them across targets while the model is the same.
         self.tables = {} if tables is None else tables
-        self._sums = []        # recent row masks' sums (_saturated_sums)
+        self._sums = []        # recent row masks' sums (_cached_sums)
         self.forget()
         self.reason = None
 
@@ -491,8 +491,9 @@ class _DualActiveSetQP:
         A smaller box only narrows a row's range: a row violated
         everywhere stays so, one satisfied everywhere too.  After the first
         round only the rows in between are followed (a tenth of the rows
-        from a hot start, a hundredth after the second round), their
-        values and spreads updated by the inputs just fixed.
+        from the 100 x 100 pixel hot start, under a hundredth after the
+        second round), their values and spreads updated by the inputs just
+        fixed.
 
         Returns
         -------
@@ -512,7 +513,7 @@ class _DualActiveSetQP:
         least, most = parts.ranges()
         finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
         certain = finite & (least > tol)
-        weights = self._saturated_sums(certain)
+        weights = self._cached_sums(certain)
         if not np.isfinite(rho):
             return side, PinnedRows(certain, finite & (most > 0), weights)
         undecided = _UndecidedRows(self, parts, np.nonzero(
@@ -592,10 +593,10 @@ class _DualActiveSetQP:
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
         if not saturated.any():
             return g.copy()
-        return g + rho * (self.cond.Gamma.T @ self._saturated_sums(saturated)
+        return g + rho * (self.cond.Gamma.T @ self._cached_sums(saturated)
                           .ravel())
 
-    def _saturated_sums(self, rows):
+    def _cached_sums(self, rows):
         """:meth:`_row_sums` of the rows of an (N, 2 p) mask `rows` (the
         saturated ones, the certain ones), (N, r), from a recent mask's
         sums by the rows that changed when few did.

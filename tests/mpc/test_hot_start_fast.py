@@ -182,7 +182,7 @@ def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
     assert max(pinned_counts, default=0) > 0
 
 
-def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
+def test_cached_sums_follow_the_rows_that_changed(monkeypatch):
     """The saturated rows' signed sums, updated by the rows that changed
     since the last call (few: an update; many: afresh), equal the dense
     product every time, and an update multiplies only the changed rows."""
@@ -200,7 +200,7 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
         saturated.flat[rng.choice(saturated.size, flips, replace=False)] ^= True
         summed.clear()
         dense = (saturated[:, :p].astype(float) - saturated[:, p:]) @ c.C
-        np.testing.assert_allclose(qp._saturated_sums(saturated), dense,
+        np.testing.assert_allclose(qp._cached_sums(saturated), dense,
                                    atol=1e-12)
         if 0 < flips <= 40:
             assert sum(summed) == flips
@@ -208,17 +208,17 @@ def test_saturated_sums_follow_the_rows_that_changed(monkeypatch):
     shifted = np.concatenate([saturated[1:], np.zeros_like(saturated[:1])])
     summed.clear()
     dense = (shifted[:, :p].astype(float) - shifted[:, p:]) @ c.C
-    np.testing.assert_allclose(qp._saturated_sums(shifted), dense, atol=1e-12)
+    np.testing.assert_allclose(qp._cached_sums(shifted), dense, atol=1e-12)
     assert sum(summed) == 0
     # Another mask in between (a pinning test's certain rows): the earlier
     # one is still kept, and a mask near it is its update.
     other = rng.random(saturated.shape) < 0.6
-    qp._saturated_sums(other)
+    qp._cached_sums(other)
     near = shifted.copy()
     near.flat[:7] ^= True
     summed.clear()
     dense = (near[:, :p].astype(float) - near[:, p:]) @ c.C
-    np.testing.assert_allclose(qp._saturated_sums(near), dense, atol=1e-12)
+    np.testing.assert_allclose(qp._cached_sums(near), dense, atol=1e-12)
     assert sum(summed) == 7
 
 
