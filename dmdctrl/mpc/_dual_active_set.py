@@ -609,20 +609,32 @@ class _DualActiveSetQP:
         check.  At most `_SUMS_UPDATES` updates follow one product, so that
         their round-off stays at that of a few sums.
         """
-        for index, (before, sums, updates) in enumerate(self._sums):
+        counts = np.count_nonzero(rows, axis=1)
+        # An update pays when it needs no product with every row.
+        limit = rows.size // 32
+        for index, (before, sums, updates, before_counts) in enumerate(
+                self._sums):
             if updates >= _SUMS_UPDATES:
                 continue
-            candidates = [(before, sums)]
-            if self.N > 1:
-                for last in (np.zeros_like(before[:1]), before[-1:]):
-                    candidates.append((
-                        np.concatenate([before[1:], last]),
-                        np.concatenate([sums[1:], sums[-1:] if last.any()
-                                        else np.zeros_like(sums[:1])])))
-            for mask, base in candidates:
+            for shift, copy_last in ((0, False), (1, False), (1, True)):
+                if shift and self.N == 1:
+                    continue
+                expected = before_counts
+                if shift:
+                    expected = np.append(before_counts[1:], before_counts[-1]
+                                         if copy_last else 0)
+                # (A stage changes by at least the change of its count:
+                # most candidates are ruled out without comparing rows.)
+                if np.abs(counts - expected).sum() > limit:
+                    continue
+                mask, base = before, sums
+                if shift:
+                    last = before[-1:] if copy_last else np.zeros_like(before[:1])
+                    mask = np.concatenate([before[1:], last])
+                    base = np.concatenate([sums[1:], sums[-1:] if copy_last
+                                           else np.zeros_like(sums[:1])])
                 changed = rows != mask
-                # An update pays when it needs no product with every row.
-                if 32 * np.count_nonzero(changed) <= rows.size:
+                if np.count_nonzero(changed) <= limit:
                     stage, column = np.nonzero(changed)
                     joining = rows[stage, column]
                     result = base + self._row_sums(
@@ -636,7 +648,7 @@ class _DualActiveSetQP:
     def _remember_sums(self, rows, sums, updates=0, replaces=None):
         """Keep `sums` of the mask `rows` among the recent ones (in place of
         entry `replaces`, whose update they are, else of the oldest)."""
-        entry = (rows.copy(), sums, updates)
+        entry = (rows.copy(), sums, updates, np.count_nonzero(rows, axis=1))
         if replaces is not None:
             del self._sums[replaces]
         self._sums.insert(0, entry)
