@@ -911,27 +911,48 @@ class _UndecidedRows:
         rows it decides leave.  Returns the (stage, column) of those now
         violated everywhere."""
         qp, parts = self.qp, self.parts
-        N, r, p = qp.N, qp.r, qp.p
-        if self.whole and self.stage.size < _GATHERED_ROWS * N * p:
-            self.whole = False
+        N, r, p, q = qp.N, qp.r, qp.p, qp.q
+        shrink = _stacked_widths((upper - lower) - (parts.upper - parts.lower),
+                                 N, q)
+        widths = _stacked_widths(upper - lower, N, q)
+        if self.whole:
+            # Their own entries of |G| (a gather each) against the whole
+            # table's update (a product, about eight times cheaper an entry):
+            # the columns either of the inputs just fixed or, afresh, of the
+            # inputs still free (a hot start fixes 345 of 360 at once).
+            changed = np.count_nonzero(shrink.any(axis=0))
+            needed = min(changed, np.count_nonzero(widths.any(axis=0)))
+            if self.stage.size * needed < _GATHERED_ROWS * N * p * changed:
+                self.whole = False
         if self.whole:
             parts.narrow(lower, upper)
             self.centre = parts.centre[self.stage, self.pixel]
             self.spread = parts.spread[self.stage, self.pixel]
         else:
-            shrink = _stacked_widths((upper - lower)
-                                     - (parts.upper - parts.lower), N, qp.q)
             absolute = qp._markov_gains()["absolute"]             # (p, N q)
             self.spread = self.spread.copy()
             for k in np.flatnonzero(shrink.any(axis=1)):
-                # Their pixels' rows of |G| (contiguous) times the stage's
-                # shrink.
                 at = np.flatnonzero(self.stage == k)
-                self.spread[at] += absolute[self.pixel[at]] @ shrink[k] / 2
+                update = np.flatnonzero(shrink[k])
+                free = np.flatnonzero(widths[k])
+                if free.size < update.size:
+                    # Afresh over the free inputs (exact, fewer columns).
+                    self.spread[at] = absolute[np.ix_(self.pixel[at], free)] @ (
+                        widths[k, free]) / 2
+                else:
+                    self.spread[at] += absolute[np.ix_(self.pixel[at], update)] @ (
+                        shrink[k, update]) / 2
             move = ((lower + upper) - (parts.lower + parts.upper)) / 2
             moved = (qp.cond.Gamma @ move).reshape(N, r)
-            self.centre = self.centre + np.einsum(
-                "ur,ur->u", qp.cond.C[self.pixel], moved[self.stage])
+            if 8 * self.stage.size > N * p:
+                # Many rows: every pixel's move (one product), theirs taken.
+                self.centre = self.centre + (moved @ qp.cond._C_rows)[
+                    self.stage, self.pixel]
+            else:
+                self.centre = self.centre.copy()
+                for k in np.unique(self.stage):
+                    at = np.flatnonzero(self.stage == k)
+                    self.centre[at] += qp.cond.C[self.pixel[at]] @ moved[k]
             parts.lower, parts.upper = lower.copy(), upper.copy()
         tol = qp.tolerance
         values = self.values()
