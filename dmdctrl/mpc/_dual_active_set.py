@@ -929,19 +929,24 @@ class _UndecidedRows:
             self.centre = parts.centre[self.stage, self.pixel]
             self.spread = parts.spread[self.stage, self.pixel]
         else:
-            absolute = qp._markov_gains()["absolute"]             # (p, N q)
+            # |G| flat (p, N q): its entries at (pixel, column) by one take
+            # (half the time of an open-mesh index).
+            absolute = qp._markov_gains()["absolute"].reshape(-1)
+            width = widths.shape[1]
             self.spread = self.spread.copy()
             for k in np.flatnonzero(shrink.any(axis=1)):
                 at = np.flatnonzero(self.stage == k)
                 update = np.flatnonzero(shrink[k])
                 free = np.flatnonzero(widths[k])
-                if free.size < update.size:
-                    # Afresh over the free inputs (exact, fewer columns).
-                    self.spread[at] = absolute[np.ix_(self.pixel[at], free)] @ (
-                        widths[k, free]) / 2
+                # Afresh over the free inputs when they are fewer (exact).
+                columns, afresh = ((free, True) if free.size < update.size
+                                   else (update, False))
+                entries = np.take(absolute, self.pixel[at, None] * width
+                                  + columns[None, :])
+                if afresh:
+                    self.spread[at] = entries @ widths[k, columns] / 2
                 else:
-                    self.spread[at] += absolute[np.ix_(self.pixel[at], update)] @ (
-                        shrink[k, update]) / 2
+                    self.spread[at] += entries @ shrink[k, columns] / 2
             move = ((lower + upper) - (parts.lower + parts.upper)) / 2
             moved = (qp.cond.Gamma @ move).reshape(N, r)
             if 8 * self.stage.size > N * p:
