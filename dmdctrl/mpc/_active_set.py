@@ -13,7 +13,7 @@ import numpy as np
 import scipy.linalg
 
 from ._cold_start import cold_start_active_set
-from ._layout import _stage_cost, _stage_excess
+from ._layout import _most_violated_rows, _stage_cost, _stage_excess
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
 
@@ -848,26 +848,13 @@ class _ActiveSetPredictor:
         """:func:`~._layout._stage_excess` with this QP's bounds."""
         return _stage_excess(states, self._C_rows, self.y_min, self.y_max)
 
-    def _add_most_violated(self, rows, excess, violated):
+    def _add_most_violated(self, rows, excess):
         """Set in `rows` the (up to) ``_ACTIVE_ROWS_PER_ROUND`` most violated
-        rows of each stage and side that has a violated row.
-
-        One partition of all those stages at once: the ``count`` largest
-        excesses of a row are the entries above the tolerance among its
-        ``_ACTIVE_ROWS_PER_ROUND`` largest (all of them when there are that
-        many), the same rows as one partition per stage.
-        """
+        rows of each stage and side that has a violated row."""
         p = self.C.shape[0]
-        kth = min(_ACTIVE_ROWS_PER_ROUND, p) - 1
-        for part in (0, 1):
-            stages = np.flatnonzero(violated[part])
-            if not stages.size:
-                continue
-            block = excess[stages, part * p:(part + 1) * p]
-            top = np.argpartition(-block, kth, axis=1)[:, :kth + 1]
-            picked = np.take_along_axis(block, top, axis=1) > self.tolerance
-            rows[np.repeat(stages, kth + 1)[picked.ravel()],
-                 part * p + top[picked]] = True
+        stage, column = _most_violated_rows(
+            excess, p, min(_ACTIVE_ROWS_PER_ROUND, p), self.tolerance)
+        rows[stage, column] = True
 
     def _violated_rows(self, candidates, states):
         """The flat (N, 2 p) indices among `candidates` of the rows that
@@ -1017,6 +1004,6 @@ class _ActiveSetPredictor:
             self._correct(side, rows, factor, low, high, negative_rows,
                           negative_inputs)
             # The most violated rows of each stage and side join the set.
-            self._add_most_violated(rows, excess, violated)
+            self._add_most_violated(rows, excess)
         self.rejection = "active set not found"
         return None

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import _stage_excess
+from ._layout import _most_violated_rows, _stage_excess
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -570,24 +570,11 @@ class _DualActiveSetQP:
         """``sum w_i s_i C_i`` over rows (stage, column) of each stage,
         (N, r): the signed output rows (``s = +1`` upper, ``-1`` lower
         side), weighted by `weight` (default 1)."""
-        c, p = self.cond, self.p
-        sums = np.zeros((self.N, self.r))
-        if not stage.size:
-            return sums
+        p = self.p
         sign = np.where(column < p, 1.0, -1.0)
         if weight is not None:
             sign *= weight
-        pixel = column % p
-        if 16 * stage.size > self.N * p:
-            # Many rows: one dense product (the counts per stage and pixel;
-            # a gather copies r values per row).
-            counts = np.bincount(stage * p + pixel, weights=sign,
-                                 minlength=self.N * p).reshape(self.N, p)
-            return counts @ c.C
-        for k in np.unique(stage):
-            at = stage == k
-            sums[k] = sign[at] @ c.C[pixel[at]]
-        return sums
+        return _stage_sums(self.cond.C, stage, column % p, sign, self.N, 16)
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -810,20 +797,27 @@ class _DualActiveSetQP:
         return None
 
 
-def _most_violated_rows(violation, p, count, tol):
-    """The (up to) `count` rows of largest `violation` above `tol` in each
-    stage and side of an (N, 2 p) table, as ``(stage, index)``.
+def _stage_sums(table, stage, pixel, weight, N, dense_from):
+    """``sum_i w_i table[pixel_i]`` over the rows i of each stage, (N,
+    columns of `table`): `table` holds a row per pixel (``C``, ``|G|``),
+    `weight` the rows' weights (None: 1).
 
-    Only the violated rows are sorted (a few hundred of the 2 N p in a
-    cold step at 10,000 pixels): partitioning every row's value cost more
-    than computing the values.
-    """
-    flat = np.flatnonzero(violation > tol)
-    group = flat // p                                   # stage * 2 + side
-    order = np.lexsort((-violation.ravel()[flat], group))
-    flat, group = flat[order], group[order]
-    rank = np.arange(flat.size) - np.searchsorted(group, group)
-    return np.divmod(flat[rank < count], 2 * p)
+    From ``1 / dense_from`` of the N p rows on, one dense product of the
+    counts per stage and pixel (a gather copies a table row per row); else
+    a gather per stage."""
+    p = table.shape[0]
+    sums = np.zeros((N, table.shape[1]))
+    if not stage.size:
+        return sums
+    if dense_from * stage.size > N * p:
+        counts = np.bincount(stage * p + pixel, weights=weight,
+                             minlength=N * p).reshape(N, p)
+        return counts.astype(float, copy=False) @ table
+    for k in np.unique(stage):
+        at = stage == k
+        rows = table[pixel[at]]
+        sums[k] = rows.sum(axis=0) if weight is None else weight[at] @ rows
+    return sums
 
 
 def _stacked_widths(width, N, q):
@@ -887,16 +881,8 @@ class _UndecidedRows:
     def _absolute_sums(self, stage, pixel):
         """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q)."""
         qp = self.qp
-        N, p = qp.N, qp.p
-        absolute = qp._markov_gains()["absolute"]                 # (p, N q)
-        if 8 * stage.size > N * p:
-            counts = np.bincount(stage * p + pixel,
-                                 minlength=N * p).reshape(N, p).astype(float)
-            return counts @ absolute
-        sums = np.zeros((N, absolute.shape[1]))
-        for k in np.unique(stage):
-            sums[k] = absolute[pixel[stage == k]].sum(axis=0)
-        return sums
+        return _stage_sums(qp._markov_gains()["absolute"], stage, pixel,
+                           None, qp.N, 8)
 
     def values(self):
         """Their excess at the box's centre."""
@@ -967,15 +953,16 @@ class _UndecidedRows:
             return self.stage[:0], self.column[:0]
         decided = (self.stage[certain], self.column[certain])
         keep = ~leaving
-        if np.count_nonzero(leaving) <= np.count_nonzero(keep):
+        # Most rows left: the sums of the rest afresh (cheaper, exact).
+        afresh = 2 * np.count_nonzero(leaving) > leaving.size
+        if not afresh:
             gone = (self.stage[leaving], self.column[leaving])
             self.signed -= qp._row_sums(*gone)
             self.absolute -= self._absolute_sums(gone[0], self.pixel[leaving])
         for name in ("stage", "column", "pixel", "sign", "bound", "centre",
                      "spread"):
             setattr(self, name, getattr(self, name)[keep])
-        if not np.count_nonzero(leaving) <= np.count_nonzero(keep):
-            # Most rows left: the sums of the rest afresh (cheaper, exact).
+        if afresh:
             self.signed = qp._row_sums(self.stage, self.column)
             self.absolute = self._absolute_sums(self.stage, self.pixel)
         return decided

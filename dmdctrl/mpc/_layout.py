@@ -63,6 +63,24 @@ def _stage_excess(states, C_rows, y_low, y_high):
     np.subtract(y_low, outputs, out=excess[:, p:])
     return outputs, excess
 
+
+def _most_violated_rows(violation, p, count, tol):
+    """The (up to) `count` rows of largest `violation` above `tol` in each
+    stage and side of an (N, 2 p) table (:func:`_stage_excess`'s layout),
+    as ``(stage, column)``.
+
+    Only the violated rows are sorted (a few hundred of the 2 N p in a
+    cold step at 10,000 pixels): partitioning every row's value cost more
+    than computing the values.
+    """
+    flat = np.flatnonzero(violation > tol)
+    group = flat // p                                   # stage * 2 + side
+    order = np.lexsort((-violation.ravel()[flat], group))
+    flat, group = flat[order], group[order]
+    rank = np.arange(flat.size) - np.searchsorted(group, group)
+    return np.divmod(flat[rank < count], 2 * p)
+
+
 def _block_matrix(blocks, shape):
     """Sparse matrix from ``(row_indices, col_indices, dense_block)`` triples."""
     rows, cols, values = [], [], []

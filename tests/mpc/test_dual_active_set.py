@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import dmdctrl as dc
-from dmdctrl.mpc._dual_active_set import _Factor, _most_violated_rows
+from dmdctrl.mpc._dual_active_set import _Factor
+from dmdctrl.mpc._layout import _most_violated_rows
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
                          held_on_bound, hot_start_against, input_offset_loop,
                          drifting_closed_loop, random_system)
