@@ -42,6 +42,14 @@ _COLD_START_STEPS_PER_STAGE = 8
 #: step takes a few milliseconds.
 _COLD_START_FROM = 200
 
+#: Primal-dual correction rounds (all-rows checks) of a step's prediction
+#: before the dual search from the same guess takes over
+#: (:meth:`_ActiveSetPredictor.solve_predicted`).  The rounds certify most
+#: steps in the first or second; beyond it, where the plate recovers from
+#: a hot start and heaters come on together, they cycle (six rounds and
+#: thirty measured without a certificate), where the search does not.
+_PREDICTION_ROUNDS = 2
+
 #: Smallest N q for which the prediction's linear algebra is the Riccati
 #: recursion (linear in the horizon) rather than the dense condensed
 #: Hessian (see `_ActiveSetPredictor`: the measured crossover).
@@ -896,7 +904,21 @@ class _ActiveSetPredictor:
         if self.N * self.q >= _COLD_START_FROM:
             self._constraint_store()
 
-    def solve_cold(self, dx0, max_steps=None):
+    def solve_predicted(self, dx0):
+        """Certified optimum from the prediction, or None.
+
+        ``_PREDICTION_ROUNDS`` primal-dual rounds (:meth:`solve`), then,
+        when they do not certify it, the dual search started from the same
+        guess (:meth:`solve_cold` with `start`): Goldfarb and Idnani's
+        method cannot cycle, where the rounds can.
+        """
+        guess = self.prediction
+        solution = self.solve(dx0, rounds=_PREDICTION_ROUNDS)
+        if solution is None and guess is not None:
+            solution = self.solve_cold(dx0, start=guess)
+        return solution
+
+    def solve_cold(self, dx0, max_steps=None, start=None):
         """Certified optimum without a prediction (a first step), or None.
 
         The active set is searched from the empty set by the dual
@@ -905,17 +927,19 @@ class _ActiveSetPredictor:
         at most `max_steps` constraints joining or leaving after the warm
         start, default ``_COLD_START_STEPS_PER_STAGE * N``), then
         :meth:`solve` certifies it (two all-rows checks at most), which
-        also sets the next step's prediction.  Not below ``N q =
-        _COLD_START_FROM`` (small problems, where PIQP's step is cheap):
-        None there, as when the search or the check fails (the prediction
-        is then forgotten).
+        also sets the next step's prediction.  With `start` ``(side,
+        rows)`` (a guess: inputs at a bound (N, q), rows (N, 2 p)), the
+        search starts from its constraints instead, those with negative
+        multipliers dropped.  Not below ``N q = _COLD_START_FROM`` (small
+        problems, where PIQP's step is cheap): None there, as when the
+        search or the check fails (the prediction is then forgotten).
         """
         self.rejection = "no prediction"
         if self.N * self.q < _COLD_START_FROM:
             return None
         if max_steps is None:
             max_steps = _COLD_START_STEPS_PER_STAGE * self.N
-        found = cold_start_active_set(self, dx0, max_steps)
+        found = cold_start_active_set(self, dx0, max_steps, start=start)
         if found is None:
             self.rejection = "cold start not found"
             self.forget()

@@ -107,6 +107,25 @@ def _priced_minimiser(predictor, dx0, pool, active, multipliers):
     return states, inputs.ravel()
 
 
+def _pool_minimiser(predictor, dx0, pool, side):
+    """The minimiser with every `pool` constraint active: its states, its
+    stacked inputs (the held ones exactly on the bound `side` gives them)
+    and the multipliers, or None (a singular ``S``)."""
+    # S mu = C v_0 - b (the values at the unconstrained minimiser).
+    try:
+        mu = scipy.linalg.cho_solve(
+            scipy.linalg.cho_factor(pool.S, check_finite=False),
+            pool.values, check_finite=False)
+    except np.linalg.LinAlgError:
+        return None
+    states, v = _priced_minimiser(predictor, dx0, pool, range(mu.size), mu)
+    held = np.array([j for k, j in zip(pool.stage, pool.index) if k < 0],
+                    dtype=np.int64)
+    v[held] = np.where(side[held] > 0, predictor.du_max[held],
+                       predictor.du_min[held])
+    return states, v, mu
+
+
 def _box_optimum(predictor, dx0, unconstrained, pool):
     """The optimum of the QP without its output rows, by primal-dual
     rounds (violated inputs join at their bound, negative multipliers
@@ -125,17 +144,10 @@ def _box_optimum(predictor, dx0, unconstrained, pool):
         pool.refresh([(-1, int(j), float(side[j])) for j in fixed],
                      states0, inputs0)
         if fixed.size:
-            # S mu = C v_0 - b (the values at the unconstrained minimiser).
-            try:
-                mu = scipy.linalg.cho_solve(
-                    scipy.linalg.cho_factor(pool.S, check_finite=False),
-                    pool.values, check_finite=False)
-            except np.linalg.LinAlgError:
+            solved = _pool_minimiser(predictor, dx0, pool, side)
+            if solved is None:
                 return None
-            states, v = _priced_minimiser(predictor, dx0, pool,
-                                          range(fixed.size), mu)
-            v[fixed] = np.where(side[fixed] > 0, predictor.du_max[fixed],
-                                predictor.du_min[fixed])
+            states, v, mu = solved
         else:
             states, v, mu = states0, inputs0.copy(), np.zeros(0)
         low = v < predictor.du_min - tol
@@ -148,7 +160,39 @@ def _box_optimum(predictor, dx0, unconstrained, pool):
     return None
 
 
-def cold_start_active_set(predictor, dx0, max_steps):
+def _warm_optimum(predictor, dx0, unconstrained, pool, start):
+    """A dual feasible start from the guess `start` ``(side, rows)``: the
+    minimiser on its constraints with their multipliers, the constraints
+    whose multipliers are negative dropped until none is; or None (nothing
+    left, a singular set, or no dual feasible subset in a few rounds).
+
+    Returns ``(states, v, mu)``; `pool` then holds exactly the kept
+    constraints, in the order of `mu`.
+    """
+    tol, p = predictor.tolerance, predictor.C.shape[0]
+    side, rows = start
+    side = np.asarray(side).ravel()
+    stage, index = np.nonzero(rows)
+    items = ([(-1, int(j), float(side[j])) for j in np.flatnonzero(side)]
+             + [(int(k), int(i), 1.0 if i < p else -1.0)
+                for k, i in zip(stage, index)])
+    states0, inputs0 = unconstrained[0], unconstrained[1].ravel()
+    for _ in range(_BOX_ROUNDS):
+        if not items:
+            return None
+        pool.refresh(items, states0, inputs0)
+        solved = _pool_minimiser(predictor, dx0, pool, side)
+        if solved is None:
+            return None
+        states, v, mu = solved
+        negative = mu < -tol * max(1.0, np.abs(mu).max(initial=0.0))
+        if not negative.any():
+            return states, v, np.maximum(mu, 0.0)
+        items = [item for item, drop in zip(items, negative) if not drop]
+    return None
+
+
+def cold_start_active_set(predictor, dx0, max_steps, start=None):
     """The active set of the tracking QP at `dx0`, searched from the empty
     set.
 
@@ -189,8 +233,14 @@ def cold_start_active_set(predictor, dx0, max_steps):
         return None
     unconstrained = predictor._riccati_unconstrained(dx0)
     pool = _Pool(predictor)
-    box = _box_optimum(predictor, dx0, unconstrained, pool)
-    if box is not None:
+    warm = (None if start is None else
+            _warm_optimum(predictor, dx0, unconstrained, pool, start))
+    box = (None if warm is not None else
+           _box_optimum(predictor, dx0, unconstrained, pool))
+    if warm is not None:
+        states, inputs, multipliers = warm
+        active = list(range(multipliers.size))
+    elif box is not None:
         # The box optimum is dual feasible for the whole QP (nonnegative
         # multipliers, no row priced): its fixed inputs join at once
         # instead of one step each.

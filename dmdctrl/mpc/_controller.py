@@ -504,7 +504,7 @@ class MPC:
         if self._predictor is None:
             return None
         if self._predictor.prediction is not None:
-            certified = self._predictor.solve(dx0)
+            certified = self._predictor.solve_predicted(dx0)
         elif self._first_stage_infeasible(dx0):
             # No previous solution, and no hard solution at all (a hot
             # start): PIQP's soft QP (or its infeasibility error) decides.

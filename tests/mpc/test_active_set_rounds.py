@@ -47,7 +47,7 @@ def test_certified_steps_equal_freshly_polished_ones(monkeypatch, horizon,
     peer.set_target(target)
     # Without a prediction the peer's step would be searched by the cold
     # start; PIQP's answer polished is the independent route wanted here.
-    monkeypatch.setattr(peer._predictor, "solve_cold", lambda dx0: None)
+    monkeypatch.setattr(peer._predictor, "solve_cold", lambda dx0, start=None: None)
     x = np.zeros(plant.grid_shape)
     steps, rounds, polished = 36, [], 0
     for k in range(steps):

@@ -145,3 +145,111 @@ def test_a_new_target_keeps_the_factors_and_searches_again(reference_model):
     assert mpc.last.status == fresh.last.status == "ACTIVE_SET_VERIFIED"
     np.testing.assert_allclose(mpc.last.inputs, fresh.last.inputs, atol=1e-10)
     assert mpc.last.objective == pytest.approx(fresh.last.objective, rel=1e-12)
+
+
+def _optimal_sets(mpc):
+    """The last certified step's active set as a guess ``(side, rows)``:
+    inputs at a bound and output rows on theirs, unshifted."""
+    predictor, tol = mpc._predictor, 1e3 * mpc.tolerance
+    inputs = mpc.last.inputs.T.ravel() - np.tile(mpc.target.u, mpc.horizon)
+    side = np.zeros(inputs.size, dtype=np.int8)
+    side[inputs <= predictor.du_min + tol] = -1
+    side[inputs >= predictor.du_max - tol] = 1
+    # (last.states holds x_0 .. x_N, one per column)
+    stages = (mpc.C @ (mpc.last.states[:, 1:] - mpc.target.x[:, None])).T
+    rows = np.concatenate([stages >= predictor.y_max - tol,
+                           stages <= predictor.y_min + tol], axis=1)
+    return side.reshape(mpc.horizon, -1), rows
+
+
+@pytest.mark.parametrize("seed, y_max", [(2, 0.4), (5, 0.4), (3, 0.25)])
+def test_a_search_from_any_guess_equals_clarabel(monkeypatch, seed, y_max):
+    # The optimum's own set starts the search as it is; that set with
+    # every input flipped to its other bound, and a guess with rows that
+    # do not bind, lose their constraints with negative multipliers (down
+    # to the box optimum's start if none is left).  Each search ends at the
+    # one optimum.
+    from dmdctrl.mpc import _cold_start
+    mpc, y = random_first_step(seed, y_max)
+    mpc.control(y)
+    _, objective = cvxpy_tracking(mpc, y, mpc.target.x, mpc.target.u)
+    side, rows = _optimal_sets(mpc)
+    assert side.any() and rows.any()
+    # One row that does not bind joins each stage with room for it (the
+    # model has r = 6 states: more rows per stage would be dependent).
+    wrong_rows = rows.copy()
+    for stage in np.flatnonzero(rows.sum(axis=1) < 5):
+        wrong_rows[stage, np.flatnonzero(~rows[stage])[stage]] = True
+    boxes = []
+    original = _cold_start._box_optimum
+    monkeypatch.setattr(_cold_start, "_box_optimum",
+                        lambda *args: boxes.append(1) or original(*args))
+    dx0 = mpc.project(y) - mpc.target.x
+    for number, guess in enumerate(((side, rows), (-side, rows),
+                                    (np.zeros_like(side), wrong_rows))):
+        found = mpc._predictor.solve_cold(dx0, start=guess)
+        assert found is not None
+        assert found.objective == pytest.approx(objective, rel=1e-7)
+        if number == 0:
+            assert not boxes
+
+
+def test_a_singular_guess_falls_back_to_the_box_start(monkeypatch):
+    # A row guessed twice over (upper and lower side of one pixel at one
+    # stage) makes the guess's Schur complement singular: the search starts
+    # from the box optimum instead and still finds the optimum.
+    mpc, y = random_first_step(2, 0.4)
+    mpc.control(y)
+    cold = mpc.last.objective
+    side, rows = _optimal_sets(mpc)
+    p = mpc.C.shape[0]
+    rows = rows.copy()
+    rows[3, 0] = rows[3, p] = True
+    from dmdctrl.mpc import _cold_start
+    boxes = []
+    original = _cold_start._box_optimum
+    monkeypatch.setattr(_cold_start, "_box_optimum",
+                        lambda *args: boxes.append(1) or original(*args))
+    dx0 = mpc.project(y) - mpc.target.x
+    found = mpc._predictor.solve_cold(dx0, start=(side, rows))
+    assert boxes and found is not None
+    assert found.objective == pytest.approx(cold, rel=1e-9)
+
+
+def test_rounds_that_cycle_hand_over_to_the_search(monkeypatch,
+                                                   reference_model):
+    # The reference plate recovering from a hot start (1.2 everywhere,
+    # above y_max = 1): as the heaters come on again, the prediction's
+    # primal-dual rounds do not certify some steps; the dual search from
+    # the same guess does, with all-rows PIQP's objective (no PIQP step).
+    from dmdctrl.mpc._active_set import _ActiveSetPredictor
+    searched = []
+    original = _ActiveSetPredictor.solve_cold
+
+    def counted(self, dx0, max_steps=None, start=None):
+        if start is not None:
+            searched.append(dx0)
+        return original(self, dx0, max_steps, start)
+
+    monkeypatch.setattr(_ActiveSetPredictor, "solve_cold", counted)
+    plant = dc.HeatPlant2D()
+    mpc = dc.MPC(reference_model, horizon=10)
+    mpc.set_target(dc.gaussian_field())
+    x = np.full(plant.grid_shape, 1.2)
+    x[[0, -1]] = x[:, [0, -1]] = 0.0
+    statuses, checked = [], 0
+    for _ in range(11):
+        y = plant.observe(x)
+        before = len(searched)
+        x = plant.step(x, mpc.control(y))
+        statuses.append(mpc.last.status)
+        if len(searched) > before and checked < 2:
+            assert mpc.last.status == "ACTIVE_SET_VERIFIED"
+            peer = all_rows_peer(reference_model, horizon=10)
+            peer.set_target(dc.gaussian_field())
+            peer.control(y)
+            assert mpc.last.objective == pytest.approx(peer.last.objective,
+                                                       rel=1e-8)
+            checked += 1
+    assert checked == 2, statuses
+    assert "PIQP_SOLVED" not in statuses, statuses

@@ -113,7 +113,7 @@ def _large_controllers(monkeypatch, model):
     default = dc.MPC(model, horizon=10)
     for mpc in (large, default):
         mpc.set_target(dc.gaussian_field())
-    monkeypatch.setattr(large._predictor, "solve_cold", lambda dx0: None)
+    monkeypatch.setattr(large._predictor, "solve_cold", lambda dx0, start=None: None)
     return large, default
 
 
