@@ -797,14 +797,18 @@ class _DualActiveSetQP:
         return None
 
 
-def _stage_sums(table, stage, pixel, weight, N, dense_from):
+def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None):
     """``sum_i w_i table[pixel_i]`` over the rows i of each stage, (N,
     columns of `table`): `table` holds a row per pixel (``C``, ``|G|``),
     `weight` the rows' weights (None: 1).
 
     From ``1 / dense_from`` of the N p rows on, one dense product of the
     counts per stage and pixel (a gather copies a table row per row); else
-    a gather per stage."""
+    a gather per stage.  With `delays` (``q``: the table's columns are N
+    blocks of q, ``G_d`` for the delays d = 0 .. N - 1), stage k's sums
+    are formed for its delays ``d <= k`` only, the others left 0: a stage-k
+    row is reached by the inputs of stages ``k - d >= 0`` alone (55 % of
+    the products at N = 10)."""
     p = table.shape[0]
     sums = np.zeros((N, table.shape[1]))
     if not stage.size:
@@ -812,11 +816,19 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from):
     if dense_from * stage.size > N * p:
         counts = np.bincount(stage * p + pixel, weights=weight,
                              minlength=N * p).reshape(N, p)
-        return counts.astype(float, copy=False) @ table
+        counts = counts.astype(float, copy=False)
+        if delays is None:
+            return counts @ table
+        for d in range(N):
+            block = slice(d * delays, (d + 1) * delays)
+            sums[d:, block] = counts[d:] @ table[:, block]
+        return sums
     for k in np.unique(stage):
         at = stage == k
-        rows = table[pixel[at]]
-        sums[k] = rows.sum(axis=0) if weight is None else weight[at] @ rows
+        columns = slice(None) if delays is None else slice((k + 1) * delays)
+        rows = table[pixel[at], columns]
+        sums[k, columns] = (rows.sum(axis=0) if weight is None
+                            else weight[at] @ rows)
     return sums
 
 
@@ -882,7 +894,7 @@ class _UndecidedRows:
         """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q)."""
         qp = self.qp
         return _stage_sums(qp._markov_gains()["absolute"], stage, pixel,
-                           None, qp.N, 8)
+                           None, qp.N, 8, delays=qp.q)
 
     def values(self):
         """Their excess at the box's centre."""

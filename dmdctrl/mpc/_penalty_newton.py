@@ -83,19 +83,35 @@ class RowSubset:
                 normals = c.C[rows % p]
                 normals[rows >= p] *= -1.0
                 self.stages.append((k, normals, bound[rows][:, None],
-                                    float(bound[rows].sum())))
+                                    float(bound[rows].sum()), rows))
         if weights is None:
             weights = qp._mask_sums(certain)
+        self.certain = certain
         self.linear = np.asarray(weights, dtype=float).ravel()   # (N r,)
         self.constant = -float(np.where(certain, bound, 0.0).sum())
         self.N, self.r = qp.N, qp.r
+
+    def violated_at(self, X):
+        """The rows violated at the states ``X`` (N r,) of a point inside
+        the box, (N, 2 p), and their signed output rows summed per stage,
+        (N r,): the certain rows and those of the others found violated
+        (no product with every row)."""
+        violated = self.certain.copy()
+        sums = self.linear.reshape(self.N, self.r).copy()
+        stages = X.reshape(self.N, self.r)
+        for k, rows, bound, _, index in self.stages:
+            hit = rows @ stages[k] > bound[:, 0]
+            if hit.any():
+                violated[k, index[hit]] = True
+                sums[k] += rows[hit].sum(axis=0)
+        return violated, sums.ravel()
 
     def penalty(self, X, rho):
         """``rho * sum max(0, a_i' w - b_i)`` for the states ``X`` (N r, T)
         of points inside the box."""
         total = self.linear @ X + self.constant
         stages = X.reshape(self.N, self.r, -1)
-        for k, rows, bound, bound_sum in self.stages:
+        for k, rows, bound, bound_sum, _ in self.stages:
             # max(0, y - b) = max(y, b) - b, in place on the product.
             values = rows @ stages[k]
             total += np.maximum(values, bound, out=values).sum(axis=0) - bound_sum
@@ -154,7 +170,11 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     excess_at : callable, optional
         ``excess_at(v)``: every row's excess at ``v``, (N, 2 p) (default
         one product with every row; a caller that remembers its last
-        checks passes its own).
+        checks passes its own).  Not called with `rows`: the rows violated
+        at an iterate are then its certain rows and those of the others
+        found violated (:meth:`RowSubset.violated_at`; at 65,536 pixels a
+        check of every row and the price of the violated ones, 16 ms, for
+        well under a millisecond).
 
     Returns
     -------
@@ -174,8 +194,18 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
     H = c.H
     current = _objective(qp, base, g, v[:, None], rho, rows)[0]
     factored = linearised = None
+
+    def linearise(point):
+        if rows is None:
+            saturated = excess_at(point) > 0   # never at an infinite bound
+            return _linearised(qp, point, lower, upper, saturated,
+                               qp._linear_term(g, saturated, rho))
+        saturated, sums = rows.violated_at(base + c.Gamma @ point)
+        return _linearised(qp, point, lower, upper, saturated,
+                           g + rho * (c.Gamma.T @ sums))
+
     for _ in range(rounds):
-        linearised = _linearised(qp, g, rho, v, lower, upper, excess_at(v))
+        linearised = linearise(v)
         saturated, side, gradient = linearised
         free = (side == 0) & (lower < upper)
         if not free.any():
@@ -201,7 +231,7 @@ def penalty_newton_guess(qp, base, g, rho, v, rounds=None, rows=None,
         if stalled:
             break
     if linearised is None:
-        linearised = _linearised(qp, g, rho, v, lower, upper, excess_at(v))
+        linearised = linearise(v)
     saturated, side, _ = linearised
     return saturated, side, v
 
@@ -226,13 +256,12 @@ def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     return best, value
 
 
-def _linearised(qp, g, rho, v, lower, upper, excess):
-    """The violated rows at `v` (their `excess` there), the inputs held at
-    a bound (gradient pointing out of the box) and the gradient of the
-    smooth model."""
+def _linearised(qp, v, lower, upper, saturated, linear):
+    """The violated rows at `v` (`saturated`), the inputs held at a bound
+    (gradient pointing out of the box) and the gradient of the smooth
+    model (`linear`: ``g`` plus the saturated rows' price)."""
     c = qp.cond
-    saturated = excess > 0                # never at an infinite bound
-    gradient = c.H @ v + qp._linear_term(g, saturated, rho)
+    gradient = c.H @ v + linear
     side = np.zeros(v.size, dtype=np.int8)
     side[(v <= lower) & (gradient > 0)] = -1
     side[(v >= upper) & (gradient < 0)] = 1

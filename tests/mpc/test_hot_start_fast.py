@@ -110,6 +110,50 @@ def test_row_subset_penalty_equals_every_row_inside_the_box():
         _penalty_newton._objective(qp, base, g, W, RHO), rtol=1e-12)
 
 
+def test_row_subset_violated_rows_equal_every_row_inside_the_box():
+    # The guess's linearisation from the subset alone: the certain rows and
+    # the others found violated, with their summed output rows, equal the
+    # mask and the sums of a check of every row at points in the box.
+    qp, base, _ = _hot_qp()
+    c, N, r = qp.cond, qp.N, qp.r
+    least, most = qp._excess_range(base)
+    rows = _penalty_newton.RowSubset(qp, least > qp.tolerance, most > 0)
+    rng = np.random.default_rng(6)
+    found = 0
+    for _ in range(4):
+        v = rng.uniform(c.du_min, c.du_max)
+        X = base + c.Gamma @ v
+        violated, sums = rows.violated_at(X)
+        excess, _ = qp._excess(X)
+        expected = excess > 0
+        np.testing.assert_array_equal(violated, expected)
+        signs = np.concatenate([np.ones(qp.p), -np.ones(qp.p)])
+        dense = np.stack([(expected[k] * signs) @ np.vstack([c.C, c.C])
+                          for k in range(N)])
+        np.testing.assert_allclose(sums.reshape(N, r), dense, rtol=1e-12,
+                                   atol=1e-12)
+        found += int((violated & ~(least > qp.tolerance)).sum())
+    assert found > 0        # rows decided by the point, not the box
+
+
+@pytest.mark.parametrize("dense_from", [1e-9, 1e9])
+def test_delay_sums_equal_the_full_sums_on_the_reachable_delays(dense_from):
+    # Stage k's sums of |G_d| rows over delays d <= k (the products for the
+    # delays beyond the stage, whose inputs do not exist, left 0), on the
+    # dense and the gathered route.
+    rng = np.random.default_rng(7)
+    N, q, p = 5, 3, 40
+    table = rng.uniform(0.0, 1.0, (p, N * q))
+    stage = rng.integers(0, N, 60)
+    pixel = rng.integers(0, p, 60)
+    full = _dual_active_set._stage_sums(table, stage, pixel, None, N, 8)
+    sums = _dual_active_set._stage_sums(table, stage, pixel, None, N,
+                                        dense_from, delays=q)
+    reachable = np.arange(N * q)[None, :] < (np.arange(N)[:, None] + 1) * q
+    np.testing.assert_allclose(sums, np.where(reachable, full, 0.0),
+                               rtol=1e-13)
+
+
 @pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
 def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
