@@ -50,6 +50,14 @@ _SUMS_KEPT = 3
 #: whole tables of centres and spreads (one product each).
 _GATHERED_ROWS = 1 / 8
 
+#: Pixels per block of the ``|G|`` table in its products (the table is
+#: single precision: a block is converted, or summed in single precision
+#: with the error bound of this many terms).
+_TABLE_BLOCK = 4096
+
+#: Unit round-off of single precision.
+_SINGLE_UNIT = 2.0 ** -24
+
 #: Memory for the cached factorised bases of free input sets.
 _BASIS_BYTES = 48 * 2**20
 
@@ -431,19 +439,21 @@ class _DualActiveSetQP:
         (p, N q) -- pixel-major, so that the rows of some pixels are read
         contiguously --, 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
         stored: ``C`` times it), and the positive and negative parts of
-        the Hessian ``H``."""
+        the Hessian ``H``.
+
+        'absolute' is single precision, each entry rounded up
+        (:func:`_absolute_table`): every use of it bounds a row's range or
+        an input's price from the outside, so an entry no smaller than
+        ``|G_d|`` keeps every decision of the pinning test exact (a row or
+        input within a relative 1e-7 of a decision is left undecided), and
+        its passes read half the bytes (at 65,536 pixels it is 95 MB)."""
         if self.tables.get("gains") is None:
             c, N, r, q = self.cond, self.N, self.r, self.q
             # Gamma's first block column holds A^d B: one product with C.
             markov = np.ascontiguousarray(
                 c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
             ).reshape(r, N * q)
-            # Formed in place, with no temporary of the table's size: at
-            # this size the first step's cost is touching fresh memory,
-            # not the arithmetic.
-            absolute = np.empty((c.C.shape[0], N * q))
-            np.matmul(c.C, markov, out=absolute)
-            np.abs(absolute, out=absolute)
+            absolute = _absolute_table(c.C, markov)
             self.tables["gains"] = {
                 "absolute": absolute, "markov": markov,
                 "H_positive": np.maximum(c.H, 0.0),
@@ -459,8 +469,9 @@ class _DualActiveSetQP:
         last = self.tables.get("spread")
         if last is None or not np.array_equal(last[0], width):
             last = self.tables["spread"] = (
-                width.copy(), _stacked_widths(width, self.N, self.q)
-                @ self._markov_gains()["absolute"].T / 2)
+                width.copy(), _table_times(
+                    _stacked_widths(width, self.N, self.q),
+                    self._markov_gains()["absolute"]) / 2)
         return last[1].copy()
 
     def prepare(self):
@@ -797,7 +808,8 @@ class _DualActiveSetQP:
         return None
 
 
-def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None):
+def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
+                upper=True):
     """``sum_i w_i table[pixel_i]`` over the rows i of each stage, (N,
     columns of `table`): `table` holds a row per pixel (``C``, ``|G|``),
     `weight` the rows' weights (None: 1).
@@ -808,14 +820,28 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None):
     blocks of q, ``G_d`` for the delays d = 0 .. N - 1), stage k's sums
     are formed for its delays ``d <= k`` only, the others left 0: a stage-k
     row is reached by the inputs of stages ``k - d >= 0`` alone (55 % of
-    the products at N = 10)."""
+    the products at N = 10).
+
+    A single-precision `table` (the nonnegative ``|G|``, no weights) is
+    summed in double precision along a gather; its dense product is in
+    single precision (half the bytes read, the pass that dominates a hot
+    step at 25,600 pixels and more), by blocks of ``_TABLE_BLOCK`` pixels
+    whose sums of nonnegative terms are within ``gamma = n u / (1 - n u)``
+    relative of their exact values in any order of summation: the result
+    is the bound above (`upper`) or below by that much, never the
+    rounded sum."""
     p = table.shape[0]
     sums = np.zeros((N, table.shape[1]))
     if not stage.size:
         return sums
+    single = table.dtype == np.float32
     if dense_from * stage.size > N * p:
         counts = np.bincount(stage * p + pixel, weights=weight,
                              minlength=N * p).reshape(N, p)
+        if single:
+            # Counts of rows per pixel: small integers, exact in single.
+            return _counts_times_table(counts.astype(np.float32), table,
+                                       delays, upper)
         counts = counts.astype(float, copy=False)
         if delays is None:
             return counts @ table
@@ -827,9 +853,60 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None):
         at = stage == k
         columns = slice(None) if delays is None else slice((k + 1) * delays)
         rows = table[pixel[at], columns]
-        sums[k, columns] = (rows.sum(axis=0) if weight is None
-                            else weight[at] @ rows)
+        sums[k, columns] = (rows.sum(axis=0, dtype=np.float64)
+                            if weight is None else weight[at] @ rows)
     return sums
+
+
+def _counts_times_table(counts, table, delays, upper):
+    """A bound on ``counts @ table`` (both single precision, nonnegative),
+    above (`upper`) or below: :func:`_stage_sums`' dense product."""
+    N, p = counts.shape
+    sums = np.zeros((N, table.shape[1]))
+    for start in range(0, p, _TABLE_BLOCK):
+        part = table[start:start + _TABLE_BLOCK]
+        weights = counts[:, start:start + _TABLE_BLOCK]
+        if delays is None:
+            sums += weights @ part
+            continue
+        for d in range(N):
+            block = slice(d * delays, (d + 1) * delays)
+            sums[d:, block] += weights[d:] @ part[:, block]
+    terms = min(p, _TABLE_BLOCK)
+    gamma = terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
+    # (The blocks' double-precision total adds round-off of 1e-16 relative,
+    # as every double product here.)
+    return sums / (1.0 - gamma) if upper else sums / (1.0 + gamma)
+
+
+def _absolute_table(C, markov):
+    """``|C markov|`` in single precision, every entry rounded up to the
+    next representable value (no smaller than the double one), (p, N q),
+    formed by blocks of pixels (no double temporary of the table's
+    size)."""
+    p = C.shape[0]
+    table = np.empty((p, markov.shape[1]), dtype=np.float32)
+    for start in range(0, p, _TABLE_BLOCK):
+        exact = np.abs(C[start:start + _TABLE_BLOCK] @ markov)
+        rounded = exact.astype(np.float32)
+        below = rounded < exact
+        rounded[below] = np.nextafter(rounded[below], np.float32(np.inf))
+        table[start:start + _TABLE_BLOCK] = rounded
+    return table
+
+
+def _table_times(left, table, columns=None):
+    """``left @ table[:, columns].T`` in double precision, (rows of
+    `left`, p), the single-precision `table` converted block by block
+    (a block of pixels at a time: no double copy of the table)."""
+    p = table.shape[0]
+    out = np.empty((left.shape[0], p))
+    for start in range(0, p, _TABLE_BLOCK):
+        part = table[start:start + _TABLE_BLOCK]
+        if columns is not None:
+            part = part[:, columns]
+        out[:, start:start + _TABLE_BLOCK] = left @ part.astype(np.float64).T
+    return out
 
 
 def _stacked_widths(width, N, q):
@@ -890,11 +967,12 @@ class _UndecidedRows:
         self.absolute = self._absolute_sums(self.stage, self.pixel)
         self.whole = True            # parts' tables are kept up to date
 
-    def _absolute_sums(self, stage, pixel):
-        """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q)."""
+    def _absolute_sums(self, stage, pixel, upper=True):
+        """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q):
+        a bound above (`upper`) or below (:func:`_stage_sums`)."""
         qp = self.qp
         return _stage_sums(qp._markov_gains()["absolute"], stage, pixel,
-                           None, qp.N, 8, delays=qp.q)
+                           None, qp.N, 8, delays=qp.q, upper=upper)
 
     def values(self):
         """Their excess at the box's centre."""
@@ -970,7 +1048,9 @@ class _UndecidedRows:
         if not afresh:
             gone = (self.stage[leaving], self.column[leaving])
             self.signed -= qp._row_sums(*gone)
-            self.absolute -= self._absolute_sums(gone[0], self.pixel[leaving])
+            # (Less a bound below: the rest's sums stay bounded above.)
+            self.absolute -= self._absolute_sums(gone[0], self.pixel[leaving],
+                                                 upper=False)
         for name in ("stage", "column", "pixel", "sign", "bound", "centre",
                      "spread"):
             setattr(self, name, getattr(self, name)[keep])
@@ -1003,9 +1083,10 @@ class _RowRanges:
         columns = np.flatnonzero(shrink.any(axis=0))
         absolute = qp._markov_gains()["absolute"]                 # (p, N q)
         if 2 * columns.size > shrink.shape[1]:
-            self.spread += shrink @ absolute.T / 2
+            self.spread += _table_times(shrink, absolute) / 2
         elif columns.size:
-            self.spread += shrink[:, columns] @ absolute[:, columns].T / 2
+            self.spread += _table_times(shrink[:, columns], absolute,
+                                        columns) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
         self.centre += (c.Gamma @ move).reshape(N, r) @ c._C_rows
         self.lower, self.upper = lower.copy(), upper.copy()

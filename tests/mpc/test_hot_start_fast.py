@@ -66,6 +66,18 @@ def _dense_penalty_solution(qp, base, g, rho):
     return v.value, problem.value
 
 
+def assert_outer_range(least, most, exact_least, exact_most):
+    """The ranges contain the exact ones and exceed them by at most the
+    single-precision |G| table's rounding (a relative 2^-23 of the
+    spread, each entry rounded up), to double round-off."""
+    spread = (exact_most - exact_least) / 2
+    slack = 2.0 ** -22 * spread + 1e-11
+    assert np.all(least <= exact_least + 1e-11)
+    assert np.all(most >= exact_most - 1e-11)
+    assert np.all(least >= exact_least - slack)
+    assert np.all(most <= exact_most + slack)
+
+
 def test_excess_range_equals_the_dense_box_extremes():
     qp, base, _ = _hot_qp()
     rng = np.random.default_rng(3)
@@ -76,8 +88,7 @@ def test_excess_range_equals_the_dense_box_extremes():
     normals, offsets = _normals(qp), _offsets(qp, base)
     dense_least = offsets + np.minimum(normals * lower, normals * upper).sum(axis=2)
     dense_most = offsets + np.maximum(normals * lower, normals * upper).sum(axis=2)
-    np.testing.assert_allclose(least, dense_least, rtol=1e-11, atol=1e-11)
-    np.testing.assert_allclose(most, dense_most, rtol=1e-11, atol=1e-11)
+    assert_outer_range(least, most, dense_least, dense_most)
 
 
 def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
@@ -91,6 +102,7 @@ def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
         lower[fixed & at_upper] = upper[fixed & at_upper]
         upper[fixed & ~at_upper] = lower[fixed & ~at_upper]
         ranges.narrow(lower, upper)
+    # (Both from the same single-precision table: equal to round-off.)
     for narrowed, fresh in zip(ranges.ranges(),
                                qp._excess_range(base, lower, upper)):
         np.testing.assert_allclose(narrowed, fresh, rtol=1e-11, atol=1e-11)
@@ -152,6 +164,30 @@ def test_delay_sums_equal_the_full_sums_on_the_reachable_delays(dense_from):
     reachable = np.arange(N * q)[None, :] < (np.arange(N)[:, None] + 1) * q
     np.testing.assert_allclose(sums, np.where(reachable, full, 0.0),
                                rtol=1e-13)
+
+
+@pytest.mark.parametrize("dense_from", [1e-9, 1e9])
+def test_single_precision_sums_bound_the_exact_sums(monkeypatch, dense_from):
+    # The |G| table's row sums (single precision, in blocks of pixels):
+    # along a gather summed in double precision; the dense product's bound
+    # above and below brackets the exact sum of the table's entries within
+    # the blocks' error bound.
+    monkeypatch.setattr(_dual_active_set, "_TABLE_BLOCK", 16)
+    rng = np.random.default_rng(8)
+    N, q, p = 4, 3, 50
+    table = rng.uniform(0.0, 1.0, (p, N * q)).astype(np.float32)
+    stage = rng.integers(0, N, 120)
+    pixel = rng.integers(0, p, 120)
+    exact = _dual_active_set._stage_sums(table.astype(np.float64), stage,
+                                         pixel, None, N, dense_from, delays=q)
+    above = _dual_active_set._stage_sums(table, stage, pixel, None, N,
+                                         dense_from, delays=q)
+    below = _dual_active_set._stage_sums(table, stage, pixel, None, N,
+                                         dense_from, delays=q, upper=False)
+    assert np.all(below <= exact) and np.all(exact <= above)
+    gamma = 16 * 2.0 ** -24 / (1 - 16 * 2.0 ** -24)
+    np.testing.assert_allclose(above, exact, rtol=3 * gamma, atol=0)
+    np.testing.assert_allclose(below, exact, rtol=3 * gamma, atol=0)
 
 
 @pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])

@@ -38,6 +38,14 @@ def test_uncertified_steps_of_a_large_image_by_the_dual_method(monkeypatch):
     assert large[-1] == small[-1] == "ACTIVE_SET_VERIFIED"
 
 
+def _assert_rounded_up(table, exact):
+    """`table` is `exact` in single precision, rounded up (to round-off in
+    forming `exact` here and there)."""
+    assert table.dtype == np.float32
+    assert np.all(table >= exact - 1e-13)
+    assert np.all(table <= exact * (1 + 2.0 ** -23) + 1e-13)
+
+
 def test_large_image_tables_formed_at_set_target_and_kept(monkeypatch):
     """Above the large-image threshold `set_target` forms the dual method's
     tables of the model (not the first hot step); a new target keeps them,
@@ -52,10 +60,11 @@ def test_large_image_tables_formed_at_set_target_and_kept(monkeypatch):
     absolute = tables["gains"]["absolute"]
     dual = ours._hot._markov_gains()
     np.testing.assert_array_equal(dual["absolute"], absolute)
-    # |C A^d B| of every delay, against the model's matrices.
+    # |C A^d B| of every delay, against the model's matrices: single
+    # precision rounded up (never below, at most one unit above).
     A, B, C = ours.A, ours.B, ours.C
     markov = [C @ np.linalg.matrix_power(A, d) @ B for d in range(6)]
-    np.testing.assert_allclose(absolute, np.abs(np.hstack(markov)), atol=1e-12)
+    _assert_rounded_up(absolute, np.abs(np.hstack(markov)))
     assert "spread" in tables
     ours.set_target(reference * 0.5)
     assert ours._working_set_dual().tables is tables
@@ -68,10 +77,9 @@ def test_large_image_tables_formed_at_set_target_and_kept(monkeypatch):
     ours.update_model(other)
     renewed = ours._working_set_dual().tables
     assert renewed is not tables
-    np.testing.assert_allclose(
-        renewed["gains"]["absolute"],
-        np.abs(np.hstack([C @ np.linalg.matrix_power(0.9 * A, d) @ B
-                          for d in range(6)])), atol=1e-12)
+    _assert_rounded_up(renewed["gains"]["absolute"],
+                       np.abs(np.hstack([C @ np.linalg.matrix_power(0.9 * A, d) @ B
+                                         for d in range(6)])))
     monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", 4096)
     small, = controllers(system, reference, {}, **OPTIONS)
     assert small._hot is None                 # nothing formed below it

@@ -129,7 +129,8 @@ def test_any_saturated_guess_is_corrected(monkeypatch, seed):
 def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     """The hot start's lock: least row values over the box from |C A^d B|
     equal those from the formed gains C_i Gamma_k (a box that differs per
-    stage and input)."""
+    stage and input), to the table's single-precision rounding, from
+    below."""
     system, reference, x = _hot_case()
     dual, = controllers(system, reference, DUAL, **OPTIONS)
     dual.control(system.C @ x)
@@ -139,11 +140,14 @@ def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     base = qp.cond.Phi @ rng.standard_normal(qp.r) + qp.cond.D
     stage = rng.integers(0, qp.N, 300)
     index = rng.integers(0, 2 * qp.p, 300)
-    least, _ = qp._excess_range(base)
+    least, most = qp._excess_range(base)
     at_base, _ = qp._excess(base)
-    np.testing.assert_allclose(least[stage, index],
-                               at_base[stage, index] + qp._least(stage, index),
-                               rtol=1e-12, atol=1e-12)
+    exact = at_base[stage, index] + qp._least(stage, index)
+    # The table is single precision, rounded up: the least value is a
+    # bound below, by at most its rounding (2^-23 of the spread).
+    spread = (most - least)[stage, index] / 2
+    assert np.all(least[stage, index] <= exact + 1e-12)
+    assert np.all(least[stage, index] >= exact - 2.0 ** -22 * spread - 1e-12)
     qp.cond.du_max = np.full(qp.nv, np.inf)
     assert qp._excess_range(base) is None
 
