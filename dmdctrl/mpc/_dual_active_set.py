@@ -1080,9 +1080,16 @@ class _RowRanges:
         N, r = qp.N, qp.r
         shrink = _stacked_widths((upper - lower) - (self.upper - self.lower),
                                  N, qp.q)
+        widths = _stacked_widths(upper - lower, N, qp.q)
         columns = np.flatnonzero(shrink.any(axis=0))
+        free = np.flatnonzero(widths.any(axis=0))
         absolute = qp._markov_gains()["absolute"]                 # (p, N q)
-        if 2 * columns.size > shrink.shape[1]:
+        if free.size < columns.size:
+            # Afresh over the columns of the inputs still free when they are
+            # fewer than those just fixed (a hot start's first round fixes
+            # most inputs: at 10,000 pixels 150 columns of 360, not 345).
+            self.spread = _table_times(widths[:, free], absolute, free) / 2
+        elif 2 * columns.size > shrink.shape[1]:
             self.spread += _table_times(shrink, absolute) / 2
         elif columns.size:
             self.spread += _table_times(shrink[:, columns], absolute,

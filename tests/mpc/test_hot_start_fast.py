@@ -96,8 +96,10 @@ def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
     rng = np.random.default_rng(4)
     lower, upper = qp.cond.du_min.copy(), qp.cond.du_max.copy()
     ranges = _dual_active_set._RowRanges(qp, base, lower, upper)
-    for _ in range(3):
-        fixed = rng.random(qp.nv) < 0.2
+    # (The last round fixes most inputs: the spreads afresh over the few
+    # still free.)
+    for share in (0.2, 0.2, 0.2, 0.9):
+        fixed = rng.random(qp.nv) < share
         at_upper = rng.random(qp.nv) < 0.5
         lower[fixed & at_upper] = upper[fixed & at_upper]
         upper[fixed & ~at_upper] = lower[fixed & ~at_upper]
