@@ -16,6 +16,8 @@ the search's updates can change whether the set is found, never the answer.
 import numpy as np
 import scipy.linalg
 
+from ._layout import _mask_rows
+
 
 #: Primal-dual rounds for the input box alone, the search's warm start.
 _BOX_ROUNDS = 8
@@ -172,7 +174,7 @@ def _warm_optimum(predictor, dx0, unconstrained, pool, start):
     tol, p = predictor.tolerance, predictor.C.shape[0]
     side, rows = start
     side = np.asarray(side).ravel()
-    stage, index = np.nonzero(rows)
+    stage, index = _mask_rows(rows)
     items = ([(-1, int(j), float(side[j])) for j in np.flatnonzero(side)]
              + [(int(k), int(i), 1.0 if i < p else -1.0)
                 for k, i in zip(stage, index)])

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import _most_violated_rows, _stage_excess
+from ._layout import _mask_rows, _most_violated_rows, _stage_excess
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -527,7 +527,7 @@ class _DualActiveSetQP:
         weights = self._cached_sums(certain)
         if not np.isfinite(rho):
             return side, PinnedRows(certain, finite & (most > 0), weights)
-        undecided = _UndecidedRows(self, parts, np.nonzero(
+        undecided = _UndecidedRows(self, parts, _mask_rows(
             finite & ~certain & (most > -tol)))
         del least, most
         gains = self._markov_gains()
@@ -575,7 +575,7 @@ class _DualActiveSetQP:
         if 16 * np.count_nonzero(mask) > self.N * p:
             # (No index arrays of half a million rows.)
             return (mask[:, :p].astype(float) - mask[:, p:]) @ self.cond.C
-        return self._row_sums(*np.nonzero(mask))
+        return self._row_sums(*_mask_rows(mask))
 
     def _row_sums(self, stage, column, weight=None):
         """``sum w_i s_i C_i`` over rows (stage, column) of each stage,
@@ -633,7 +633,7 @@ class _DualActiveSetQP:
                                            else np.zeros_like(sums[:1])])
                 changed = rows != mask
                 if np.count_nonzero(changed) <= limit:
-                    stage, column = np.nonzero(changed)
+                    stage, column = _mask_rows(changed)
                     joining = rows[stage, column]
                     result = base + self._row_sums(
                         stage, column, np.where(joining, 1.0, -1.0))
@@ -1251,7 +1251,7 @@ class _SolveState:
         if rows is not None:
             # (The active rows stay in the set, priced by their multiplier.)
             certain = rows.certain & ~self.in_set
-            held = np.nonzero(rows.certain & self.in_set)
+            held = _mask_rows(rows.certain & self.in_set)
             # The guess's line search evaluates only the rows in between,
             # in the box with the pinned inputs fixed.
             self.row_subset = _penalty_newton.RowSubset(
@@ -1264,7 +1264,7 @@ class _SolveState:
         else:
             # Only a row violated here can be violated everywhere.
             _, excess, _ = self.rows_at_v()
-            stage, index = np.nonzero(self.finite & ~self.in_set & (excess > tol))
+            stage, index = _mask_rows(self.finite & ~self.in_set & (excess > tol))
             at_base, _ = qp._excess(self.base)
             sure = at_base[stage, index] + qp._least(stage, index) > tol
             certain = np.zeros_like(self.saturated)
