@@ -849,8 +849,14 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
             block = slice(d * delays, (d + 1) * delays)
             sums[d:, block] = counts[d:] @ table[:, block]
         return sums
-    for k in np.unique(stage):
-        at = stage == k
+    if (np.diff(stage) < 0).any():
+        order = np.argsort(stage, kind="stable")
+        stage, pixel = stage[order], pixel[order]
+        weight = None if weight is None else weight[order]
+    # Stage-major rows (a mask's order): each stage's are a slice.
+    bounds = np.searchsorted(stage, np.arange(N + 1))
+    for k in np.flatnonzero(np.diff(bounds)):
+        at = slice(bounds[k], bounds[k + 1])
         columns = slice(None) if delays is None else slice((k + 1) * delays)
         rows = table[pixel[at], columns]
         sums[k, columns] = (rows.sum(axis=0, dtype=np.float64)
@@ -955,6 +961,10 @@ class _UndecidedRows:
     def __init__(self, qp, parts, rows):
         self.qp, self.parts = qp, parts
         self.stage, self.column = rows
+        if (np.diff(self.stage) < 0).any():
+            # (Stage-major, as a mask's entries come: narrow slices them.)
+            order = np.argsort(self.stage, kind="stable")
+            self.stage, self.column = self.stage[order], self.column[order]
         p = qp.p
         self.pixel = self.column % p
         c = qp.cond
@@ -1010,8 +1020,13 @@ class _UndecidedRows:
             absolute = qp._markov_gains()["absolute"].reshape(-1)
             width = widths.shape[1]
             self.spread = self.spread.copy()
+            # The rows are stage-major (a mask's order, kept by the subsets
+            # taken since): each stage's are a slice.
+            bounds = np.searchsorted(self.stage, np.arange(N + 1))
             for k in np.flatnonzero(shrink.any(axis=1)):
-                at = np.flatnonzero(self.stage == k)
+                at = slice(bounds[k], bounds[k + 1])
+                if at.start == at.stop:
+                    continue
                 update = np.flatnonzero(shrink[k])
                 free = np.flatnonzero(widths[k])
                 # Afresh over the free inputs when they are fewer (exact).
@@ -1031,8 +1046,8 @@ class _UndecidedRows:
                     self.stage, self.pixel]
             else:
                 self.centre = self.centre.copy()
-                for k in np.unique(self.stage):
-                    at = np.flatnonzero(self.stage == k)
+                for k in np.flatnonzero(np.diff(bounds)):
+                    at = slice(bounds[k], bounds[k + 1])
                     self.centre[at] += qp.cond.C[self.pixel[at]] @ moved[k]
             parts.lower, parts.upper = lower.copy(), upper.copy()
         tol = qp.tolerance
