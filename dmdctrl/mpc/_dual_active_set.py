@@ -888,12 +888,17 @@ def _counts_times_table(counts, table, delays, upper):
 def _absolute_table(C, markov):
     """``|C markov|`` in single precision, every entry rounded up to the
     next representable value (no smaller than the double one), (p, N q),
-    formed by blocks of pixels (no double temporary of the table's
-    size)."""
+    formed by blocks of pixels (no double temporary of the table's size);
+    in double precision when an entry is beyond single precision's range
+    (an unstable model over a long horizon: its bounds would be infinite,
+    and an infinite entry times a zero width is not a bound)."""
     p = C.shape[0]
     table = np.empty((p, markov.shape[1]), dtype=np.float32)
+    largest = float(np.finfo(np.float32).max)
     for start in range(0, p, _TABLE_BLOCK):
         exact = np.abs(C[start:start + _TABLE_BLOCK] @ markov)
+        if not exact.max(initial=0.0) < largest:
+            return np.abs(C @ markov)
         rounded = exact.astype(np.float32)
         below = rounded < exact
         rounded[below] = np.nextafter(rounded[below], np.float32(np.inf))
@@ -911,7 +916,8 @@ def _table_times(left, table, columns=None):
         part = table[start:start + _TABLE_BLOCK]
         if columns is not None:
             part = part[:, columns]
-        out[:, start:start + _TABLE_BLOCK] = left @ part.astype(np.float64).T
+        out[:, start:start + _TABLE_BLOCK] = left @ part.astype(
+            np.float64, copy=False).T
     return out
 
 

@@ -192,6 +192,23 @@ def test_single_precision_sums_bound_the_exact_sums(monkeypatch, dense_from):
     np.testing.assert_allclose(below, exact, rtol=3 * gamma, atol=0)
 
 
+def test_a_table_beyond_single_precision_stays_double():
+    # Rounded up, an entry beyond single precision's range would be
+    # infinite (and an infinite entry times a zero width no bound): such a
+    # table is kept in double precision, exactly; an ordinary one is single
+    # precision, rounded up.
+    rng = np.random.default_rng(9)
+    C = rng.standard_normal((30, 3))
+    markov = rng.standard_normal((3, 8))
+    small = _dual_active_set._absolute_table(C, markov)
+    assert small.dtype == np.float32
+    assert np.all(small >= np.abs(C @ markov))
+    markov[1, 5] = 1e39
+    large = _dual_active_set._absolute_table(C, markov)
+    assert large.dtype == np.float64
+    np.testing.assert_array_equal(large, np.abs(C @ markov))
+
+
 @pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
 def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
