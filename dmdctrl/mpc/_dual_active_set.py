@@ -58,6 +58,10 @@ _TABLE_BLOCK = 4096
 #: Unit round-off of single precision.
 _SINGLE_UNIT = 2.0 ** -24
 
+#: Most inputs held or released by updating the factorisation when a
+#: warm start is made dual feasible (more: the sets are factored afresh).
+_UPDATED_INPUTS = 8
+
 #: Memory for the cached factorised bases of free input sets.
 _BASIS_BYTES = 48 * 2**20
 
@@ -1210,39 +1214,71 @@ class _SolveState:
         does.  With `guess_bounds`, free inputs beyond a bound are first
         fixed there (a guess for a shifted or cold start; the sets of the
         same QP's optimum are not second-guessed: their free inputs are
-        beyond a bound by round-off only)."""
+        beyond a bound by round-off only).
+
+        The rounds after the first factorisation update it when few inputs
+        change (up to ``_UPDATED_INPUTS`` held or released; dropped
+        constraints leave as in a pivot), else factor the new sets afresh:
+        a rebuild costs 1.1-2 ms at the reference size, where a hot step's
+        warm start took three; at 10,000 pixels a round releases some thirty
+        inputs, cheaper in one rebuild."""
         tol = self.qp.tolerance
-        pinned = self.pinned != 0
+        want = np.where(self.pinned != 0, self.pinned, want).astype(np.int8)
+        self._rebuild(want, kept)
         for attempt in range(8):
-            want = np.where(pinned, self.pinned, want).astype(np.int8)
-            self._rebuild(want, kept)
             self.exact()
             bad = (self.mu < 0) | (self.mu > self.caps)
             bad_fixed = (self.mu_fixed < 0) & ~self.fixed_pinned
-            want = self.wanted()
-            beyond = (want == 0) & ((self.v > self.upper + tol)
-                                    | (self.v < self.lower - tol))
-            if guess_bounds and attempt < 2 and beyond.any() and not (bad.any()
+            if guess_bounds and attempt < 2 and not (bad.any()
                                                      or bad_fixed.any()):
-                # Free inputs beyond a bound (a cold start, the new last
-                # stage): fixed there as a guess, released if wrong.
-                want[beyond] = np.where(self.v[beyond] > self.upper[beyond],
-                                        1, -1)
-                kept = [kind for kind in self.kinds if kind[0] == 1]
-                continue
+                beyond = np.flatnonzero(
+                    (self.wanted() == 0) & ((self.v > self.upper + tol)
+                                            | (self.v < self.lower - tol)))
+                if beyond.size:
+                    # Free inputs beyond a bound (a cold start, the new last
+                    # stage): held there as a guess, released if wrong.
+                    if beyond.size <= _UPDATED_INPUTS:
+                        self._hold(beyond)
+                    else:
+                        want = self.wanted()
+                        want[beyond] = np.where(
+                            self.v[beyond] > self.upper[beyond], 1, -1)
+                        self._rebuild(want, [kind for kind in self.kinds
+                                             if kind[0] == 1])
+                    continue
             if not bad.any() and not bad_fixed.any():
                 return
+            if np.count_nonzero(bad_fixed) <= _UPDATED_INPUTS:
+                # (From the last: the earlier positions stay valid.)
+                for j in np.flatnonzero(bad)[::-1]:
+                    self.remove(j, at_cap=bool(self.mu[j] > self.caps[j]))
+                for j in np.flatnonzero(bad_fixed)[::-1]:
+                    self.release(j)
+                continue
             for j in np.flatnonzero(bad & (self.mu > self.caps)):
                 self._toggle(self.kinds[j])
+            want = self.wanted()
             for kind in (kind for kind, drop in zip(self.kinds, bad)
                          if drop and kind[0] == 0):
                 want[kind[1]] = 0
             want[self.fixed[bad_fixed]] = 0
-            kept = [kind for kind, drop in zip(self.kinds, bad)
-                    if not drop and kind[0] == 1]
+            self._rebuild(want, [kind for kind, drop in zip(self.kinds, bad)
+                                 if not drop and kind[0] == 1])
         # No dual feasible warm set in a few rounds: start cold.
         self._rebuild(self.pinned.copy(), [])
         self.exact()
+
+    def _hold(self, inputs):
+        """The free `inputs` held at the bound they are beyond, as general
+        constraints on the current factor (a dependent one is skipped)."""
+        for j in inputs.tolist():
+            sign = 1.0 if self.v[j] > self.upper[j] else -1.0
+            kind = (0, j, sign)
+            normal, rhs = self._entries([kind])
+            d = self.factor.project(normal[0, self.free])
+            tail = np.linalg.norm(d[self.factor.m:])
+            if tail > _DEPENDENT * max(np.linalg.norm(d), 1e-300):
+                self._append(kind, normal[0], rhs[0], 0.0, d)
 
     def wanted(self):
         """The inputs at a bound: fixed ones and general input bounds."""

@@ -353,3 +353,37 @@ def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
     ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
     hot_start_against(ours, peer, system, x, 6)
     assert len(counted) == len(solves) >= hot
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_warm_sets_made_dual_feasible_on_one_factor(seed):
+    # A guess of fixed inputs and rows (some wrong), made dual feasible by
+    # updating one factorisation: every multiplier in [0, cap], and the
+    # iterate that of the final sets factored afresh.
+    qp, base, g = _hot_qp()
+    rng = np.random.default_rng(seed)
+    s = _dual_active_set._SolveState(qp, base, g, RHO)
+    # The hot step's own optimum (its inputs at a bound, its rows, its
+    # saturated rows), some inputs flipped or freed and rows added.
+    s.saturated = qp._saturated.copy()
+    want = qp._warm_side.copy()
+    changed = rng.choice(qp.nv, 4, replace=False)
+    want[changed] = rng.choice(np.array([-1, 0, 1], dtype=np.int8), 4)
+    kept = [(1, k, i, sign) for k, i, sign in qp._warm_rows]
+    for k, i in zip(rng.integers(0, qp.N, 4), rng.integers(0, 2 * qp.p, 4)):
+        if not s.saturated[k, i]:
+            kept.append((1, int(k), int(i), 1.0))
+    s._dual_feasible(want, kept)
+    tol = 1e-9 * max(1.0, np.abs(s.mu).max(initial=0.0))
+    assert np.all(s.mu >= -tol) and np.all(s.mu <= s.caps + tol)
+    assert np.all(s.mu_fixed[~s.fixed_pinned] >= -tol)
+    fresh = _dual_active_set._SolveState(qp, base, g, RHO)
+    fresh.saturated = s.saturated.copy()
+    fresh._rebuild(s.wanted(), [kind for kind in s.kinds if kind[0] == 1])
+    fresh.exact()
+    np.testing.assert_allclose(fresh.v, s.v, atol=1e-9)
+    # (The same sets; a held input may be a general constraint on one
+    # factor and eliminated by a stored basis on the other.)
+    np.testing.assert_array_equal(fresh.wanted(), s.wanted())
+    rows = sorted(kind for kind in s.kinds if kind[0] == 1)
+    assert sorted(kind for kind in fresh.kinds if kind[0] == 1) == rows

@@ -12,10 +12,14 @@ ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
 OPTIONS = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
 
 
-def _hot_loop(monkeypatch, large_from, steps=12):
+def _hot_loop(monkeypatch, large_from, steps=12, after_hot=True):
     """The hot-start loop of 400 pixels with the large-image path from
-    `large_from` pixels; the statuses of the steps."""
+    `large_from` pixels (without the dual method's step after the hot ones,
+    unless `after_hot`); the statuses of the steps."""
     monkeypatch.setattr(_controller, "_LARGE_IMAGE_PIXELS", large_from)
+    if not after_hot:
+        monkeypatch.setattr(_controller.MPC, "_after_hot_step",
+                            lambda self, dx0: None)
     system = random_system(11, p=400)
     rng = np.random.default_rng(1)
     reference = system.C @ rng.uniform(-0.2, 0.2, 4)
@@ -26,8 +30,8 @@ def _hot_loop(monkeypatch, large_from, steps=12):
 
 
 def test_uncertified_steps_of_a_large_image_by_the_dual_method(monkeypatch):
-    small = _hot_loop(monkeypatch, 4096)
-    large = _hot_loop(monkeypatch, 399)
+    small = _hot_loop(monkeypatch, 4096, after_hot=False)
+    large = _hot_loop(monkeypatch, 399, after_hot=False)
     # Below the threshold the steps that follow the hot ones need PIQP; above
     # it the dual method takes them (each equal to all-rows PIQP above).
     assert "PIQP_SOLVED" in small and "PIQP_SOLVED" not in large
@@ -44,6 +48,27 @@ def _assert_rounded_up(table, exact):
     assert table.dtype == np.float32
     assert np.all(table >= exact - 1e-13)
     assert np.all(table <= exact * (1 + 2.0 ** -23) + 1e-13)
+
+
+def test_the_step_after_the_hot_ones_by_the_dual_method(monkeypatch):
+    # At any size the first step after hot-start steps (no prediction: their
+    # optimum is relaxed) is the dual method's, warm from the last hot
+    # step's sets, not relaxed, and equal to all-rows PIQP; its optimum
+    # predicts the next step, which is certified.
+    calls = []
+    original = _controller.MPC._after_hot_step
+
+    def counted(self, dx0):
+        step = original(self, dx0)
+        calls.append(step)
+        return step
+
+    monkeypatch.setattr(_controller.MPC, "_after_hot_step", counted)
+    statuses = _hot_loop(monkeypatch, 4096)
+    taken = [step for step in calls if step is not None]
+    assert len(taken) == 1 and not taken[0].relaxed
+    assert "PIQP_SOLVED" not in statuses
+    assert statuses[-1] == "ACTIVE_SET_VERIFIED"
 
 
 def test_large_image_tables_formed_at_set_target_and_kept(monkeypatch):
