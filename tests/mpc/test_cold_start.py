@@ -222,6 +222,8 @@ def test_rounds_that_cycle_hand_over_to_the_search(monkeypatch,
     # above y_max = 1): as the heaters come on again, the prediction's
     # primal-dual rounds do not certify some steps; the dual search from
     # the same guess does, with all-rows PIQP's objective (no PIQP step).
+    # The first step after the hot ones is the dual method's, also equal to
+    # all-rows PIQP.
     from dmdctrl.mpc._active_set import _ActiveSetPredictor
     searched = []
     original = _ActiveSetPredictor.solve_cold
@@ -237,12 +239,22 @@ def test_rounds_that_cycle_hand_over_to_the_search(monkeypatch,
     mpc.set_target(dc.gaussian_field())
     x = np.full(plant.grid_shape, 1.2)
     x[[0, -1]] = x[:, [0, -1]] = 0.0
-    statuses, checked = [], 0
+    statuses, checked, after_hot = [], 0, None
     for _ in range(11):
         y = plant.observe(x)
         before = len(searched)
         x = plant.step(x, mpc.control(y))
         statuses.append(mpc.last.status)
+        if after_hot is None and not mpc.last.relaxed:
+            # The first step after the hot ones: the dual method's, warm
+            # from the last hot step (no prediction to start from).
+            after_hot = mpc.last
+            assert after_hot.status == "DUAL_ACTIVE_SET"
+            peer = all_rows_peer(reference_model, horizon=10)
+            peer.set_target(dc.gaussian_field())
+            peer.control(y)
+            assert after_hot.objective == pytest.approx(peer.last.objective,
+                                                        rel=1e-8)
         if len(searched) > before and checked < 2:
             assert mpc.last.status == "ACTIVE_SET_VERIFIED"
             peer = all_rows_peer(reference_model, horizon=10)
