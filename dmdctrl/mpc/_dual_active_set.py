@@ -59,8 +59,9 @@ _TABLE_BLOCK = 4096
 _SINGLE_UNIT = 2.0 ** -24
 
 #: Most inputs held or released by updating the factorisation when a
-#: warm start is made dual feasible (more: the sets are factored afresh).
-_UPDATED_INPUTS = 8
+#: warm start is made dual feasible (more: the sets are factored afresh;
+#: measured on seven reference hot starts, 2 took the fewest pivots).
+_UPDATED_INPUTS = 2
 
 #: Memory for the cached factorised bases of free input sets.
 _BASIS_BYTES = 48 * 2**20
@@ -1221,7 +1222,9 @@ class _SolveState:
         constraints leave as in a pivot), else factor the new sets afresh:
         a rebuild costs 1.1-2 ms at the reference size, where a hot step's
         warm start took three; at 10,000 pixels a round releases some thirty
-        inputs, cheaper in one rebuild."""
+        inputs, cheaper in one rebuild.  (Updates and a rebuild differ in
+        round-off, and so may the sets the rounds reach: with up to eight
+        updated inputs one reference hot step took 521 pivots, not 126.)"""
         tol = self.qp.tolerance
         want = np.where(self.pinned != 0, self.pinned, want).astype(np.int8)
         self._rebuild(want, kept)
