@@ -22,10 +22,13 @@ closed loop on the reference plate under the README's controller
   r = 80 / 128 / 205); the reference's r = 40 rings below ambient there.
 
 The controller under test is ``MPC(model, horizon=N, method=METHOD)``,
-``--method dual_active_set`` (default: the dual active-set method),
+``--method working_set`` (default, as ``MPC``: the certified prediction,
+PIQP on a working set, the dual method for hot and large-image steps),
+``dual_active_set`` (the dual active-set method for every step) or
 ``interior_point`` (the certified prediction, else a primal-dual
-interior-point method on the multistage QP) or ``working_set`` (PIQP on a
-working set, the default of ``MPC``), with
+interior-point method on the multistage QP; the default was
+``dual_active_set`` before 2026-12-24, so the theory page's earlier runs
+without ``--method`` are of the dual method), with
 ``--hot-start-method`` ``dual_active_set`` (default, as ``MPC``) or ``piqp``
 for the working set's hot-start steps (``MPC(hot_start_method=...)``).
 
@@ -54,7 +57,11 @@ active_set_prediction=False``; estimated at 1.5 ns times ``N p r^2``, it
 checks the 25,600- and 65,536-pixel runs), marked in the statuses.
 
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
-into a reported ``MemoryError`` instead of swapping the machine.
+into a reported ``MemoryError`` instead of swapping the machine.  It holds
+while the scenarios run, not while the larger plates are simulated and
+identified (at 256 x 256 pixels the 4,000 images alone are 2.3 GB); below
+1 GB it is refused (measured at 0.3 GB: OpenBLAS's buffers do not fit and a
+LAPACK call hangs instead of failing).
 
 ``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
 the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
@@ -63,6 +70,7 @@ Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
 """
 
 import argparse
+import contextlib
 import resource
 import time
 import tracemalloc
@@ -226,6 +234,20 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
           f"{', '.join(statuses)}")
 
 
+@contextlib.contextmanager
+def memory_cap(gigabytes):
+    """The address-space cap (soft limit; 0: none) while the block runs."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    if gigabytes:
+        cap = int(gigabytes * 2**30)
+        resource.setrlimit(resource.RLIMIT_AS, (
+            cap if hard == resource.RLIM_INFINITY else min(cap, hard), hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
 def unstable_model(model, radius=1.02):
     A = np.asarray(model.A)
     scale = radius / max(abs(np.linalg.eigvals(A)))
@@ -242,7 +264,7 @@ def main():
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--memory-cap", type=float, default=8.0,
                         help="address-space cap in GB (0: none)")
-    parser.add_argument("--method", default="dual_active_set",
+    parser.add_argument("--method", default="working_set",
                         choices=["dual_active_set", "working_set",
                                  "interior_point"])
     parser.add_argument("--hot-start-method", default="dual_active_set",
@@ -262,11 +284,11 @@ def main():
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
     args = parser.parse_args()
+    if 0 < args.memory_cap < 1:
+        parser.error(f"--memory-cap must be 0 (none) or at least 1 GB, got "
+                     f"{args.memory_cap:g}")
     if args.steps is None:
         args.steps = 8 if args.quick else 30 if args.full else 15
-    if args.memory_cap:
-        cap = int(args.memory_cap * 2**30)
-        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     import os
     print(f"load average {os.getloadavg()[0]:.2f}, {args.steps} steps per "
           f"scenario, method={args.method!r}, hot_start_method="
@@ -293,7 +315,8 @@ def main():
                                   reference=gaussian.ravel())))
     for name, options in runs if not args.large_only else ():
         options = dict(options)
-        scenario(name, plant, options.pop("model", model), args, **options)
+        with memory_cap(args.memory_cap):
+            scenario(name, plant, options.pop("model", model), args, **options)
     sides = (args.sides if args.sides is not None else
              "" if args.quick else "100,160,256" if args.full else "100")
     for side in [int(text) for text in sides.split(",") if text]:
@@ -310,9 +333,11 @@ def main():
         # The reference's Gaussian, its width scaled with the image.
         big_target = dc.gaussian_field((side, side),
                                        decay=1e-3 * (50 / side) ** 2)
-        scenario(label, big, big_model, args, reference=big_target, large=True)
-        scenario(label + " hot", big, big_model, args, reference=big_target,
-                 x0=big_hot, large=True)
+        with memory_cap(args.memory_cap):
+            scenario(label, big, big_model, args, reference=big_target,
+                     large=True)
+            scenario(label + " hot", big, big_model, args,
+                     reference=big_target, x0=big_hot, large=True)
 
 
 if __name__ == "__main__":
