@@ -16,7 +16,7 @@ the search's updates can change whether the set is found, never the answer.
 import numpy as np
 import scipy.linalg
 
-from ._layout import _mask_rows
+from ._layout import _mask_rows, _most_violated_rows
 
 
 #: Primal-dual rounds for the input box alone, the search's warm start.
@@ -269,14 +269,11 @@ def cold_start_active_set(predictor, dx0, max_steps, start=None):
             if pool.stage[slot] >= 0:
                 excess[pool.stage[slot], pool.index[slot]] = -np.inf
         # The violated rows, the most violated _CANDIDATES_PER_STAGE of
-        # each stage (ranked among the few violated, not all 2 p).
-        stage, index = np.divmod(np.flatnonzero(excess > tol), 2 * p)
-        order = np.lexsort((-excess[stage, index], stage))
-        stage, index = stage[order], index[order]
-        first = np.searchsorted(stage, stage)       # each stage's first
-        keep = np.arange(stage.size) - first < _CANDIDATES_PER_STAGE
+        # each stage.
+        stage, index = _most_violated_rows(excess, p, _CANDIDATES_PER_STAGE,
+                                           tol, per_side=False)
         new = [(int(k), int(i), 1.0 if i < p else -1.0)
-               for k, i in zip(stage[keep], index[keep])]
+               for k, i in zip(stage, index)]
         over = inputs - predictor.du_max
         under = predictor.du_min - inputs
         held = {pool.index[slot] for slot in active if pool.stage[slot] < 0}

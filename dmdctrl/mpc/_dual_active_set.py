@@ -839,21 +839,15 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
     sums = np.zeros((N, table.shape[1]))
     if not stage.size:
         return sums
-    single = table.dtype == np.float32
     if dense_from * stage.size > N * p:
         counts = np.bincount(stage * p + pixel, weights=weight,
                              minlength=N * p).reshape(N, p)
-        if single:
-            # Counts of rows per pixel: small integers, exact in single.
-            return _counts_times_table(counts.astype(np.float32), table,
-                                       delays, upper)
-        counts = counts.astype(float, copy=False)
         if delays is None:
-            return counts @ table
-        for d in range(N):
-            block = slice(d * delays, (d + 1) * delays)
-            sums[d:, block] = counts[d:] @ table[:, block]
-        return sums
+            return counts.astype(float, copy=False) @ table
+        # (Counts of rows per pixel for the |G| table: small integers,
+        # exact in single precision too.)
+        return _counts_times_table(counts.astype(table.dtype), table, delays,
+                                   upper)
     if (np.diff(stage) < 0).any():
         order = np.argsort(stage, kind="stable")
         stage, pixel = stage[order], pixel[order]
@@ -870,19 +864,19 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
 
 
 def _counts_times_table(counts, table, delays, upper):
-    """A bound on ``counts @ table`` (both single precision, nonnegative),
-    above (`upper`) or below: :func:`_stage_sums`' dense product."""
+    """``counts @ table`` over the delays each stage reaches
+    (:func:`_stage_sums`' dense product, both of the table's precision,
+    nonnegative): in single precision a bound above (`upper`) or below."""
     N, p = counts.shape
     sums = np.zeros((N, table.shape[1]))
     for start in range(0, p, _TABLE_BLOCK):
         part = table[start:start + _TABLE_BLOCK]
         weights = counts[:, start:start + _TABLE_BLOCK]
-        if delays is None:
-            sums += weights @ part
-            continue
         for d in range(N):
             block = slice(d * delays, (d + 1) * delays)
             sums[d:, block] += weights[d:] @ part[:, block]
+    if table.dtype != np.float32:
+        return sums          # (double: its round-off, as every product here)
     terms = min(p, _TABLE_BLOCK)
     gamma = terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
     # (The blocks' double-precision total adds round-off of 1e-16 relative,

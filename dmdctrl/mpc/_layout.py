@@ -72,17 +72,18 @@ def _mask_rows(mask):
     return np.divmod(np.flatnonzero(mask), mask.shape[1])
 
 
-def _most_violated_rows(violation, p, count, tol):
+def _most_violated_rows(violation, p, count, tol, per_side=True):
     """The (up to) `count` rows of largest `violation` above `tol` in each
-    stage and side of an (N, 2 p) table (:func:`_stage_excess`'s layout),
-    as ``(stage, column)``.
+    stage and side (or, not `per_side`, each stage) of an (N, 2 p) table
+    (:func:`_stage_excess`'s layout), as ``(stage, column)``, stage by
+    stage, the most violated first.
 
     Only the violated rows are sorted (a few hundred of the 2 N p in a
     cold step at 10,000 pixels): partitioning every row's value cost more
     than computing the values.
     """
     flat = np.flatnonzero(violation > tol)
-    group = flat // p                                   # stage * 2 + side
+    group = flat // (p if per_side else 2 * p)     # stage * 2 + side, stage
     order = np.lexsort((-violation.ravel()[flat], group))
     flat, group = flat[order], group[order]
     rank = np.arange(flat.size) - np.searchsorted(group, group)
