@@ -289,6 +289,14 @@ def main():
                      f"{args.memory_cap:g}")
     if args.steps is None:
         args.steps = 8 if args.quick else 30 if args.full else 15
+    sides = (args.sides if args.sides is not None else
+             "" if args.quick else "100,160,256" if args.full else "100")
+    sides = [int(text) for text in sides.split(",") if text]
+    if any(side < 50 for side in sides):
+        # (Larger windows of the reference physics: a smaller one has no
+        # room for the reference's heaters.)
+        parser.error(f"--sides: each side at least 50 pixels (the reference "
+                     f"window), got {sides}; '' runs none")
     import os
     print(f"load average {os.getloadavg()[0]:.2f}, {args.steps} steps per "
           f"scenario, method={args.method!r}, hot_start_method="
@@ -317,9 +325,7 @@ def main():
         options = dict(options)
         with memory_cap(args.memory_cap):
             scenario(name, plant, options.pop("model", model), args, **options)
-    sides = (args.sides if args.sides is not None else
-             "" if args.quick else "100,160,256" if args.full else "100")
-    for side in [int(text) for text in sides.split(",") if text]:
+    for side in sides:
         label = f"{side * side:,} px"
         if args.only and not any(text in label for text in
                                  args.only.split(",")):
