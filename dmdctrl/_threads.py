@@ -38,11 +38,15 @@ class _BlasThreads:
     call) and skips a library already at the wanted count.
     """
 
-    __slots__ = ("threads", "restore")
+    __slots__ = ("threads", "restore", "caller")
 
     def __init__(self, threads):
         self.threads = threads
         self.restore = ()
+        # The most threads a loaded BLAS had on entry (None: none reports
+        # a count): what the caller set, for the products large enough to
+        # use them (dmdctrl.mpc._layout.RowThreads).
+        self.caller = None
 
     def __enter__(self):
         global _BLAS_LIBRARIES
@@ -51,8 +55,11 @@ class _BlasThreads:
             _BLAS_LIBRARIES = (modules, tuple(ThreadpoolController().select(
                 user_api="blas").lib_controllers))
         restore = []
+        self.caller = None
         for library in _BLAS_LIBRARIES[1]:
             current = library.get_num_threads()
+            if current is not None:
+                self.caller = max(current, self.caller or 0)
             if current is not None and current != self.threads:
                 library.set_num_threads(self.threads)
                 restore.append((library, current))

@@ -13,7 +13,8 @@ import numpy as np
 import scipy.linalg
 
 from ._cold_start import cold_start_active_set
-from ._layout import _most_violated_rows, _stage_cost, _stage_excess
+from ._layout import (RowThreads, _most_violated_rows, _stage_cost,
+                      _stage_excess)
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
 
@@ -321,11 +322,13 @@ class _ActiveSetPredictor:
     solves (dense: triangular solves) and one all-rows product per round.
     The all-rows check is one ``(N x r)(r x p)`` product into the
     stage-major excess that the carried working set then reads (no second
-    pass over the ``p x N`` outputs).
+    pass over the ``p x N`` outputs); `row_threads`
+    (:class:`~dmdctrl.mpc._layout.RowThreads`, the controller's) gives a
+    large one the caller's BLAS threads.
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
-                 residual, tolerance, backend=None):
+                 residual, tolerance, backend=None, row_threads=None):
         r, q, N = A.shape[0], B.shape[1], horizon
         if backend not in (None, "riccati", "dense"):
             raise ValueError(f"backend must be None, 'riccati' or 'dense', "
@@ -334,6 +337,7 @@ class _ActiveSetPredictor:
         # C' contiguous: the all-rows check X' C' is a plain (N x r)(r x p)
         # product (half the time of the transposed operand's).
         self._C_rows = np.ascontiguousarray(C.T)
+        self.row_threads = RowThreads() if row_threads is None else row_threads
         self.du_min, self.du_max = np.tile(du_min, N), np.tile(du_max, N)
         self.y_min, self.y_max = y_min, y_max
         self.tolerance = tolerance
@@ -854,7 +858,8 @@ class _ActiveSetPredictor:
 
     def _excess(self, states):
         """:func:`~._layout._stage_excess` with this QP's bounds."""
-        return _stage_excess(states, self._C_rows, self.y_min, self.y_max)
+        return _stage_excess(states, self._C_rows, self.y_min, self.y_max,
+                             self.row_threads.threads)
 
     def _add_most_violated(self, rows, excess):
         """Set in `rows` the (up to) ``_ACTIVE_ROWS_PER_ROUND`` most violated

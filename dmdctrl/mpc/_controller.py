@@ -13,7 +13,7 @@ from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._dual_active_set import _DualActiveSetQP
 from ._interior_point import _InteriorPointQP
-from ._layout import _block_matrix, _check_horizon, _stage_layout
+from ._layout import RowThreads, _block_matrix, _check_horizon, _stage_layout
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
@@ -111,7 +111,9 @@ class MPC:
         'multistage').
     solver_settings, max_rounds, active_set_prediction, blas_threads : optional
         Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
-        one BLAS thread inside the step, None keeps the caller's setting).
+        one BLAS thread inside the step but for its products with every
+        pixel row from ``2^24`` multiply-adds, which use the caller's
+        threads; None keeps the caller's setting).
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
         active-set method is for large images and hot starts, the
@@ -255,6 +257,9 @@ class MPC:
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
         self._interior = self._large_interior = self._certified_excess = None
+        # The caller's BLAS threads for the products with every pixel row,
+        # shared by the QPs (set on entering control / set_target).
+        self._row_threads = RowThreads()
 
     # ------------------------------------------------------------ inputs
     def _as_output(self, y, name):
@@ -384,7 +389,8 @@ class MPC:
         MPCError
             PIQP failed.
         """
-        with limited_blas(self.blas_threads):
+        with limited_blas(self.blas_threads) as limit:
+            self._row_threads.threads = getattr(limit, "caller", None)
             return self._set_target(y_ref)
 
     def _set_target(self, y_ref):
@@ -431,7 +437,8 @@ class MPC:
             self._predictor = _ActiveSetPredictor(
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
-                y_high - y_s, self._residual, self.tolerance)
+                y_high - y_s, self._residual, self.tolerance,
+                row_threads=self._row_threads)
             self._predictor.prepare_cold_start(previous)
         self._hot = None
         if dual:
@@ -451,7 +458,8 @@ class MPC:
     def _new_interior(self):
         """An interior-point QP for the model and weights."""
         return _InteriorPointQP(self.A, self.B, self.C, self.Q, self.QN,
-                                self.R, self.horizon, self.tolerance)
+                                self.R, self.horizon, self.tolerance,
+                                row_threads=self._row_threads)
 
     def _new_dual(self):
         """A dual active-set QP on the predictor."""
@@ -780,7 +788,8 @@ class MPC:
             PIQP failed or the working set did not converge.
         """
         start = time.perf_counter()
-        with limited_blas(self.blas_threads):
+        with limited_blas(self.blas_threads) as limit:
+            self._row_threads.threads = getattr(limit, "caller", None)
             x0 = y0 = None
             if self._offset_free is not None:
                 x0 = self._offset_free.observe(self, y)

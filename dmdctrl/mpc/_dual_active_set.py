@@ -31,7 +31,8 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import _mask_rows, _most_violated_rows, _stage_excess
+from ._layout import (_mask_rows, _most_violated_rows, _all_rows_product,
+                      _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -380,7 +381,7 @@ class _DualActiveSetQP:
         # (10,000 pixels: 1.4 -> 0.3 ms a check against the transposed
         # layout).
         outputs, excess = _stage_excess(X.reshape(self.N, self.r), c._C_rows,
-                                        c.y_min, c.y_max)
+                                        c.y_min, c.y_max, c.row_threads.threads)
         return excess, outputs.T
 
     def _row_normals(self, stage, index, sign, base):
@@ -579,7 +580,8 @@ class _DualActiveSetQP:
         p = self.p
         if 16 * np.count_nonzero(mask) > self.N * p:
             # (No index arrays of half a million rows.)
-            return (mask[:, :p].astype(float) - mask[:, p:]) @ self.cond.C
+            return _all_rows_product(mask[:, :p].astype(float) - mask[:, p:],
+                                     self.cond.C, self.cond.row_threads.threads)
         return self._row_sums(*_mask_rows(mask))
 
     def _row_sums(self, stage, column, weight=None):
@@ -1047,8 +1049,9 @@ class _UndecidedRows:
             moved = (qp.cond.Gamma @ move).reshape(N, r)
             if 8 * self.stage.size > N * p:
                 # Many rows: every pixel's move (one product), theirs taken.
-                self.centre = self.centre + (moved @ qp.cond._C_rows)[
-                    self.stage, self.pixel]
+                self.centre = self.centre + _all_rows_product(
+                    moved, qp.cond._C_rows, qp.cond.row_threads.threads)[
+                        self.stage, self.pixel]
             else:
                 self.centre = self.centre.copy()
                 for k in np.flatnonzero(np.diff(bounds)):
@@ -1091,8 +1094,9 @@ class _RowRanges:
         self.lower, self.upper = lower.copy(), upper.copy()
         c, N, r = qp.cond, qp.N, qp.r
         self.spread = qp._box_spread(self.upper - self.lower)
-        self.centre = ((base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
-                       @ c._C_rows)                                  # (N, p)
+        self.centre = _all_rows_product(                                 # (N, p)
+            (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r), c._C_rows,
+            c.row_threads.threads)
 
     def narrow(self, lower, upper):
         """Move to the box ``[lower, upper]`` inside the current one."""
@@ -1115,7 +1119,8 @@ class _RowRanges:
             self.spread += _table_times(shrink[:, columns], absolute,
                                         columns) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
-        self.centre += (c.Gamma @ move).reshape(N, r) @ c._C_rows
+        self.centre += _all_rows_product((c.Gamma @ move).reshape(N, r), c._C_rows,
+                                    c.row_threads.threads)
         self.lower, self.upper = lower.copy(), upper.copy()
 
     def ranges(self):

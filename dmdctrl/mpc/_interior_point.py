@@ -36,7 +36,7 @@ import dataclasses
 
 import numpy as np
 
-from ._layout import _stage_cost, _stage_excess
+from ._layout import RowThreads, _all_rows_product, _stage_cost, _stage_excess
 from ._results import MPCError, MPCInfeasibleError
 from ._riccati import RiccatiFactor
 from ._working_set import first_stage_reach
@@ -190,7 +190,8 @@ class _RowSet:
                 if part.stop > part.start:
                     np.matmul(self._normals[part], states[k], out=values[part])
             return values
-        outputs = states @ self.qp._C_rows
+        outputs = _all_rows_product(states, self.qp._C_rows,
+                               self.qp.row_threads.threads)
         return np.concatenate([outputs, -outputs], axis=1).ravel()
 
     def gradient(self, z):
@@ -245,7 +246,7 @@ class _InteriorPointQP:
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, tolerance,
-                 max_iterations=150):
+                 max_iterations=150, row_threads=None):
         self.A, self.B, self.C = A, B, C
         self.r, self.q, self.N = A.shape[0], B.shape[1], horizon
         self.p = C.shape[0]
@@ -254,6 +255,7 @@ class _InteriorPointQP:
         self.max_iterations = max_iterations
         # C' contiguous: the all-rows products X C' are plain products.
         self._C_rows = np.ascontiguousarray(C.T)
+        self.row_threads = RowThreads() if row_threads is None else row_threads
         self._state_weights = np.array([2.0 * Q] * (horizon - 1) + [2.0 * QN])
         self._input_weight = 2.0 * R
         self._reach = None                             # (key, low, high)
@@ -266,7 +268,8 @@ class _InteriorPointQP:
 
     def _excess(self, states, y_low, y_high):
         """:func:`~._layout._stage_excess` (outputs (N, p), excess (N, 2 p))."""
-        return _stage_excess(states, self._C_rows, y_low, y_high)
+        return _stage_excess(states, self._C_rows, y_low, y_high,
+                             self.row_threads.threads)
 
     # ------------------------------------------------------------ rows
     def _stage_reach(self, du_min, du_max):

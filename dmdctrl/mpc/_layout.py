@@ -11,6 +11,12 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
+from .._threads import limited_blas
+
+#: Multiply-adds from which a product with every pixel row runs on the
+#: caller's BLAS threads (:class:`RowThreads`): ``N r p = 2^24`` is about
+#: 25,000 pixels at r = 64 and N = 10.
+_THREADED_PRODUCT = 2 ** 24
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,15 +54,46 @@ def _stage_cost(states, inputs, Q, QN, R):
             + states[-1] @ QN @ states[-1] + np.sum((inputs @ R) * inputs))
 
 
-def _stage_excess(states, C_rows, y_low, y_high):
+@dataclasses.dataclass
+class RowThreads:
+    """The BLAS threads of a step's products with every pixel row.
+
+    A step runs on ``blas_threads`` threads (one by default: its products
+    are small, and BLAS threads only add hand-off cost).  A product with
+    every pixel row of at least :data:`_THREADED_PRODUCT` multiply-adds is
+    not small: it reads all of ``C`` (107 MB at 65,536 pixels and r = 205:
+    12.0 ms on one thread, 6.8 ms on two), so it runs on the threads the
+    caller had (`threads`, set by the controller on entering its limit;
+    None: as the step's).  Measured on two cores, hot-start medians with
+    these products on two threads: 65,536 pixels 65.8 -> 56.1 ms (102 -> 79
+    ms beside a busy process), 25,600 pixels 28.5 -> 24.7 ms; the whole
+    step on two threads was no faster at 65,536 pixels (69 ms) and twice
+    as slow at 10,000 (46 against 21 ms).  One instance is shared by a
+    controller's QPs.
+    """
+
+    threads: object = None
+
+
+def _all_rows_product(left, right, threads=None):
+    """``left @ right`` for a product that reads every pixel row (``X C'``,
+    ``W C``): on `threads` BLAS threads when it is at least
+    :data:`_THREADED_PRODUCT` multiply-adds (:class:`RowThreads`)."""
+    if threads is not None and left.shape[0] * right.size >= _THREADED_PRODUCT:
+        with limited_blas(threads):
+            return left @ right
+    return left @ right
+
+
+def _stage_excess(states, C_rows, y_low, y_high, threads=None):
     """Outputs ``C x_k`` as rows (N, p) and the excess of every bound row,
     (N, 2 p): ``[C x_k - y_high | y_low - C x_k]`` per stage.
 
-    One ``N x r`` by ``r x p`` product (`C_rows` is ``C'``, contiguous);
-    stage-major, so the per-stage maxima and a carried working set read
-    contiguous rows.
+    One ``N x r`` by ``r x p`` product (`C_rows` is ``C'``, contiguous;
+    on `threads` when large, :func:`_all_rows_product`); stage-major, so the
+    per-stage maxima and a carried working set read contiguous rows.
     """
-    outputs = states @ C_rows
+    outputs = _all_rows_product(states, C_rows, threads)
     p = outputs.shape[1]
     excess = np.empty((states.shape[0], 2 * p))
     np.subtract(outputs, y_high, out=excess[:, :p])

@@ -157,8 +157,10 @@ class MPCSolverOptions:
         Riccati recursion from there (linear in the horizon, any ``N``).
     blas_threads : int or None, optional
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
-        (default 1; None keeps the caller's setting).  Why: the ``dmdctrl.mpc``
-        package docstring, "BLAS threads".
+        (default 1; None keeps the caller's setting); products with every
+        pixel row of at least ``2^24`` multiply-adds run on the caller's
+        threads.  Why: the ``dmdctrl.mpc`` package docstring, "BLAS
+        threads".
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         How the tracking QP is solved: PIQP on a working set of the pixel
         rows with the certified active-set prediction (default; above 4,096

@@ -1,11 +1,14 @@
 """The MPC step, the target solve and the plant step choose their own BLAS
 threading (``blas_threads``); None leaves the caller's setting alone."""
 
+import contextlib
+
 import numpy as np
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
 import dmdctrl as dc
+from dmdctrl.mpc import _layout
 from dmdctrl.mpc._active_set import _ActiveSetPredictor
 from dmdctrl.mpc._working_set import _OutputBoundQP
 
@@ -69,6 +72,44 @@ def test_mpc_step_and_target_run_with_blas_threads(system, reference, monkeypatc
     # The caller's setting is back after each call.
     assert blas_threads_now() == caller_two_threads
     assert u_first.shape == (mpc.n_inputs,)
+
+
+@pytest.mark.parametrize("method", ["working_set", "dual_active_set",
+                                    "interior_point"])
+@pytest.mark.parametrize("blas_threads", [1, None])
+def test_products_with_every_pixel_row_run_on_the_callers_threads(
+        system, reference, monkeypatch, caller_two_threads, blas_threads,
+        method):
+    # From _THREADED_PRODUCT multiply-adds (here every product: lowered to
+    # 1) a product that reads every pixel row runs on the threads the
+    # caller had, the rest of the step on blas_threads; with None the
+    # caller's threads are everywhere already, nothing is raised.  A hot
+    # start: the dual method's box ranges too.
+    monkeypatch.setattr(_layout, "_THREADED_PRODUCT", 1)
+    raised, real = [], _layout.limited_blas
+
+    @contextlib.contextmanager
+    def recording(threads):
+        with real(threads):
+            raised.append(blas_threads_now())
+            yield
+
+    monkeypatch.setattr(_layout, "limited_blas", recording)
+    predictor_calls = []
+    record_threads(monkeypatch, _ActiveSetPredictor, "solve", predictor_calls)
+    mpc = dc.MPC(system, horizon=8, u_min=-1.0, u_max=1.0, y_min=-0.5,
+                 y_max=0.8, blas_threads=blas_threads, method=method)
+    mpc.set_target(reference)
+    for scale in (3.0, 1.1):
+        mpc.control(mpc.C @ (scale * mpc.target.x))
+    inside = expected_inside(caller_two_threads, blas_threads)
+    assert all(threads == inside for threads in predictor_calls)
+    if blas_threads is None:
+        assert raised == []
+    else:
+        assert raised and all(threads == caller_two_threads
+                              for threads in raised)
+    assert blas_threads_now() == caller_two_threads
 
 
 @pytest.mark.parametrize("blas_threads", [1, None])
