@@ -57,12 +57,12 @@ loaded BLAS libraries once, on first use, and each call then reads and sets
 their counts) and the caller's setting is restored on return.  ``blas_threads=None`` keeps the caller's
 setting (e.g. to manage threads around a whole loop).  Large one-off work
 (fits, Gramians) keeps all threads.  So do a step's products with every
-pixel row once they reach ``2^24`` multiply-adds (``N r p``: about 25,000
-pixels at ``r = 64``, ``N = 10``; the full checks and the dual method's box
+pixel row once ``C`` holds ``2^21`` entries (16 MB: 26,000 pixels at ``r =
+80``; the projection ``C^+ y``, the full checks, the dual method's box
 centres): they run on the threads the caller had when the call began.
-Each reads all of ``C`` (107 MB at 65,536 pixels and ``r = 205``: 12.0 ms on
-one thread, 6.8 ms on two), and a split that large loses at most its
-one-thread time on a shared core.  Measured on two cores, hot-start medians:
+Each reads all of ``C`` (107 MB at 65,536 pixels and ``r = 205``: a check
+of the 10 stages 12.0 ms on one thread, 6.8 ms on two), and a split that
+large loses at most its one-thread time on a shared core.  Measured on two cores, hot-start medians:
 65,536 pixels 65.8 -> 55 ms (102 -> 79 ms beside a busy process), 25,600
 pixels 26-28 -> 23 ms; the whole step on two threads was no faster at 65,536
 pixels (69 ms) and twice as slow at 10,000 (46 against 21 ms).  To keep

@@ -14,7 +14,7 @@ import scipy.linalg
 
 from ._cold_start import cold_start_active_set
 from ._layout import (RowThreads, _most_violated_rows, _stage_cost,
-                      _stage_excess)
+                      _stage_counts, _stage_excess)
 from ._results import CertifiedSolution
 from ._riccati import RiccatiFactor
 
@@ -469,7 +469,7 @@ class _ActiveSetPredictor:
                                stages <= self.y_min + tol], axis=1)
         if candidates is not None and (
                 not crowded_only or (np.count_nonzero(rows) > self.r and (
-                    np.count_nonzero(rows, axis=1) > self.r).any())):
+                    _stage_counts(rows) > self.r).any())):
             rows &= candidates
         if shift:
             side = np.concatenate([side[1:], side[-1:]])

@@ -13,7 +13,8 @@ from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._dual_active_set import _DualActiveSetQP
 from ._interior_point import _InteriorPointQP
-from ._layout import RowThreads, _block_matrix, _check_horizon, _stage_layout
+from ._layout import (RowThreads, _all_rows_product, _block_matrix,
+                      _check_horizon, _stage_layout)
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
@@ -112,7 +113,7 @@ class MPC:
     solver_settings, max_rounds, active_set_prediction, blas_threads : optional
         Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
         one BLAS thread inside the step but for its products with every
-        pixel row from ``2^24`` multiply-adds, which use the caller's
+        pixel row once ``C`` holds ``2^21`` entries, which use the caller's
         threads; None keeps the caller's setting).
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual
@@ -497,7 +498,8 @@ class MPC:
             raise RuntimeError("call set_target(y_ref) before control()")
         if x0 is None:
             y = self._check_scale(self._as_output(y, "y"), "y", self.y_ref)
-            x0 = self._output_pinv @ y
+            x0 = _all_rows_product(self._output_pinv, y,
+                                   self._row_threads.threads)
         deviation = x0 - self.target.x
         return x0, float(deviation @ self.Q @ deviation)
 
@@ -725,7 +727,8 @@ class MPC:
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
         tolerances) whatever ``u_0`` is: the hard QP has no solution."""
-        free = self.C @ (self.A @ dx0 + self._residual)
+        free = _all_rows_product(self.C, self.A @ dx0 + self._residual,
+                                 self._row_threads.threads)
         margin = 1e3 * self.tolerance
         y_s = self.target.y
         y_low, y_high = self._y_bounds
@@ -821,7 +824,8 @@ class MPC:
         # The certified step's excess of every row, for the back-off check.
         self._certified_excess = None
         x0, initial_cost = self._initial(y, x0)
-        y0 = self.C @ x0 if y0 is None else y0
+        if y0 is None:
+            y0 = _all_rows_product(self.C, x0, self._row_threads.threads)
         initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
                                    0).max(initial=0.0))
         dx0 = x0 - self.target.x

@@ -31,8 +31,8 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import (_mask_rows, _most_violated_rows, _all_rows_product,
-                      _stage_excess)
+from ._layout import (_all_rows_product, _mask_rows, _most_violated_rows,
+                      _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -614,7 +614,7 @@ class _DualActiveSetQP:
         check.  At most `_SUMS_UPDATES` updates follow one product, so that
         their round-off stays at that of a few sums.
         """
-        counts = np.count_nonzero(rows, axis=1)
+        counts = _stage_counts(rows)
         # An update pays when it needs no product with every row.
         limit = rows.size // 32
         for index, (before, sums, updates, before_counts) in enumerate(
@@ -653,7 +653,7 @@ class _DualActiveSetQP:
     def _remember_sums(self, rows, sums, updates=0, replaces=None):
         """Keep `sums` of the mask `rows` among the recent ones (in place of
         entry `replaces`, whose update they are, else of the oldest)."""
-        entry = (rows.copy(), sums, updates, np.count_nonzero(rows, axis=1))
+        entry = (rows.copy(), sums, updates, _stage_counts(rows))
         if replaces is not None:
             del self._sums[replaces]
         self._sums.insert(0, entry)

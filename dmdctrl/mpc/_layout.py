@@ -13,10 +13,11 @@ import scipy.sparse as sp
 
 from .._threads import limited_blas
 
-#: Multiply-adds from which a product with every pixel row runs on the
-#: caller's BLAS threads (:class:`RowThreads`): ``N r p = 2^24`` is about
-#: 25,000 pixels at r = 64 and N = 10.
-_THREADED_PRODUCT = 2 ** 24
+#: Entries of the operands (``C`` or ``C'``, p r) from which a product
+#: with every pixel row runs on the caller's BLAS threads
+#: (:class:`RowThreads`): ``2^21`` (16 MB) is 26,000 pixels at r = 80, 16,000
+#: at r = 128.
+_THREADED_PRODUCT = 2 ** 21
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,11 +61,12 @@ class RowThreads:
 
     A step runs on ``blas_threads`` threads (one by default: its products
     are small, and BLAS threads only add hand-off cost).  A product with
-    every pixel row of at least :data:`_THREADED_PRODUCT` multiply-adds is
-    not small: it reads all of ``C`` (107 MB at 65,536 pixels and r = 205:
-    12.0 ms on one thread, 6.8 ms on two), so it runs on the threads the
-    caller had (`threads`, set by the controller on entering its limit;
-    None: as the step's).  Measured on two cores, hot-start medians with
+    every pixel row whose operands hold at least :data:`_THREADED_PRODUCT`
+    entries is not small: it reads all of ``C`` (107 MB at 65,536 pixels
+    and r = 205: ``X C'`` for the N = 10 stages 12.0 ms on one thread, 6.8 ms
+    on two; ``C x`` 3.2 and 2.0 ms), so it runs on the threads the caller had
+    (`threads`, set by the controller on entering its limit; None: as the
+    step's).  Measured on two cores, hot-start medians with
     these products on two threads: 65,536 pixels 65.8 -> 56.1 ms (102 -> 79
     ms beside a busy process), 25,600 pixels 28.5 -> 24.7 ms; the whole
     step on two threads was no faster at 65,536 pixels (69 ms) and twice
@@ -77,9 +79,9 @@ class RowThreads:
 
 def _all_rows_product(left, right, threads=None):
     """``left @ right`` for a product that reads every pixel row (``X C'``,
-    ``W C``): on `threads` BLAS threads when it is at least
-    :data:`_THREADED_PRODUCT` multiply-adds (:class:`RowThreads`)."""
-    if threads is not None and left.shape[0] * right.size >= _THREADED_PRODUCT:
+    ``W C``, ``C x``): on `threads` BLAS threads when its operands hold at
+    least :data:`_THREADED_PRODUCT` entries (:class:`RowThreads`)."""
+    if threads is not None and left.size + right.size >= _THREADED_PRODUCT:
         with limited_blas(threads):
             return left @ right
     return left @ right
@@ -107,6 +109,13 @@ def _mask_rows(mask):
     tenth of ``np.nonzero``'s time: 0.07 against 0.68 ms at 25,600
     pixels)."""
     return np.divmod(np.flatnonzero(mask), mask.shape[1])
+
+
+def _stage_counts(mask):
+    """The set entries of each stage (row) of an (N, 2 p) row mask, (N,):
+    a count per row (``np.count_nonzero(mask, axis=1)`` takes ten times as
+    long: 0.37 against 0.034 ms at 65,536 pixels)."""
+    return np.array([np.count_nonzero(row) for row in mask], dtype=np.intp)
 
 
 def _most_violated_rows(violation, p, count, tol, per_side=True):

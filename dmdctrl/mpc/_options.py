@@ -158,8 +158,8 @@ class MPCSolverOptions:
     blas_threads : int or None, optional
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
         (default 1; None keeps the caller's setting); products with every
-        pixel row of at least ``2^24`` multiply-adds run on the caller's
-        threads.  Why: the ``dmdctrl.mpc`` package docstring, "BLAS
+        pixel row run on the caller's threads once ``C`` holds ``2^21``
+        entries.  Why: the ``dmdctrl.mpc`` package docstring, "BLAS
         threads".
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         How the tracking QP is solved: PIQP on a working set of the pixel

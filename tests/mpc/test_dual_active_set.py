@@ -7,7 +7,7 @@ import pytest
 
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
-from dmdctrl.mpc._layout import _most_violated_rows
+from dmdctrl.mpc._layout import _most_violated_rows, _stage_counts
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
                          held_on_bound, hot_start_against, input_offset_loop,
                          drifting_closed_loop, random_system)
@@ -68,6 +68,17 @@ def test_pool_rows_are_the_most_violated_of_each_stage_and_side(count):
             expected |= {(k, start + int(i)) for i in order if block[i] > tol}
     assert chosen == expected
     assert len(chosen) == stage.size
+
+
+def test_stage_counts_count_each_stages_rows():
+    # Against a loop over the stages and the axis count, empty stages and an
+    # empty mask included.
+    mask = np.random.default_rng(3).random((5, 40)) < 0.3
+    mask[2] = False
+    counts = _stage_counts(mask)
+    assert counts.tolist() == [int(row.sum()) for row in mask]
+    assert counts[2] == 0 and counts.dtype == np.intp
+    assert _stage_counts(np.zeros((0, 8), dtype=bool)).shape == (0,)
 
 
 @pytest.mark.parametrize("active", [0, 1, 5, 9])
