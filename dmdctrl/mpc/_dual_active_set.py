@@ -1177,8 +1177,10 @@ class _SolveState:
     def many_violated(self):
         """More violated rows at the warm point than a few per stage."""
         _, excess, _ = self.rows_at_v()
-        wrong = np.where(self.saturated, excess < -self.qp.tolerance,
-                         excess > self.qp.tolerance) & self.finite
+        tol = self.qp.tolerance
+        # (Not np.where on the masks: twice as long at 65,536 pixels.)
+        wrong = ((self.saturated & (excess < -tol))
+                 | (~self.saturated & (excess > tol))) & self.finite
         return np.count_nonzero(wrong) > self.many_rows
 
     @property
@@ -1613,12 +1615,15 @@ class _SolveState:
         qp, c = self.qp, self.qp.cond
         v = self.v
         X, excess, outputs = self.rows_at_v()     # the last check's
-        positive = np.where(self.finite, np.maximum(excess, 0.0), 0.0)
+        # (An infinite bound's excess is -inf: 0 here.  np.where with the
+        # broadcast `finite` took five times as long: 2.9 against 0.6 ms at
+        # 65,536 pixels.)
+        positive = np.maximum(excess, 0.0)
         cost = float(c._cost(dx0, X.reshape(c.N, c.r), v.reshape(c.N, c.q)))
         # The L1 price of the saturated rows (an active row sits on its
         # bound: its round-off excess times rho is no cost).  Relaxed: some
         # row needs slack (a saturated row may also sit at its kink).
-        slack = np.where(self.saturated, positive, 0.0)
+        slack = positive * self.saturated
         relaxed = bool(slack.max(initial=0.0) > qp.tolerance)
         if self.saturated.any():
             cost += self.rho * float(slack.sum())
@@ -1627,5 +1632,5 @@ class _SolveState:
             outputs=outputs, objective=cost,
             max_violation=float(positive.max(initial=0.0)),
             slack=float(slack.max(initial=0.0)), relaxed=relaxed,
-            rows=int(self.in_set.sum()), iterations=iterations,
+            rows=np.count_nonzero(self.in_set), iterations=iterations,
             checks=checks)
