@@ -51,6 +51,11 @@ _SUMS_KEPT = 3
 #: whole tables of centres and spreads (one product each).
 _GATHERED_ROWS = 1 / 8
 
+#: Pixel blocks of the first pinning round's price bound
+#: (:func:`_gain_tables`): the block holds the least power of two of
+#: pixels that makes at most this many blocks (8 pixels at 10,000).
+_PIXEL_BLOCKS = 2048
+
 #: Pixels per block of the ``|G|`` table in its products (the table is
 #: single precision: a block is converted, or summed in single precision
 #: with the error bound of this many terms).
@@ -448,7 +453,7 @@ class _DualActiveSetQP:
         the Hessian ``H``.
 
         'absolute' is single precision, each entry rounded up
-        (:func:`_absolute_table`): every use of it bounds a row's range or
+        (:func:`_gain_tables`): every use of it bounds a row's range or
         an input's price from the outside, so an entry no smaller than
         ``|G_d|`` keeps every decision of the pinning test exact (a row or
         input within a relative 1e-7 of a decision is left undecided), and
@@ -459,11 +464,10 @@ class _DualActiveSetQP:
             markov = np.ascontiguousarray(
                 c.Gamma[:, :q].reshape(N, r, q).transpose(1, 0, 2)
             ).reshape(r, N * q)
-            absolute = _absolute_table(c.C, markov)
-            self.tables["gains"] = {
-                "absolute": absolute, "markov": markov,
-                "H_positive": np.maximum(c.H, 0.0),
-                "H_negative": np.minimum(c.H, 0.0)}
+            self.tables["gains"] = dict(
+                _gain_tables(c.C, markov, _pixel_block(self.p)),
+                markov=markov, H_positive=np.maximum(c.H, 0.0),
+                H_negative=np.minimum(c.H, 0.0))
         return self.tables["gains"]
 
     def _box_spread(self, width):
@@ -482,11 +486,14 @@ class _DualActiveSetQP:
 
     def prepare(self):
         """Form the model's tables now (the Markov parameters' and the
-        spread over the input box): the first hot or large-image step
-        would (at 65,536 pixels about 0.5 s)."""
+        spread over the input box) and the basis with every input free:
+        the first hot or large-image step would (at 65,536 pixels about
+        0.5 s; the basis, where a step without sets starts, 1.6-2 ms at
+        N q = 360)."""
         c = self.cond
         if np.isfinite(c.du_min).all() and np.isfinite(c.du_max).all():
             self._box_spread(c.du_max - c.du_min)
+        self._basis(np.zeros(self.nv, dtype=np.int8))
 
     def _pinned(self, base, g, rho):
         """Inputs at a bound at the optimum whatever the others do, and
@@ -544,27 +551,35 @@ class _DualActiveSetQP:
         # (w C) A^d B with w the rows' signs per pixel (O(N p r), low
         # rank), and only the absolute part needs the pixels' table, once
         # for both sides (the upper and lower rows' |a_ij| are equal).
-        markov = gains["markov"]
         H_positive, H_negative = gains["H_positive"], gains["H_negative"]
         H_absolute = H_positive - H_negative
-        for _ in range(self.nv + 1):       # each round pins an input
-            signed = undecided.signed @ markov
-            least_price = _by_input_stage((signed - undecided.absolute) / 2, N, q)
-            most_price = _by_input_stage((signed + undecided.absolute) / 2, N, q)
+        # Each round pins an input or forms the undecided rows' sums (once):
+        # a bound pins no input the sums would not, and fixing inputs only
+        # raises the others' least prices (the test is monotone), so the
+        # rounds end at the same pins either way.
+        for _ in range(self.nv + 2):
+            least_price, most_price = undecided.prices()
             linear = rho * (c.Gamma.T @ weights.ravel())
             low_gradient = (g + H_positive @ lower + H_negative @ upper + linear
                             + rho * least_price)
-            high_gradient = (g + H_positive @ upper + H_negative @ lower + linear
-                             + rho * most_price)
             # A margin for round-off in the sums (relative to their terms).
-            margin = 1e-9 * (np.abs(g) + H_absolute
-                             @ np.maximum(np.abs(lower), np.abs(upper))
-                             + np.abs(linear) + rho * (np.abs(least_price)
-                                                       + np.abs(most_price))) + tol
+            size = (np.abs(g) + H_absolute
+                    @ np.maximum(np.abs(lower), np.abs(upper))
+                    + np.abs(linear) + rho * np.abs(least_price))
             open_ = (side == 0) & (lower < upper)
+            if most_price is None:
+                margin = 1e-9 * size + tol
+                at_upper = np.zeros_like(open_)
+            else:
+                margin = 1e-9 * (size + rho * np.abs(most_price)) + tol
+                high_gradient = (g + H_positive @ upper + H_negative @ lower
+                                 + linear + rho * most_price)
+                at_upper = open_ & (high_gradient < -margin)
             at_lower = open_ & (low_gradient > margin)
-            at_upper = open_ & (high_gradient < -margin) & ~at_lower
+            at_upper &= ~at_lower
             if not (at_lower.any() or at_upper.any()):
+                if undecided.tighten():
+                    continue
                 break
             side[at_lower], side[at_upper] = -1, 1
             upper[at_lower], lower[at_upper] = lower[at_lower], upper[at_upper]
@@ -886,25 +901,52 @@ def _counts_times_table(counts, table, delays, upper):
     return sums / (1.0 - gamma) if upper else sums / (1.0 + gamma)
 
 
-def _absolute_table(C, markov):
-    """``|C markov|`` in single precision, every entry rounded up to the
-    next representable value (no smaller than the double one), (p, N q),
-    formed by blocks of pixels (no double temporary of the table's size);
-    in double precision when an entry is beyond single precision's range
-    (an unstable model over a long horizon: its bounds would be infinite,
-    and an infinite entry times a zero width is not a bound)."""
+def _pixel_block(p):
+    """Pixels per block of :func:`_gain_tables`' block bound: the least
+    power of two making at most :data:`_PIXEL_BLOCKS` blocks (it divides
+    :data:`_TABLE_BLOCK`, the table's own blocks)."""
+    block = 1
+    while block * _PIXEL_BLOCKS < p and block < _TABLE_BLOCK:
+        block *= 2
+    return block
+
+
+def _gain_tables(C, markov, block):
+    """The pixel Markov parameters ``G = C markov`` (p, N q) as the pinning
+    test reads them, from one pass by blocks of pixels (no double
+    temporary of the table's size):
+
+    - 'absolute': ``|G|`` in single precision, every entry rounded up to
+      the next representable value (no smaller than the double one); in
+      double precision when an entry is beyond single precision's range
+      (an unstable model over a long horizon: its bounds would be
+      infinite, and an infinite entry times a zero width is not a bound);
+    - 'block_negative': over blocks of `block` consecutive pixels (the
+      last one shorter), the least ``min(0, G)`` of each column,
+      (ceil(p / block), N q), double.  A sum of rows' ``min(0, G)`` is no
+      less than their blocks' entries summed: images' pixels are numbered
+      row by row, and neighbours' Markov parameters are close.
+    """
     p = C.shape[0]
     table = np.empty((p, markov.shape[1]), dtype=np.float32)
+    block_negative = np.empty((-(-p // block), markov.shape[1]))
     largest = float(np.finfo(np.float32).max)
+    single = True
     for start in range(0, p, _TABLE_BLOCK):
-        exact = np.abs(C[start:start + _TABLE_BLOCK] @ markov)
-        if not exact.max(initial=0.0) < largest:
-            return np.abs(C @ markov)
-        rounded = exact.astype(np.float32)
-        below = rounded < exact
-        rounded[below] = np.nextafter(rounded[below], np.float32(np.inf))
-        table[start:start + _TABLE_BLOCK] = rounded
-    return table
+        gains = C[start:start + _TABLE_BLOCK] @ markov
+        rows = slice(start // block, -(-(start + gains.shape[0]) // block))
+        block_negative[rows] = np.minimum.reduceat(
+            np.minimum(gains, 0.0), np.arange(0, gains.shape[0], block), axis=0)
+        exact = np.abs(gains)
+        single = single and exact.max(initial=0.0) < largest
+        if single:
+            rounded = exact.astype(np.float32)
+            below = rounded < exact
+            rounded[below] = np.nextafter(rounded[below], np.float32(np.inf))
+            table[start:start + _TABLE_BLOCK] = rounded
+    if not single:
+        table = np.abs(C @ markov)
+    return {"absolute": table, "block_negative": block_negative}
 
 
 def _table_times(left, table, columns=None):
@@ -963,6 +1005,13 @@ class _UndecidedRows:
     A narrower box decides some of them; only the rest are followed.
     While they are many, the whole table of centres and spreads is
     updated (one product each); once few, only theirs (gathers).
+
+    The first box's rows are many (20,000 of the 200,000 at 10,000 pixels
+    from a hot start) and the first narrowing decides most (all but 750):
+    their sums (3 ms there) would serve one round.  So while more than the
+    pixel blocks, the first round prices them by their blocks' bound
+    (:meth:`prices`), and the sums are formed for the rows the narrowing
+    leaves.
     """
 
     def __init__(self, qp, parts, rows):
@@ -980,9 +1029,51 @@ class _UndecidedRows:
         self.bound = np.where(upper, c.y_max[self.pixel], -c.y_min[self.pixel])
         self.centre = parts.centre[self.stage, self.pixel]
         self.spread = parts.spread[self.stage, self.pixel]
-        self.signed = qp._row_sums(self.stage, self.column)
-        self.absolute = self._absolute_sums(self.stage, self.pixel)
         self.whole = True            # parts' tables are kept up to date
+        gains = qp._markov_gains()
+        self.blocks = gains["block_negative"].shape[0]
+        self.sums = None             # (signed, absolute) once formed
+        if self.stage.size <= self.blocks:
+            self.tighten()
+
+    def tighten(self):
+        """Price them by their own sums from now on; False if they already
+        were."""
+        if self.sums is not None:
+            return False
+        self.sums = (self.qp._row_sums(self.stage, self.column),
+                     self._absolute_sums(self.stage, self.pixel))
+        return True
+
+    def prices(self):
+        """Bounds on their parts of the input prices, each (N q):
+        ``sum_i min(0, a_ij)`` from below and ``sum_i max(0, a_ij)`` from
+        above.  Before their sums are formed (:meth:`tighten`) the second
+        is None (no input is tested at its upper bound then: a hot start's
+        inputs go to their lower one) and the first is bounded by blocks:
+        ``min(0, s G) = G^-`` on an upper row (s = +1) and ``G^- - G`` on a
+        lower one (``G^- = min(0, G)``), the negative parts no less than
+        their blocks' least, the lower rows' ``G`` summed exactly, low rank
+        (their output rows times ``A^d B``)."""
+        qp = self.qp
+        N, q = qp.N, qp.q
+        markov = qp._markov_gains()["markov"]
+        if self.sums is None:
+            block = _pixel_block(qp.p)
+            counts = np.bincount(self.stage * self.blocks + self.pixel // block,
+                                 minlength=N * self.blocks)
+            least = (counts.reshape(N, self.blocks).astype(float)
+                     @ qp._markov_gains()["block_negative"])
+            lower = self.column >= qp.p
+            if lower.any():
+                # (_row_sums signs a lower row -1: this adds -sum_L G.)
+                least += qp._row_sums(self.stage[lower],
+                                      self.column[lower]) @ markov
+            return _by_input_stage(least, N, q), None
+        signed, absolute = self.sums
+        signed = signed @ markov
+        return (_by_input_stage((signed - absolute) / 2, N, q),
+                _by_input_stage((signed + absolute) / 2, N, q))
 
     def _absolute_sums(self, stage, pixel, upper=True):
         """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q):
@@ -1004,7 +1095,7 @@ class _UndecidedRows:
         rows it decides leave.  Returns the (stage, column) of those now
         violated everywhere."""
         qp, parts = self.qp, self.parts
-        N, r, p, q = qp.N, qp.r, qp.p, qp.q
+        N, p, q = qp.N, qp.p, qp.q
         shrink = _stacked_widths((upper - lower) - (parts.upper - parts.lower),
                                  N, q)
         widths = _stacked_widths(upper - lower, N, q)
@@ -1022,64 +1113,84 @@ class _UndecidedRows:
             self.centre = parts.centre[self.stage, self.pixel]
             self.spread = parts.spread[self.stage, self.pixel]
         else:
-            # |G| flat (p, N q): its entries at (pixel, column) by one take
-            # (half the time of an open-mesh index).
-            absolute = qp._markov_gains()["absolute"].reshape(-1)
-            width = widths.shape[1]
-            self.spread = self.spread.copy()
-            # The rows are stage-major (a mask's order, kept by the subsets
-            # taken since): each stage's are a slice.
-            bounds = np.searchsorted(self.stage, np.arange(N + 1))
-            for k in np.flatnonzero(shrink.any(axis=1)):
-                at = slice(bounds[k], bounds[k + 1])
-                if at.start == at.stop:
-                    continue
-                update = np.flatnonzero(shrink[k])
-                free = np.flatnonzero(widths[k])
-                # Afresh over the free inputs when they are fewer (exact).
-                columns, afresh = ((free, True) if free.size < update.size
-                                   else (update, False))
-                entries = np.take(absolute, self.pixel[at, None] * width
-                                  + columns[None, :])
-                if afresh:
-                    self.spread[at] = entries @ widths[k, columns] / 2
-                else:
-                    self.spread[at] += entries @ shrink[k, columns] / 2
-            move = ((lower + upper) - (parts.lower + parts.upper)) / 2
-            moved = (qp.cond.Gamma @ move).reshape(N, r)
-            if 8 * self.stage.size > N * p:
-                # Many rows: every pixel's move (one product), theirs taken.
-                self.centre = self.centre + _all_rows_product(
-                    moved, qp.cond._C_rows, qp.cond.row_threads.threads)[
-                        self.stage, self.pixel]
-            else:
-                self.centre = self.centre.copy()
-                for k in np.flatnonzero(np.diff(bounds)):
-                    at = slice(bounds[k], bounds[k + 1])
-                    self.centre[at] += qp.cond.C[self.pixel[at]] @ moved[k]
+            self._narrow_spreads(shrink, widths)
+            self._move_centres(lower, upper)
             parts.lower, parts.upper = lower.copy(), upper.copy()
-        tol = qp.tolerance
+        return self._leave(self.spread)
+
+    def _move_centres(self, lower, upper):
+        """Their values at the centre of the box ``[lower, upper]`` (from
+        that of the box followed, :attr:`parts`' bounds)."""
+        qp, parts = self.qp, self.parts
+        N, r, p = qp.N, qp.r, qp.p
+        move = ((lower + upper) - (parts.lower + parts.upper)) / 2
+        moved = (qp.cond.Gamma @ move).reshape(N, r)
+        if 8 * self.stage.size > N * p:
+            # Many rows: every pixel's move (one product), theirs taken.
+            self.centre = self.centre + _all_rows_product(
+                moved, qp.cond._C_rows, qp.cond.row_threads.threads)[
+                    self.stage, self.pixel]
+            return
+        self.centre = self.centre.copy()
+        # The rows are stage-major (a mask's order, kept by the subsets
+        # taken since): each stage's are a slice.
+        bounds = np.searchsorted(self.stage, np.arange(N + 1))
+        for k in np.flatnonzero(np.diff(bounds)):
+            at = slice(bounds[k], bounds[k + 1])
+            self.centre[at] += qp.cond.C[self.pixel[at]] @ moved[k]
+
+    def _narrow_spreads(self, shrink, widths):
+        """Their spreads over the box narrowed by `shrink` (stacked per
+        stage, :func:`_stacked_widths`; at most 0) to `widths`, from their
+        own entries of |G| (flat (p, N q): its entries at (pixel, column)
+        by one take, half the time of an open-mesh index)."""
+        absolute = self.qp._markov_gains()["absolute"].reshape(-1)
+        width = widths.shape[1]
+        self.spread = self.spread.copy()
+        bounds = np.searchsorted(self.stage, np.arange(self.qp.N + 1))
+        for k in np.flatnonzero(shrink.any(axis=1)):
+            at = slice(bounds[k], bounds[k + 1])
+            if at.start == at.stop:
+                continue
+            update = np.flatnonzero(shrink[k])
+            free = np.flatnonzero(widths[k])
+            # Afresh over the free inputs when they are fewer (exact).
+            columns, afresh = ((free, True) if free.size < update.size
+                               else (update, False))
+            entries = np.take(absolute, self.pixel[at, None] * width
+                              + columns[None, :])
+            if afresh:
+                self.spread[at] = entries @ widths[k, columns] / 2
+            else:
+                self.spread[at] += entries @ shrink[k, columns] / 2
+
+    def _leave(self, spread):
+        """Drop the rows their `spread` decides; returns the (stage,
+        column) of those violated everywhere."""
+        qp, tol = self.qp, self.qp.tolerance
         values = self.values()
-        certain = values - self.spread > tol
-        leaving = certain | (values + self.spread <= -tol)
-        if not leaving.any():
-            return self.stage[:0], self.column[:0]
+        certain = values - spread > tol
+        leaving = certain | (values + spread <= -tol)
         decided = (self.stage[certain], self.column[certain])
+        if not leaving.any():
+            return decided
         keep = ~leaving
         # Most rows left: the sums of the rest afresh (cheaper, exact).
-        afresh = 2 * np.count_nonzero(leaving) > leaving.size
+        afresh = (self.sums is None
+                  or 2 * np.count_nonzero(leaving) > leaving.size)
         if not afresh:
             gone = (self.stage[leaving], self.column[leaving])
-            self.signed -= qp._row_sums(*gone)
+            signed, absolute = self.sums
             # (Less a bound below: the rest's sums stay bounded above.)
-            self.absolute -= self._absolute_sums(gone[0], self.pixel[leaving],
-                                                 upper=False)
+            self.sums = (signed - qp._row_sums(*gone),
+                         absolute - self._absolute_sums(
+                             gone[0], self.pixel[leaving], upper=False))
         for name in ("stage", "column", "pixel", "sign", "bound", "centre",
                      "spread"):
             setattr(self, name, getattr(self, name)[keep])
         if afresh:
-            self.signed = qp._row_sums(self.stage, self.column)
-            self.absolute = self._absolute_sums(self.stage, self.pixel)
+            self.sums = None
+            self.tighten()
         return decided
 
 

@@ -192,35 +192,116 @@ def test_single_precision_sums_bound_the_exact_sums(monkeypatch, dense_from):
     np.testing.assert_allclose(below, exact, rtol=3 * gamma, atol=0)
 
 
-def test_a_table_beyond_single_precision_stays_double():
+def test_a_table_beyond_single_precision_stays_double(monkeypatch):
     # Rounded up, an entry beyond single precision's range would be
     # infinite (and an infinite entry times a zero width no bound): such a
     # table is kept in double precision, exactly; an ordinary one is single
-    # precision, rounded up.
+    # precision, rounded up.  (Chunks of 8 pixels: the overflow is in the
+    # second.)
+    monkeypatch.setattr(_dual_active_set, "_TABLE_BLOCK", 8)
     rng = np.random.default_rng(9)
     C = rng.standard_normal((30, 3))
     markov = rng.standard_normal((3, 8))
-    small = _dual_active_set._absolute_table(C, markov)
+    small = _dual_active_set._gain_tables(C, markov, 4)["absolute"]
     assert small.dtype == np.float32
     assert np.all(small >= np.abs(C @ markov))
     markov[1, 5] = 1e39
-    large = _dual_active_set._absolute_table(C, markov)
+    C[:8, 1] = 0.0
+    large = _dual_active_set._gain_tables(C, markov, 4)["absolute"]
     assert large.dtype == np.float64
     np.testing.assert_array_equal(large, np.abs(C @ markov))
 
 
+@pytest.mark.parametrize("block", [1, 4, 8])
+def test_block_table_is_the_least_negative_part_of_each_block(block,
+                                                               monkeypatch):
+    # Blocks of consecutive pixels (30 pixels: the last block shorter),
+    # across chunks of 8 pixels: the least min(0, G) of each column,
+    # against a loop over the blocks.
+    monkeypatch.setattr(_dual_active_set, "_TABLE_BLOCK", 8)
+    rng = np.random.default_rng(10)
+    C = rng.standard_normal((30, 3))
+    markov = rng.standard_normal((3, 8))
+    table = _dual_active_set._gain_tables(C, markov, block)["block_negative"]
+    G = C @ markov
+    np.testing.assert_array_equal(table, np.array(
+        [np.minimum(G[b:b + block], 0).min(axis=0) for b in range(0, 30, block)]))
+    assert _dual_active_set._pixel_block(30) == 1
+    monkeypatch.setattr(_dual_active_set, "_PIXEL_BLOCKS", 4)
+    assert _dual_active_set._pixel_block(30) == 8        # 4 blocks of <= 8
+
+
+def _exact_first_prices(rows):
+    """:meth:`_UndecidedRows.prices` from the rows' own sums from the
+    first round on."""
+    rows.tighten()
+    return _ORIGINAL_PRICES(rows)
+
+
+_ORIGINAL_PRICES = _dual_active_set._UndecidedRows.prices
+
+
+def _exact_prices(qp, stage, column):
+    """``sum_i min(0, a_ij)`` and ``sum_i max(0, a_ij)`` over rows, dense."""
+    rows = _normals(qp)[stage, column]
+    return np.minimum(rows, 0).sum(axis=0), np.maximum(rows, 0).sum(axis=0)
+
+
+@pytest.mark.parametrize("blocks", [1, 4, 2048])
+def test_first_rounds_prices_bound_the_exact_ones(blocks, monkeypatch):
+    # The undecided rows of the full box (337, more than the blocks):
+    # priced by their blocks' bound (one block of all 200 pixels, 4 of 64,
+    # or 200 of one) below the exact least prices, no upper prices; once
+    # their sums are formed, the exact prices to the table's rounding.
+    monkeypatch.setattr(_dual_active_set, "_PIXEL_BLOCKS", blocks)
+    qp, base, _ = _hot_qp()
+    tol = qp.tolerance
+    parts = _dual_active_set._RowRanges(qp, base, qp.cond.du_min,
+                                        qp.cond.du_max)
+    least, most = parts.ranges()
+    rows = _dual_active_set._UndecidedRows(qp, parts, _dual_active_set._mask_rows(
+        (least <= tol) & (most > -tol)))
+    assert rows.stage.size == 337 and rows.sums is None
+    exact_low, exact_high = _exact_prices(qp, rows.stage, rows.column)
+    bound, none = rows.prices()
+    assert none is None and np.all(bound <= exact_low + 1e-12)
+    if blocks == 2048:                        # blocks of one pixel: exact
+        np.testing.assert_allclose(bound, exact_low, rtol=1e-12, atol=1e-12)
+    assert rows.tighten() and not rows.tighten()
+    low_price, high_price = rows.prices()
+    # (Within the single-precision sums' bound: gamma of the 200 pixels'
+    # terms, times the rows' |G| sums, high - low.)
+    gamma = 200 * 2.0 ** -24 / (1 - 200 * 2.0 ** -24)
+    slack = 2 * gamma * (exact_high - exact_low) + 1e-12
+    assert np.all(low_price <= exact_low + 1e-12)
+    assert np.all(low_price >= exact_low - slack)
+    assert np.all(high_price >= exact_high - 1e-12)
+    assert np.all(high_price <= exact_high + slack)
+
+
+@pytest.mark.parametrize("blocks", [1, 2048])
 @pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
 def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
-                                                         monkeypatch):
+                                                         blocks, monkeypatch):
     """Every pinned input is at its bound in the independent optimum, and
     the dual method (which eliminates them) reaches that optimum.  The
     undecided rows followed through whole tables, gathers, or the default
-    switch between them give the same rows."""
+    switch between them give the same rows; a first round priced by one or
+    200 pixel blocks pins what the exact prices from the first round pin."""
     monkeypatch.setattr(_dual_active_set, "_GATHERED_ROWS", gathered)
     qp, base, g = _hot_qp(scale=scale)
+    with monkeypatch.context() as exact:
+        exact.setattr(_dual_active_set._UndecidedRows, "prices",
+                      _exact_first_prices)
+        exact_side, exact_rows = qp._pinned(base, g, RHO)
+    monkeypatch.setattr(_dual_active_set, "_PIXEL_BLOCKS", blocks)
+    qp.tables.clear()
     side, rows = qp._pinned(base, g, RHO)
     assert np.count_nonzero(side) > 0             # the test pins something
+    np.testing.assert_array_equal(side, exact_side)
+    np.testing.assert_array_equal(rows.certain, exact_rows.certain)
+    np.testing.assert_array_equal(rows.possible, exact_rows.possible)
     v, objective = _dense_penalty_solution(qp, base, g, RHO)
     c = qp.cond
     np.testing.assert_allclose(v[side < 0], c.du_min[side < 0], atol=1e-6)
