@@ -379,13 +379,14 @@ class _DualActiveSetQP:
     # -------------------------------------------------------------- rows
     def _excess(self, X):
         """Row values ``s C_i x_k - b_i`` of every row, (N, 2 p), and the
-        outputs (p, N)."""
+        outputs (p, N), of the stacked states `X` (those of the first
+        stages only: rows and outputs of these)."""
         c = self.cond
         # Stage-major and contiguous, as the predictor's (its C' rows): the
         # checks' masks and per-stage partitions then read contiguous rows
         # (10,000 pixels: 1.4 -> 0.3 ms a check against the transposed
         # layout).
-        outputs, excess = _stage_excess(X.reshape(self.N, self.r), c._C_rows,
+        outputs, excess = _stage_excess(X.reshape(-1, self.r), c._C_rows,
                                         c.y_min, c.y_max, c.row_threads.threads)
         return excess, outputs.T
 
@@ -1286,13 +1287,28 @@ class _SolveState:
         return self.checked[1:]
 
     def many_violated(self):
-        """More violated rows at the warm point than a few per stage."""
+        """More violated rows at the warm point than a few per stage.
+
+        The first stage's rows are counted first, from its own product (a
+        tenth of a check): from a hot start they alone are many, and they
+        are no more than all rows."""
+        if self.checked is None or not np.array_equal(self.checked[0], self.v):
+            qp, r = self.qp, self.qp.r
+            excess, _ = qp._excess(self.base[:r] + qp.cond.Gamma[:r] @ self.v)
+            if self._wrong(excess, 1) > self.many_rows:
+                return True
         _, excess, _ = self.rows_at_v()
+        return self._wrong(excess, self.N) > self.many_rows
+
+    def _wrong(self, excess, stages):
+        """The rows of the first `stages` of `excess` on the wrong side: a
+        saturated one back inside its bound, another beyond it."""
         tol = self.qp.tolerance
+        saturated = self.saturated[:stages]
         # (Not np.where on the masks: twice as long at 65,536 pixels.)
-        wrong = ((self.saturated & (excess < -tol))
-                 | (~self.saturated & (excess > tol))) & self.finite
-        return np.count_nonzero(wrong) > self.many_rows
+        wrong = ((saturated & (excess < -tol))
+                 | (~saturated & (excess > tol))) & self.finite[:stages]
+        return np.count_nonzero(wrong)
 
     @property
     def many_rows(self):

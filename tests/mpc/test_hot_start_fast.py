@@ -436,6 +436,29 @@ def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
     assert len(counted) == len(solves) >= hot
 
 
+@pytest.mark.parametrize("many", [1, 500, 10 ** 9])
+def test_many_violated_from_the_first_stage_equals_the_full_count(many,
+                                                                 monkeypatch):
+    # At points of a hot start (about 185 of the first stage's rows and
+    # 1,000 of all on the wrong side): the answer is the full count's, and
+    # the check of every row is skipped when the first stage's rows alone
+    # are more than `many` (1: skipped; 500: checked, many; 10^9: not).
+    monkeypatch.setattr(_dual_active_set._SolveState, "many_rows",
+                        property(lambda self: many))
+    qp, base, g = _hot_qp()
+    tol = qp.tolerance
+    rng = np.random.default_rng(12)
+    for _ in range(3):
+        s = _dual_active_set._SolveState(qp, base, g, RHO)
+        s.v = rng.uniform(qp.cond.du_min, qp.cond.du_max)
+        s.saturated = rng.random((qp.N, 2 * qp.p)) < 0.3
+        excess, _ = qp._excess(base + qp.cond.Gamma @ s.v)
+        wrong = np.where(s.saturated, excess < -tol, excess > tol)
+        first = int(np.count_nonzero(wrong[0]))
+        assert s.many_violated() == (np.count_nonzero(wrong) > many)
+        assert (s.checked is None) == (first > many)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_warm_sets_made_dual_feasible_on_one_factor(seed):
     # A guess of fixed inputs and rows (some wrong), made dual feasible by
