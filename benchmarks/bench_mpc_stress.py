@@ -59,9 +59,13 @@ checks the 25,600- and 65,536-pixel runs), marked in the statuses.
 An address-space cap (``--memory-cap``, GB, default 8) turns a runaway step
 into a reported ``MemoryError`` instead of swapping the machine.  It holds
 while the scenarios run, not while the larger plates are simulated and
-identified (at 256 x 256 pixels the 4,000 images alone are 2.3 GB); below
+identified (at 256 x 256 pixels the 4,000 images alone are 2.3 GB) nor
+while the peer runs (the reference, not the controller measured: the
+all-rows interior point of the 65,536-pixel hot start needs 4.3 GB of
+address space, and under the cap it failed after the scenario); below
 1 GB it is refused (measured at 0.3 GB: OpenBLAS's buffers do not fit and a
-LAPACK call hangs instead of failing).
+LAPACK call hangs instead of failing).  A peer that fails anyway is marked
+in the statuses.
 
 ``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
 the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
@@ -216,16 +220,22 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
         # 1.4 s a hot step at 10,000 pixels, 28 s at 65,536).
         peer = "interior point", dict(method="interior_point",
                                       active_set_prediction=False)
+    peer_failed = False
     if peer is not None:
-        try:
-            difference, peer_time = agreement(
-                lambda: make(**peer[1]), measurements, infos, which)
-        except MemoryError:
-            pass
+        # (The cap guards the controller measured, not the reference: the
+        # interior point with every row of the 65,536-pixel hot start needs
+        # 4.3 GB of address space on its own.)
+        with memory_cap(None):
+            try:
+                difference, peer_time = agreement(
+                    lambda: make(**peer[1]), measurements, infos, which)
+            except MemoryError:
+                peer_failed = True
     statuses = sorted({info.status + ("/relaxed" if info.relaxed else "")
                        for info in infos})
-    if peer is not None and peer[0] != "piqp":
-        statuses.append(f"(peer: {peer[0]})")
+    if peer is not None and (peer[0] != "piqp" or peer_failed):
+        statuses.append(f"(peer: {peer[0]}"
+                        + (": MemoryError)" if peer_failed else ")"))
     print(f"{name:18s} {1e3 * np.median(times):9.2f} {1e3 * times.max():9.1f} "
           f"{peak:8.1f} {max(i.rows for i in infos):7d} "
           f"{max(i.solves for i in infos):6d} "
@@ -236,9 +246,12 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
 
 @contextlib.contextmanager
 def memory_cap(gigabytes):
-    """The address-space cap (soft limit; 0: none) while the block runs."""
+    """The address-space cap (soft limit; 0: none added; None: lifted to
+    the hard limit) while the block runs."""
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
-    if gigabytes:
+    if gigabytes is None:
+        resource.setrlimit(resource.RLIMIT_AS, (hard, hard))
+    elif gigabytes:
         cap = int(gigabytes * 2**30)
         resource.setrlimit(resource.RLIMIT_AS, (
             cap if hard == resource.RLIM_INFINITY else min(cap, hard), hard))

@@ -3,6 +3,7 @@
 import dataclasses
 import hashlib
 import time
+import weakref
 
 import numpy as np
 import piqp
@@ -84,6 +85,21 @@ _LARGE_IMAGE_PIXELS = 4096
 #: 25,600 pixels, the dual method's cap of 22,600 pivots after 110 s against
 #: 14 s loaded, 4.5 s idle.
 _COLD_DUAL_PIXELS = 16384
+
+
+def _weak_builder(method, *arguments):
+    """``build(soft) = method(soft, *arguments)`` through a weak reference
+    to the method's controller.  The engines a controller keeps build
+    through it: a bound method kept would close a reference cycle, and a
+    dropped controller's arrays would wait for the cyclic garbage
+    collector, which then freed them inside a later controller's step (a
+    47 ms pause in a 0.5 ms step of ``bench_mpc_stress.py``)."""
+    method = weakref.WeakMethod(method)
+
+    def build(soft):
+        return method()(soft, *arguments)
+
+    return build
 
 
 class MPC:
@@ -398,7 +414,7 @@ class MPC:
         start = time.perf_counter()
         y_ref = self._check_scale(self._as_output(y_ref, "y_ref"), "y_ref")
         x_ref = self._output_pinv @ y_ref
-        problem = _SoftenedQP(lambda soft: self._target_engine(soft, x_ref),
+        problem = _SoftenedQP(_weak_builder(self._target_engine, x_ref),
                               self.soft)
         # Kept: the offset-free MPC re-solves it every step (new b only).
         self._target_qp = problem
@@ -425,7 +441,8 @@ class MPC:
     def _prepare_tracking(self):
         """Tracking engines and predictor around the new target."""
         u_s = self.target.u
-        self._tracking = _SoftenedQP(self._tracking_engine, self.soft)
+        self._tracking = _SoftenedQP(_weak_builder(self._tracking_engine),
+                                     self.soft)
         self._target_terms()
         previous, self._predictor, self._dual = self._predictor, None, None
         dual = self.method == "dual_active_set"

@@ -56,6 +56,7 @@ Without an estimator none of this runs and the MPC is unchanged.
 
 import dataclasses
 import time
+import weakref
 
 import numpy as np
 import scipy.linalg
@@ -288,7 +289,10 @@ class _TargetActiveSet:
         self.C, self.CG = mpc.C, mpc.C @ self.G
         self.weight = mpc.problem.target_weight
         self.H = 2 * self.G.T @ (self.weight[:, None] * self.G)
-        self._mpc = mpc      # its bounds move (adaptation, input gains)
+        # Its bounds move (adaptation, input gains).  A proxy: the MPC holds
+        # this, and a reference cycle would leave a dropped MPC's arrays to
+        # the cyclic garbage collector (_controller._weak_builder).
+        self._mpc = weakref.proxy(mpc)
         self._backed_off = None
         self.tolerance = mpc.tolerance
         self.active = None

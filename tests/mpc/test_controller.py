@@ -124,3 +124,31 @@ def test_reset_forgets_the_working_set_and_the_prediction(system, reference):
     mpc.reset()
     mpc.control(y)
     assert mpc.last.status == "PIQP_SOLVED" and mpc.last.solves >= 1
+
+
+@pytest.mark.parametrize("options", [{}, {"method": "dual_active_set"},
+                                     {"method": "interior_point"},
+                                     {"disturbance": "input"}])
+def test_a_dropped_controller_is_freed_without_the_cycle_collector(
+        system, reference, options):
+    # No reference cycle through the engines' builders or the offset-free
+    # target's controller: the last reference gone, the controller is
+    # freed at once (its arrays not left to a collection inside a later
+    # controller's step), with the collector off.
+    import gc
+    import weakref
+
+    mpc = dc.MPC(system, horizon=6, u_min=-1.0, u_max=1.0, y_min=-0.5,
+                 y_max=0.8, **options)
+    mpc.set_target(reference)
+    for scale in (3.0, 1.1):
+        mpc.control(mpc.C @ (scale * mpc.target.x))
+    alive = weakref.ref(mpc)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        del mpc
+        assert alive() is None
+    finally:
+        if enabled:
+            gc.enable()
