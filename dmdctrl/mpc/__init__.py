@@ -63,8 +63,8 @@ centres): they run on the threads the caller had when the call began.
 Each reads all of ``C`` (107 MB at 65,536 pixels and ``r = 205``: a check
 of the 10 stages 12.0 ms on one thread, 6.8 ms on two), and a split that
 large loses at most its one-thread time on a shared core.  Measured on two cores, hot-start medians:
-65,536 pixels 66 -> 47 ms (the N-stage products alone: 66 -> 56 ms, and
-102 -> 79 ms beside a busy process), 25,600 pixels 26-28 -> 21 ms; the
+65,536 pixels 66 -> 56 ms for the N-stage products alone (102 -> 79 ms
+beside a busy process), 25,600 pixels 28.5 -> 24.7 ms; the
 whole step on two threads was no faster at 65,536 pixels (69 ms) and twice
 as slow at 10,000 (46 against 21 ms).  To keep
 every product on one thread, run the caller itself on one

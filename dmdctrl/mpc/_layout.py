@@ -66,11 +66,12 @@ class RowThreads:
     and r = 205: ``X C'`` for the N = 10 stages 12.0 ms on one thread, 6.8 ms
     on two; ``C x`` 3.2 and 2.0 ms), so it runs on the threads the caller had
     (`threads`, set by the controller on entering its limit; None: as the
-    step's).  Measured on two cores (``bench_mpc_stress.py``, medians):
-    from a hot start 65,536 pixels 66 -> 47 ms, 25,600 pixels 26-28 -> 21
-    ms, from the zero field 26 -> 17.5 and 7.7 -> 4.7 ms; the N-stage
-    products alone on two threads took the 65,536-pixel hot start from 66
-    to 56 ms, and beside a busy process from 102 to 79 ms.  The whole step
+    step's).  Measured on two cores (``bench_mpc_stress.py``, medians,
+    with the rest of that session's changes): from a hot start 65,536
+    pixels 66 -> 44-47 ms, 25,600 pixels 26-28 -> 18-22 ms, from the zero
+    field 26 -> 17.5-19 and 7.7 -> 4.7-5.3 ms; the N-stage products alone on
+    two threads took the 65,536-pixel hot start from 66 to 56 ms, and beside
+    a busy process from 102 to 79 ms.  The whole step
     on two threads was no faster at 65,536 pixels (69 ms) and twice as
     slow at 10,000 (46 against 21 ms).  One instance is shared by a
     controller's QPs.
