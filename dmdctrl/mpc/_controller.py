@@ -1,5 +1,6 @@
 """The MPC controller: checks, QP assembly, the step and the record."""
 
+import contextlib
 import dataclasses
 import hashlib
 import time
@@ -406,9 +407,17 @@ class MPC:
         MPCError
             PIQP failed.
         """
+        with self._blas_limit():
+            return self._set_target(y_ref)
+
+    @contextlib.contextmanager
+    def _blas_limit(self):
+        """The step's BLAS limit (``blas_threads``), and the caller's
+        threads kept for the products with every pixel row
+        (:class:`~dmdctrl.mpc._layout.RowThreads`)."""
         with limited_blas(self.blas_threads) as limit:
             self._row_threads.threads = getattr(limit, "caller", None)
-            return self._set_target(y_ref)
+            yield
 
     def _set_target(self, y_ref):
         start = time.perf_counter()
@@ -808,8 +817,7 @@ class MPC:
             PIQP failed or the working set did not converge.
         """
         start = time.perf_counter()
-        with limited_blas(self.blas_threads) as limit:
-            self._row_threads.threads = getattr(limit, "caller", None)
+        with self._blas_limit():
             x0 = y0 = None
             if self._offset_free is not None:
                 x0 = self._offset_free.observe(self, y)

@@ -608,7 +608,8 @@ class _DualActiveSetQP:
         sign = np.where(column < p, 1.0, -1.0)
         if weight is not None:
             sign *= weight
-        return _stage_sums(self.cond.C, stage, column % p, sign, self.N, 16)
+        return _stage_sums(self.cond.C, stage, column % p, sign, self.N, 16,
+                           threads=self.cond.row_threads.threads)
 
     def _linear_term(self, g, saturated, rho):
         """``g + rho * sum_saturated a_i``: the saturated rows' price."""
@@ -832,14 +833,15 @@ class _DualActiveSetQP:
 
 
 def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
-                upper=True):
+                upper=True, threads=None):
     """``sum_i w_i table[pixel_i]`` over the rows i of each stage, (N,
     columns of `table`): `table` holds a row per pixel (``C``, ``|G|``),
     `weight` the rows' weights (None: 1).
 
     From ``1 / dense_from`` of the N p rows on, one dense product of the
-    counts per stage and pixel (a gather copies a table row per row); else
-    a gather per stage.  With `delays` (``q``: the table's columns are N
+    counts per stage and pixel (a gather copies a table row per row; with
+    a double `table`, ``C``, on the caller's `threads` when large); else a
+    gather per stage.  With `delays` (``q``: the table's columns are N
     blocks of q, ``G_d`` for the delays d = 0 .. N - 1), stage k's sums
     are formed for its delays ``d <= k`` only, the others left 0: a stage-k
     row is reached by the inputs of stages ``k - d >= 0`` alone (55 % of
@@ -861,7 +863,10 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
         counts = np.bincount(stage * p + pixel, weights=weight,
                              minlength=N * p).reshape(N, p)
         if delays is None:
-            return counts.astype(float, copy=False) @ table
+            # (A product with every row of the table: on `threads` when
+            # large, :func:`~._layout._all_rows_product`.)
+            return _all_rows_product(counts.astype(float, copy=False), table,
+                                     threads)
         # (Counts of rows per pixel for the |G| table: small integers,
         # exact in single precision too.)
         return _counts_times_table(counts.astype(table.dtype), table, delays,
@@ -1045,8 +1050,9 @@ class _UndecidedRows:
         self.centre = parts.centre[self.stage, self.pixel]
         self.spread = parts.spread[self.stage, self.pixel]
         self.whole = True            # parts' tables are kept up to date
-        gains = qp._markov_gains()
-        self.blocks = gains["block_negative"].shape[0]
+        self.gains = qp._markov_gains()
+        self.block = _pixel_block(p)
+        self.blocks = self.gains["block_negative"].shape[0]
         self.sums = None             # (signed, absolute) once formed
         if self.stage.size <= self.blocks:
             self.tighten()
@@ -1072,13 +1078,13 @@ class _UndecidedRows:
         (their output rows times ``A^d B``)."""
         qp = self.qp
         N, q = qp.N, qp.q
-        markov = qp._markov_gains()["markov"]
+        markov = self.gains["markov"]
         if self.sums is None:
-            block = _pixel_block(qp.p)
-            counts = np.bincount(self.stage * self.blocks + self.pixel // block,
-                                 minlength=N * self.blocks)
+            counts = np.bincount(
+                self.stage * self.blocks + self.pixel // self.block,
+                minlength=N * self.blocks)
             least = (counts.reshape(N, self.blocks).astype(float)
-                     @ qp._markov_gains()["block_negative"])
+                     @ self.gains["block_negative"])
             lower = self.column >= qp.p
             if lower.any():
                 # (_row_sums signs a lower row -1: this adds -sum_L G.)
@@ -1094,8 +1100,8 @@ class _UndecidedRows:
         """``sum |G_i|`` per stage over rows at (stage, pixel), (N, N q):
         a bound above (`upper`) or below (:func:`_stage_sums`)."""
         qp = self.qp
-        return _stage_sums(qp._markov_gains()["absolute"], stage, pixel,
-                           None, qp.N, 8, delays=qp.q, upper=upper)
+        return _stage_sums(self.gains["absolute"], stage, pixel, None, qp.N,
+                           8, delays=qp.q, upper=upper)
 
     def values(self):
         """Their excess at the box's centre."""
@@ -1159,7 +1165,7 @@ class _UndecidedRows:
         stage, :func:`_stacked_widths`; at most 0) to `widths`, from their
         own entries of |G| (flat (p, N q): its entries at (pixel, column)
         by one take, half the time of an open-mesh index)."""
-        absolute = self.qp._markov_gains()["absolute"].reshape(-1)
+        absolute = self.gains["absolute"].reshape(-1)
         width = widths.shape[1]
         self.spread = self.spread.copy()
         bounds = np.searchsorted(self.stage, np.arange(self.qp.N + 1))
@@ -1220,7 +1226,7 @@ class _RowRanges:
         self.lower, self.upper = lower.copy(), upper.copy()
         c, N, r = qp.cond, qp.N, qp.r
         self.spread = qp._box_spread(self.upper - self.lower)
-        self.centre = _all_rows_product(                                 # (N, p)
+        self.centre = _all_rows_product(                            # (N, p)
             (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r), c._C_rows,
             c.row_threads.threads)
 
@@ -1245,8 +1251,8 @@ class _RowRanges:
             self.spread += _table_times(shrink[:, columns], absolute,
                                         columns) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
-        self.centre += _all_rows_product((c.Gamma @ move).reshape(N, r), c._C_rows,
-                                    c.row_threads.threads)
+        self.centre += _all_rows_product((c.Gamma @ move).reshape(N, r),
+                                         c._C_rows, c.row_threads.threads)
         self.lower, self.upper = lower.copy(), upper.copy()
 
     def ranges(self):
@@ -1294,11 +1300,15 @@ class _SolveState:
         """``(X, excess, outputs)`` at `v` (one product with every row,
         remembered for the last `v`: the guess's last iterate is often the
         point its sets' exact solution returns to)."""
-        if self.checked is None or not np.array_equal(self.checked[0], v):
+        if not self._checked_at(v):
             X = self.base + self.qp.cond.Gamma @ v
             excess, outputs = self.qp._excess(X)
             self.checked = (np.array(v, dtype=float), X, excess, outputs)
         return self.checked[1:]
+
+    def _checked_at(self, v):
+        """Whether the remembered check of every row is at `v`."""
+        return self.checked is not None and np.array_equal(self.checked[0], v)
 
     def many_violated(self):
         """More violated rows at the warm point than a few per stage.
@@ -1306,7 +1316,7 @@ class _SolveState:
         The first stage's rows are counted first, from its own product (a
         tenth of a check): from a hot start they alone are many, and they
         are no more than all rows."""
-        if self.checked is None or not np.array_equal(self.checked[0], self.v):
+        if not self._checked_at(self.v):
             qp, r = self.qp, self.qp.r
             excess, _ = qp._excess(self.base[:r] + qp.cond.Gamma[:r] @ self.v)
             if self._wrong(excess, 1) > self.many_rows:

@@ -191,7 +191,7 @@ class _RowSet:
                     np.matmul(self._normals[part], states[k], out=values[part])
             return values
         outputs = _all_rows_product(states, self.qp._C_rows,
-                               self.qp.row_threads.threads)
+                                    self.qp.row_threads.threads)
         return np.concatenate([outputs, -outputs], axis=1).ravel()
 
     def gradient(self, z):
