@@ -32,7 +32,7 @@ import scipy.linalg
 
 from . import _penalty_newton
 from ._layout import (_all_rows_product, _mask_rows, _most_violated_rows,
-                      _stage_counts, _stage_excess)
+                      _row_blocks, _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -878,11 +878,14 @@ def _stage_sums(table, stage, pixel, weight, N, dense_from, delays=None,
     # Stage-major rows (a mask's order): each stage's are a slice.
     bounds = np.searchsorted(stage, np.arange(N + 1))
     for k in np.flatnonzero(np.diff(bounds)):
-        at = slice(bounds[k], bounds[k + 1])
-        columns = slice(None) if delays is None else slice((k + 1) * delays)
-        rows = table[pixel[at], columns]
-        sums[k, columns] = (rows.sum(axis=0, dtype=np.float64)
-                            if weight is None else weight[at] @ rows)
+        width = table.shape[1] if delays is None else (k + 1) * delays
+        columns = slice(width)
+        for part in _row_blocks(bounds[k + 1] - bounds[k],
+                                width * table.itemsize):
+            at = slice(bounds[k] + part.start, bounds[k] + part.stop)
+            rows = table[pixel[at], columns]
+            sums[k, columns] += (rows.sum(axis=0, dtype=np.float64)
+                                 if weight is None else weight[at] @ rows)
     return sums
 
 
@@ -1156,9 +1159,12 @@ class _UndecidedRows:
         # The rows are stage-major (a mask's order, kept by the subsets
         # taken since): each stage's are a slice.
         bounds = np.searchsorted(self.stage, np.arange(N + 1))
+        C = qp.cond.C
         for k in np.flatnonzero(np.diff(bounds)):
-            at = slice(bounds[k], bounds[k + 1])
-            self.centre[at] += qp.cond.C[self.pixel[at]] @ moved[k]
+            for part in _row_blocks(bounds[k + 1] - bounds[k],
+                                    C.shape[1] * C.itemsize):
+                at = slice(bounds[k] + part.start, bounds[k] + part.stop)
+                self.centre[at] += C[self.pixel[at]] @ moved[k]
 
     def _narrow_spreads(self, shrink, widths):
         """Their spreads over the box narrowed by `shrink` (stacked per

@@ -19,6 +19,9 @@ from .._threads import limited_blas
 #: at r = 128.
 _THREADED_PRODUCT = 2 ** 21
 
+#: Bytes of one block of gathered table rows (:func:`_row_blocks`).
+_GATHER_BYTES = 2 ** 20
+
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
@@ -88,6 +91,21 @@ def _all_rows_product(left, right, threads=None):
         with limited_blas(threads):
             return left @ right
     return left @ right
+
+
+def _row_blocks(count, row_bytes):
+    """Slices of ``range(count)`` for gathering `count` table rows of
+    `row_bytes` each in blocks of at most :data:`_GATHER_BYTES`.
+
+    A gather copies every row it reads; in blocks the copy stays in the
+    core's cache for the product that follows, and the allocator reuses
+    one small buffer.  At 65,536 pixels the 40,000 rows of a hot step's
+    changed saturated set took 10 ms gathered at once (132 ms once, a
+    fresh 6.6 MB per stage faulted in) and 5.5 ms in blocks.
+    """
+    step = max(1, _GATHER_BYTES // max(1, row_bytes))
+    return [slice(start, min(start + step, count))
+            for start in range(0, count, step)]
 
 
 def _stage_excess(states, C_rows, y_low, y_high, threads=None):

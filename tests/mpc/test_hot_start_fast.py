@@ -7,7 +7,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from dmdctrl.mpc import _dual_active_set, _penalty_newton
+from dmdctrl.mpc import _dual_active_set, _layout, _penalty_newton
 from mpc_helpers import (CLARABEL, controllers, dense_state_weight,
                          hot_start_against, random_system)
 
@@ -168,6 +168,29 @@ def test_delay_sums_equal_the_full_sums_on_the_reachable_delays(dense_from):
                                rtol=1e-13)
 
 
+@pytest.mark.parametrize("gather_bytes", [1, 200, 2 ** 20])
+def test_sums_gathered_in_blocks_equal_the_dense_product(monkeypatch,
+                                                         gather_bytes):
+    # Gathered a row (1 byte), a few rows or the whole stage at a time
+    # (_layout._row_blocks), the weighted and the delay sums are the dense
+    # product's (the counts per pixel times the table).
+    monkeypatch.setattr(_layout, "_GATHER_BYTES", gather_bytes)
+    rng = np.random.default_rng(17)
+    N, q, p, rows = 4, 3, 30, 90
+    table = rng.standard_normal((p, N * q))
+    stage = np.sort(rng.integers(0, N, rows))
+    pixel = rng.integers(0, p, rows)
+    weight = rng.choice([-1.0, 1.0], rows)
+    for weights, delays in ((weight, None), (None, q)):
+        dense = _dual_active_set._stage_sums(table, stage, pixel, weights, N,
+                                             1e-9, delays=delays)
+        gathered = _dual_active_set._stage_sums(table, stage, pixel, weights,
+                                                N, 1e9, delays=delays)
+        np.testing.assert_allclose(gathered, dense, rtol=1e-12, atol=1e-12)
+    blocks = {1: rows, 200: rows // 2, 2 ** 20: 1}[gather_bytes]
+    assert len(_layout._row_blocks(rows, 8 * N * q)) == blocks
+
+
 @pytest.mark.parametrize("dense_from", [1e-9, 1e9])
 def test_single_precision_sums_bound_the_exact_sums(monkeypatch, dense_from):
     # The |G| table's row sums (single precision, in blocks of pixels):
@@ -290,6 +313,9 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
     switch between them give the same rows; a first round priced by one or
     200 pixel blocks pins what the exact prices from the first round pin."""
     monkeypatch.setattr(_dual_active_set, "_GATHERED_ROWS", gathered)
+    if gathered > 1:
+        # Gathers of a few rows at a time (_layout._row_blocks).
+        monkeypatch.setattr(_layout, "_GATHER_BYTES", 100)
     qp, base, g = _hot_qp(scale=scale)
     with monkeypatch.context() as exact:
         exact.setattr(_dual_active_set._UndecidedRows, "prices",
