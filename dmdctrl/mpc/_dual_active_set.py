@@ -31,8 +31,10 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import (_all_rows_product, _mask_rows, _most_violated_rows,
-                      _row_blocks, _stage_counts, _stage_excess)
+from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
+                      _checked_stage_excess, _gathered_outputs, _mask_rows,
+                      _most_violated_rows, _row_blocks, _stage_counts,
+                      _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -61,13 +63,16 @@ _PIXEL_BLOCKS = 2048
 #: with the error bound of this many terms).
 _TABLE_BLOCK = 4096
 
-#: Unit round-off of single precision.
-_SINGLE_UNIT = 2.0 ** -24
-
 #: Most inputs held or released by updating the factorisation when a
 #: warm start is made dual feasible (more: the sets are factored afresh;
 #: measured on seven reference hot starts, 2 took the fewest pivots).
 _UPDATED_INPUTS = 2
+
+#: Tolerances from a bound within which a row of a single-precision check
+#: is recomputed exactly (:meth:`_DualActiveSetQP._checked`): the widest
+#: threshold any use of a check applies (the touching rows of
+#: :meth:`~._active_set._ActiveSetPredictor.predict_from`).
+_EXACT_BAND = 1e3
 
 #: Memory for the cached factorised bases of free input sets.
 _BASIS_BYTES = 48 * 2**20
@@ -380,15 +385,52 @@ class _DualActiveSetQP:
     def _excess(self, X):
         """Row values ``s C_i x_k - b_i`` of every row, (N, 2 p), and the
         outputs (p, N), of the stacked states `X` (those of the first
-        stages only: rows and outputs of these)."""
+        stages only: rows and outputs of these); :meth:`_checked`."""
+        excess, outputs, _ = self._checked(X)
+        return excess, outputs
+
+    def _checked(self, X):
+        """``(excess, outputs, error)`` of :meth:`_excess`, `error` (N, p)
+        the bound on each output's error (None: exact).
+
+        A large image's rows are multiplied in single precision
+        (:class:`~._layout.SingleRows`), those within their error bound
+        and :data:`_EXACT_BAND` tolerances of their bound recomputed
+        exactly: every decision taken on a row (violated by more than the
+        tolerance, back inside its bound, touching it) is the exact one,
+        only the values of the rows farther from their bounds are
+        approximate (within `error`; :meth:`_SolveState.result` makes its
+        maxima and sums exact).
+        """
         c = self.cond
-        # Stage-major and contiguous, as the predictor's (its C' rows): the
-        # checks' masks and per-stage partitions then read contiguous rows
-        # (10,000 pixels: 1.4 -> 0.3 ms a check against the transposed
-        # layout).
-        outputs, excess = _stage_excess(X.reshape(-1, self.r), c._C_rows,
-                                        c.y_min, c.y_max, c.row_threads.threads)
-        return excess, outputs.T
+        states = X.reshape(-1, self.r)
+        single = self._single_rows()
+        if single is None:
+            # Stage-major and contiguous, as the predictor's (its C' rows):
+            # the checks' masks and per-stage partitions then read contiguous
+            # rows (10,000 pixels: 1.4 -> 0.3 ms a check against the
+            # transposed layout).
+            outputs, excess = _stage_excess(states, c._C_rows, c.y_min,
+                                            c.y_max, c.row_threads.threads)
+            return excess, outputs.T, None
+        outputs, excess, error = _checked_stage_excess(
+            states, c.C, single, c.y_min, c.y_max,
+            _EXACT_BAND * self.tolerance, c.row_threads.threads)
+        return excess, outputs.T, error
+
+    def _finite_bounds(self):
+        """Each row's bound ``b_i`` of ``s C_i x - b_i`` (2 p,), 0 where
+        infinite (no row there is ever saturated)."""
+        c = self.cond
+        bounds = np.concatenate([c.y_max, -c.y_min])
+        return np.where(np.isfinite(bounds), bounds, 0.0)
+
+    def _single_rows(self):
+        """The model's :class:`~._layout.SingleRows` (None: a small image,
+        its products in double precision), formed once per model."""
+        if "single" not in self.tables:
+            self.tables["single"] = SingleRows.of(self.cond._C_rows)
+        return self.tables["single"]
 
     def _row_normals(self, stage, index, sign, base):
         """Normals and right-hand sides ``a' v <= b`` of pixel rows."""
@@ -535,15 +577,11 @@ class _DualActiveSetQP:
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):
             return side, None
         parts = _RowRanges(self, base, lower, upper)
-        least, most = parts.ranges()
-        finite = np.isfinite(np.concatenate([c.y_max, -c.y_min]))
-        certain = finite & (least > tol)
+        certain, undecided = parts.decided(tol)
         weights = self._cached_sums(certain)
         if not np.isfinite(rho):
-            return side, PinnedRows(certain, finite & (most > 0), weights)
-        undecided = _UndecidedRows(self, parts, _mask_rows(
-            finite & ~certain & (most > -tol)))
-        del least, most
+            return side, PinnedRows(certain, certain | undecided, weights)
+        undecided = _UndecidedRows(self, parts, _mask_rows(undecided))
         gains = self._markov_gains()
         # A row of stage k on side s (+1 upper, -1 lower) has a_ij =
         # s G_i for input j of stage b <= k (G = C A^(k-b) B), so
@@ -1050,8 +1088,12 @@ class _UndecidedRows:
         upper = self.column < p
         self.sign = np.where(upper, 1.0, -1.0)
         self.bound = np.where(upper, c.y_max[self.pixel], -c.y_min[self.pixel])
-        self.centre = parts.centre[self.stage, self.pixel]
+        self.centre = parts.centre[self.stage, self.pixel].astype(np.float64)
         self.spread = parts.spread[self.stage, self.pixel]
+        # The centres' error bound (single precision), part of the spreads:
+        # added again to a spread formed afresh.
+        self.error = (np.zeros(self.stage.size) if parts.error is None
+                      else parts.error.at(self.stage, self.pixel))
         self.whole = True            # parts' tables are kept up to date
         self.gains = qp._markov_gains()
         self.block = _pixel_block(p)
@@ -1155,16 +1197,10 @@ class _UndecidedRows:
                 moved, qp.cond._C_rows, qp.cond.row_threads.threads)[
                     self.stage, self.pixel]
             return
-        self.centre = self.centre.copy()
-        # The rows are stage-major (a mask's order, kept by the subsets
-        # taken since): each stage's are a slice.
-        bounds = np.searchsorted(self.stage, np.arange(N + 1))
-        C = qp.cond.C
-        for k in np.flatnonzero(np.diff(bounds)):
-            for part in _row_blocks(bounds[k + 1] - bounds[k],
-                                    C.shape[1] * C.itemsize):
-                at = slice(bounds[k] + part.start, bounds[k] + part.stop)
-                self.centre[at] += C[self.pixel[at]] @ moved[k]
+        # (The rows are stage-major, a mask's order kept by the subsets
+        # taken since.)
+        self.centre = self.centre + _gathered_outputs(qp.cond.C, self.stage,
+                                                      self.pixel, moved)
 
     def _narrow_spreads(self, shrink, widths):
         """Their spreads over the box narrowed by `shrink` (stacked per
@@ -1187,7 +1223,8 @@ class _UndecidedRows:
             entries = np.take(absolute, self.pixel[at, None] * width
                               + columns[None, :])
             if afresh:
-                self.spread[at] = entries @ widths[k, columns] / 2
+                self.spread[at] = (entries @ widths[k, columns] / 2
+                                   + self.error[at])
             else:
                 self.spread[at] += entries @ shrink[k, columns] / 2
 
@@ -1213,7 +1250,7 @@ class _UndecidedRows:
                          absolute - self._absolute_sums(
                              gone[0], self.pixel[leaving], upper=False))
         for name in ("stage", "column", "pixel", "sign", "bound", "centre",
-                     "spread"):
+                     "spread", "error"):
             setattr(self, name, getattr(self, name)[keep])
         if afresh:
             self.sums = None
@@ -1225,16 +1262,31 @@ class _RowRanges:
     """Every row's value at the centre of an input box and its spread
     over the box (:meth:`_DualActiveSetQP._excess_range`), narrowed in
     place when inputs get fixed (only their columns are multiplied
-    again)."""
+    again).
+
+    A large image's centres are a single-precision product
+    (:class:`~._layout.SingleRows`, kept in single precision): their
+    error bound (`error`, its table `error_table`; None: exact) is part
+    of every spread, so the ranges stay outer bounds (a row is decided
+    only when it is decided whatever the error)."""
 
     def __init__(self, qp, base, lower, upper):
         self.qp, self.base = qp, base
         self.lower, self.upper = lower.copy(), upper.copy()
         c, N, r = qp.cond, qp.N, qp.r
         self.spread = qp._box_spread(self.upper - self.lower)
-        self.centre = _all_rows_product(                            # (N, p)
-            (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r), c._C_rows,
-            c.row_threads.threads)
+        states = (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
+        single = qp._single_rows()
+        pair = (None if single is None
+                else single.outputs(states, c.row_threads.threads))
+        if pair is None:
+            self.centre = _all_rows_product(states, c._C_rows,      # (N, p)
+                                            c.row_threads.threads)
+            self.error = self.error_table = None
+        else:
+            self.centre, self.error = pair
+            self.error_table = self.error.table()
+            self.spread += self.error_table
 
     def narrow(self, lower, upper):
         """Move to the box ``[lower, upper]`` inside the current one."""
@@ -1251,14 +1303,17 @@ class _RowRanges:
             # fewer than those just fixed (a hot start's first round fixes
             # most inputs: at 10,000 pixels 150 columns of 360, not 345).
             self.spread = _table_times(widths[:, free], absolute, free) / 2
+            if self.error_table is not None:
+                self.spread += self.error_table
         elif 2 * columns.size > shrink.shape[1]:
             self.spread += _table_times(shrink, absolute) / 2
         elif columns.size:
             self.spread += _table_times(shrink[:, columns], absolute,
                                         columns) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
-        self.centre += _all_rows_product((c.Gamma @ move).reshape(N, r),
-                                         c._C_rows, c.row_threads.threads)
+        # (Not in place: a single-precision centre becomes double.)
+        self.centre = self.centre + _all_rows_product(
+            (c.Gamma @ move).reshape(N, r), c._C_rows, c.row_threads.threads)
         self.lower, self.upper = lower.copy(), upper.copy()
 
     def ranges(self):
@@ -1275,6 +1330,24 @@ class _RowRanges:
         most[:, :p] += self.spread
         most[:, p:] += self.spread
         return least, most
+
+    def decided(self, tol):
+        """``(certain, undecided)`` (N, 2 p) masks: the rows whose least
+        excess exceeds `tol` (violated everywhere), and the others whose
+        largest exceeds ``-tol`` -- :meth:`ranges` compared, by fewer passes
+        over the rows: the value at the centre against ``spread + tol``,
+        and its magnitude (a row with no bound is -inf: neither)."""
+        c, p = self.qp.cond, self.qp.p
+        shape = (self.centre.shape[0], 2 * p)
+        certain, undecided = np.empty(shape, bool), np.empty(shape, bool)
+        limit = self.spread + tol
+        with np.errstate(invalid="ignore"):      # inf - inf: no bound
+            for side, value in ((slice(None, p), self.centre - c.y_max),
+                                (slice(p, None), c.y_min - self.centre)):
+                np.greater(value, limit, out=certain[:, side])
+                np.less_equal(np.abs(value, out=value), limit,
+                              out=undecided[:, side])
+        return certain, undecided
 
 
 class _SolveState:
@@ -1308,9 +1381,10 @@ class _SolveState:
         point its sets' exact solution returns to)."""
         if not self._checked_at(v):
             X = self.base + self.qp.cond.Gamma @ v
-            excess, outputs = self.qp._excess(X)
-            self.checked = (np.array(v, dtype=float), X, excess, outputs)
-        return self.checked[1:]
+            excess, outputs, error = self.qp._checked(X)
+            self.checked = (np.array(v, dtype=float), X, excess, outputs,
+                            error)
+        return self.checked[1:4]
 
     def _checked_at(self, v):
         """Whether the remembered check of every row is at `v`."""
@@ -1483,8 +1557,10 @@ class _SolveState:
             # Only a row violated here can be violated everywhere.
             _, excess, _ = self.rows_at_v()
             stage, index = _mask_rows(self.finite & ~self.in_set & (excess > tol))
-            at_base, _ = qp._excess(self.base)
-            sure = at_base[stage, index] + qp._least(stage, index) > tol
+            # (Their values at the free response exactly, by gathers: the
+            # sum decides, and these rows are a part of all.)
+            at_base = self._exact_excess(stage, index, self.base)
+            sure = at_base + qp._least(stage, index) > tol
             certain = np.zeros_like(self.saturated)
             certain[stage[sure], index[sure]] = True
         if not certain.any() and not self.pinned.any():
@@ -1772,22 +1848,82 @@ class _SolveState:
         qp, c = self.qp, self.qp.cond
         v = self.v
         X, excess, outputs = self.rows_at_v()     # the last check's
-        # (An infinite bound's excess is -inf: 0 here.  np.where with the
-        # broadcast `finite` took five times as long: 2.9 against 0.6 ms at
-        # 65,536 pixels.)
-        positive = np.maximum(excess, 0.0)
+        error = self.checked[4]
         cost = float(c._cost(dx0, X.reshape(c.N, c.r), v.reshape(c.N, c.q)))
         # The L1 price of the saturated rows (an active row sits on its
         # bound: its round-off excess times rho is no cost).  Relaxed: some
-        # row needs slack (a saturated row may also sit at its kink).
-        slack = positive * self.saturated
-        relaxed = bool(slack.max(initial=0.0) > qp.tolerance)
-        if self.saturated.any():
-            cost += self.rho * float(slack.sum())
+        # row needs slack (a saturated row may also sit at its kink).  (An
+        # infinite bound's excess is -inf; masked reductions, not
+        # np.where with the broadcast `finite`: five times as long.)
+        saturated = self.saturated
+        if error is None:
+            largest = max(float(excess.max(initial=0.0)), 0.0)
+            most_slack = float(np.max(excess, where=saturated, initial=0.0))
+            total = float(np.sum(np.maximum(excess, 0.0), where=saturated))
+        else:
+            # Single precision: the maxima and the total exact (the rows'
+            # decisions already are, :meth:`_DualActiveSetQP._checked`).
+            largest = self._exact_largest(excess, error, X)
+            most_slack = self._exact_largest(excess, error, X, saturated)
+            total = self._exact_slack_total(excess, X)
+        relaxed = most_slack > qp.tolerance
+        if saturated.any():
+            cost += self.rho * total
         return DualSolution(
             inputs=v.reshape(qp.N, qp.q), states=X.reshape(qp.N, qp.r),
-            outputs=outputs, objective=cost,
-            max_violation=float(positive.max(initial=0.0)),
-            slack=float(slack.max(initial=0.0)), relaxed=relaxed,
+            outputs=outputs, objective=cost, max_violation=largest,
+            slack=most_slack, relaxed=relaxed,
             rows=np.count_nonzero(self.in_set), iterations=iterations,
             checks=checks)
+
+    def _exact_excess(self, stage, column, X):
+        """The exact excess of the rows (stage, column), gathered (rows of
+        a stage-major mask)."""
+        qp, c, p = self.qp, self.qp.cond, self.p
+        pixel = column % p
+        outputs = _gathered_outputs(c.C, stage, pixel, X.reshape(qp.N, qp.r))
+        upper = column < p
+        return np.where(upper, outputs - c.y_max[pixel],
+                        c.y_min[pixel] - outputs)
+
+    def _exact_largest(self, excess, error, X, rows=None):
+        """The exact ``max(0, excess)`` over every row (or the mask `rows`)
+        from single-precision excess within `error`
+        (:class:`~._layout.SingleError`) of its rows: only the rows that may
+        be the largest are recomputed -- found by each stage's largest
+        bound, then by their own."""
+        p = self.p
+        largest = float(np.max(excess, where=True if rows is None else rows,
+                               initial=0.0))
+        if largest <= 0.0:
+            # Every row at or below 0 is so exactly (it is near its bound
+            # and exact, or farther from it than its error).
+            return 0.0
+        widest = error.stage_largest()
+        candidate = excess >= (largest - widest.max() - widest)[:, None]
+        if rows is not None:
+            candidate &= rows
+        stage, column = _mask_rows(candidate)
+        values = excess[stage, column]
+        bound = error.at(stage, column % p)
+        floor = float(np.max(values - bound))
+        keep = values + bound >= floor
+        exact = self._exact_excess(stage[keep], column[keep], X)
+        return max(float(exact.max(initial=0.0)), 0.0)
+
+    def _exact_slack_total(self, excess, X):
+        """``sum max(0, excess)`` over the saturated rows, exactly: their
+        excess summed as their signed output rows' sums (those of the
+        price, :meth:`_DualActiveSetQP._cached_sums`) times the states, less
+        their bounds, and the saturated rows inside their bound (few, at
+        the kink; exactly so, :meth:`_DualActiveSetQP._checked`) taken
+        out."""
+        qp, N, r = self.qp, self.N, self.qp.r
+        saturated = self.saturated
+        total = float(np.sum(qp._cached_sums(saturated) * X.reshape(N, r)))
+        bounds = qp._finite_bounds()
+        total -= sum(float(np.dot(row, bounds)) for row in saturated)
+        stage, column = _mask_rows(saturated & (excess < 0.0))
+        if stage.size:
+            total -= float(self._exact_excess(stage, column, X).sum())
+        return total

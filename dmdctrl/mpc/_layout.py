@@ -22,6 +22,22 @@ _THREADED_PRODUCT = 2 ** 21
 #: Bytes of one block of gathered table rows (:func:`_row_blocks`).
 _GATHER_BYTES = 2 ** 20
 
+#: Entries of ``C`` (p r) from which the dual active-set method multiplies
+#: every pixel row in single precision (:class:`SingleRows`): the size of
+#: the products that run threaded.
+_SINGLE_PRODUCT = _THREADED_PRODUCT
+
+#: Unit round-off of single precision.
+_SINGLE_UNIT = 2.0 ** -24
+
+#: Added to both norms of :class:`SingleRows`' bound: it then covers the
+#: absolute errors of underflow too (each below ``2^-149``, r of them).
+_UNDERFLOW = 2.0 ** -60
+
+#: Largest bound on a product's entries that single precision may meet
+#: (beyond: the double product).
+_SINGLE_RANGE = 2.0 ** 100
+
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
@@ -106,6 +122,134 @@ def _row_blocks(count, row_bytes):
     step = max(1, _GATHER_BYTES // max(1, row_bytes))
     return [slice(start, min(start + step, count))
             for start in range(0, count, step)]
+
+
+class SingleRows:
+    """``C'`` (r, p) in single precision, for the products with every
+    pixel row of a large image, with a bound on each product's error.
+
+    Rounding ``C`` and the states ``x_k`` to single precision and summing
+    the ``r`` products in it in any order (BLAS' blocking and FMA
+    included) leaves ``C_i x_k`` within ``gamma_{r+4} |C_i| . |x_k|`` of
+    its exact value (``gamma_n = n u / (1 - n u)``, ``u = 2^-24``; the
+    four extra terms: the two roundings of the operands, that of the
+    bound's own evaluation, slack), and by Cauchy-Schwarz within
+    ``gamma_{r+4} ||C_i|| ||x_k||`` (:class:`SingleError`).  At 65,536
+    pixels and r = 205 the product for N = 10 stages takes 3.5 ms on two
+    threads against 7.4 ms in double precision; its bound is 1.5e-4 for
+    the median row of a hot start, the error itself about 4e-6, and about
+    200 of its 1.3 million rows lie within the bound of a decision
+    (:func:`_checked_stage_excess` recomputes those).
+    """
+
+    def __init__(self, C_rows):
+        r = C_rows.shape[0]
+        self.double = C_rows                 # (kept: the range's fallback)
+        self.rows = C_rows.astype(np.float32)
+        self.norms = (np.sqrt(np.einsum("ij,ij->j", C_rows, C_rows))
+                      + _UNDERFLOW)
+        terms = r + 4
+        self.gamma = terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
+        self.largest = float(self.norms.max(initial=0.0))
+
+    @classmethod
+    def of(cls, C_rows):
+        """The single rows of a large `C_rows`, or None (small: the double
+        product is fast; or beyond single precision's range)."""
+        if C_rows.size < _SINGLE_PRODUCT:
+            return None
+        rows = cls(C_rows)
+        return rows if rows.largest < _SINGLE_RANGE else None
+
+    def outputs(self, states, threads=None):
+        """``(outputs, error)`` of the states (N, r): ``x_k' C'`` in single
+        precision (N, p, float32) and its :class:`SingleError`; None when a
+        bound would leave single precision's range (then: the double
+        product)."""
+        scale = np.sqrt(np.einsum("ij,ij->i", states, states))
+        if not (np.isfinite(scale).all()
+                and scale.max(initial=0.0) * self.largest < _SINGLE_RANGE):
+            return None
+        single = _all_rows_product(states.astype(np.float32), self.rows,
+                                   threads)
+        return single, SingleError(self.gamma * (scale + _UNDERFLOW),
+                                   self.norms)
+
+
+@dataclasses.dataclass(frozen=True)
+class SingleError:
+    """The bound ``stage[k] * pixel[i]`` on the error of output ``(k, i)``
+    of a :class:`SingleRows` product, kept as its two factors (an (N, p)
+    table costs a pass over the rows; most uses need a few entries or a
+    stage's largest)."""
+
+    stage: np.ndarray        # (N,) gamma (||x_k|| + eta)
+    pixel: np.ndarray        # (p,) ||C_i|| + eta
+
+    def table(self):
+        """Every entry's bound, (N, p)."""
+        return np.multiply.outer(self.stage, self.pixel)
+
+    def at(self, stage, pixel):
+        """The bounds of the entries (stage, pixel)."""
+        return self.stage[stage] * self.pixel[pixel]
+
+    def stage_largest(self):
+        """The largest bound of each stage, (N,)."""
+        return self.stage * self.pixel.max(initial=0.0)
+
+
+def _gathered_outputs(C, stage, pixel, states):
+    """``C_i x_k`` of the rows at (stage, pixel), stage-major (a mask's
+    order: each stage's are a slice), by gathers of `C`'s rows in blocks
+    (:func:`_row_blocks`)."""
+    values = np.empty(stage.size)
+    bounds = np.searchsorted(stage, np.arange(states.shape[0] + 1))
+    for k in np.flatnonzero(np.diff(bounds)):
+        for part in _row_blocks(bounds[k + 1] - bounds[k],
+                                C.shape[1] * C.itemsize):
+            at = slice(bounds[k] + part.start, bounds[k] + part.stop)
+            values[at] = C[pixel[at]] @ states[k]
+    return values
+
+
+def _checked_stage_excess(states, C, single, y_low, y_high, band,
+                          threads=None):
+    """:func:`_stage_excess` by the `single` rows' product (C's rows in
+    single precision, :class:`SingleRows`), every output within its error
+    bound and `band` of a bound recomputed exactly from `C` (gathered):
+    returns ``(outputs, excess, error)``, `error` the
+    :class:`SingleError` of the rest (None: every row exact, by the
+    double product, when a bound leaves single precision's range).
+
+    Any comparison of an excess with a threshold in ``[-band, band]`` is
+    then that of the exact excess: a row left in single precision is
+    farther than its error from every such threshold.  The rows near
+    their bounds are found by each stage's largest bound, then by their
+    own (two passes over the rows, not an (N, p) table of bounds).
+    """
+    pair = single.outputs(states, threads)
+    if pair is None:
+        return (*_stage_excess(states, single.double, y_low, y_high,
+                               threads), None)
+    outputs, error = pair
+    N, p = outputs.shape
+    excess = np.empty((N, 2 * p))
+    outputs = outputs.astype(np.float64)
+    np.subtract(outputs, y_high, out=excess[:, :p])
+    np.subtract(y_low, outputs, out=excess[:, p:])
+    # (inf - inf is nan for an infinite bound on both sides: never near.)
+    stage, column = _mask_rows(
+        np.abs(excess) <= (error.stage_largest() + band)[:, None])
+    pixel = column % p
+    near = np.abs(excess[stage, column]) <= error.at(stage, pixel) + band
+    flat = np.unique(stage[near] * p + pixel[near])
+    stage, pixel = np.divmod(flat, p)
+    exact = _gathered_outputs(C, stage, pixel, states)
+    outputs[stage, pixel] = exact
+    excess[stage, pixel] = exact - y_high[pixel]
+    excess[stage, p + pixel] = y_low[pixel] - exact
+    return outputs, excess, error
 
 
 def _stage_excess(states, C_rows, y_low, y_high, threads=None):

@@ -17,6 +17,30 @@ OPTIONS = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
 RHO = 1e5
 
 
+@pytest.fixture(params=["double", "single"])
+def precision(request, monkeypatch):
+    """Both precisions of the products with every row: single precision
+    (_layout.SingleRows, from 2^21 entries of C) forced on these small
+    systems."""
+    if request.param == "single":
+        monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
+    return request.param
+
+
+def _centre_error(qp, base, lower, upper, precision):
+    """Twice the bound on the single-precision centres' error, by its
+    definition gamma_{r+4} ||C_i|| ||x_k|| at the box's centre, (N, 2 p)
+    (zero in double precision): a range may exceed the exact one by it."""
+    if precision == "double":
+        return 0.0
+    c, N, r = qp.cond, qp.N, qp.r
+    states = (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
+    gamma = (r + 4) * 2.0 ** -24 / (1 - (r + 4) * 2.0 ** -24)
+    error = gamma * np.outer(np.linalg.norm(states, axis=1),
+                             np.linalg.norm(c.C, axis=1))
+    return 2 * np.tile(error, 2) + 1e-15
+
+
 def _hot_qp(seed=11, scale=20.0):
     """A dual QP of a plate-like hot start: every output above its bound,
     the deviation QP's free response and linear term at that state."""
@@ -66,19 +90,20 @@ def _dense_penalty_solution(qp, base, g, rho):
     return v.value, problem.value
 
 
-def assert_outer_range(least, most, exact_least, exact_most):
+def assert_outer_range(least, most, exact_least, exact_most, centre=0.0):
     """The ranges contain the exact ones and exceed them by at most the
     single-precision |G| table's rounding (a relative 2^-23 of the
-    spread, each entry rounded up), to double round-off."""
+    spread, each entry rounded up) and `centre` (:func:`_centre_error`),
+    to double round-off."""
     spread = (exact_most - exact_least) / 2
-    slack = 2.0 ** -22 * spread + 1e-11
+    slack = 2.0 ** -22 * spread + centre + 1e-11
     assert np.all(least <= exact_least + 1e-11)
     assert np.all(most >= exact_most - 1e-11)
     assert np.all(least >= exact_least - slack)
     assert np.all(most <= exact_most + slack)
 
 
-def test_excess_range_equals_the_dense_box_extremes():
+def test_excess_range_equals_the_dense_box_extremes(precision):
     qp, base, _ = _hot_qp()
     rng = np.random.default_rng(3)
     lower = -rng.uniform(0.0, 0.4, qp.nv)
@@ -88,10 +113,11 @@ def test_excess_range_equals_the_dense_box_extremes():
     normals, offsets = _normals(qp), _offsets(qp, base)
     dense_least = offsets + np.minimum(normals * lower, normals * upper).sum(axis=2)
     dense_most = offsets + np.maximum(normals * lower, normals * upper).sum(axis=2)
-    assert_outer_range(least, most, dense_least, dense_most)
+    assert_outer_range(least, most, dense_least, dense_most,
+                       _centre_error(qp, base, lower, upper, precision))
 
 
-def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
+def test_narrowed_ranges_equal_ranges_of_the_narrowed_box(precision):
     qp, base, _ = _hot_qp()
     rng = np.random.default_rng(4)
     lower, upper = qp.cond.du_min.copy(), qp.cond.du_max.copy()
@@ -104,10 +130,15 @@ def test_narrowed_ranges_equal_ranges_of_the_narrowed_box():
         lower[fixed & at_upper] = upper[fixed & at_upper]
         upper[fixed & ~at_upper] = lower[fixed & ~at_upper]
         ranges.narrow(lower, upper)
-    # (Both from the same single-precision table: equal to round-off.)
+    # (Both from the same single-precision table: equal to round-off; with
+    # single-precision centres, each within its error bound, which both
+    # spreads hold.)
+    first = _centre_error(qp, base, qp.cond.du_min, qp.cond.du_max, precision)
+    last = _centre_error(qp, base, lower, upper, precision)
     for narrowed, fresh in zip(ranges.ranges(),
                                qp._excess_range(base, lower, upper)):
-        np.testing.assert_allclose(narrowed, fresh, rtol=1e-11, atol=1e-11)
+        assert np.all(np.abs(narrowed - fresh)
+                      <= 1e-11 * (1 + np.abs(fresh)) + first + last)
 
 
 def test_row_subset_penalty_equals_every_row_inside_the_box():
@@ -306,7 +337,8 @@ def test_first_rounds_prices_bound_the_exact_ones(blocks, monkeypatch):
 @pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
 def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
-                                                         blocks, monkeypatch):
+                                                         blocks, monkeypatch,
+                                                         precision):
     """Every pinned input is at its bound in the independent optimum, and
     the dual method (which eliminates them) reaches that optimum.  The
     undecided rows followed through whole tables, gathers, or the default
@@ -355,19 +387,22 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
     np.testing.assert_allclose(solution.inputs.ravel(), v, atol=1e-6)
 
 
-def test_no_pinning_without_a_finite_box_or_penalty():
+def test_no_pinning_without_a_finite_box_or_penalty(precision):
     qp, base, g = _hot_qp()
     side, rows = qp._pinned(base, g, np.inf)
     least, most = qp._excess_range(base)
     assert not side.any()
     np.testing.assert_array_equal(rows.certain, least > qp.tolerance)
-    np.testing.assert_array_equal(rows.possible, most > 0)
+    # (Rows within the tolerance of their bound may count as possible.)
+    assert np.all(rows.possible >= (most > 0))
+    assert np.all(rows.possible <= (most > -qp.tolerance))
     qp.cond.du_max = np.full(qp.nv, np.inf)
     side, rows = qp._pinned(base, g, RHO)
     assert not side.any() and rows is None
 
 
-def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch):
+def test_hot_closed_loop_pins_and_matches_all_rows_piqp(monkeypatch,
+                                                        precision):
     """From a hot start the dual method pins inputs and still agrees with
     PIQP on every row (inputs 1e-6, objective 1e-8, slack 1e-6)."""
     pinned_counts = []

@@ -141,7 +141,9 @@ def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     stage = rng.integers(0, qp.N, 300)
     index = rng.integers(0, 2 * qp.p, 300)
     least, most = qp._excess_range(base)
-    at_base, _ = qp._excess(base)
+    at_base = qp.cond.C @ base.reshape(qp.N, qp.r).T           # (p, N)
+    at_base = np.concatenate([at_base.T - qp.cond.y_max,
+                              qp.cond.y_min - at_base.T], axis=1)
     exact = at_base[stage, index] + qp._least(stage, index)
     # The table is single precision, rounded up: the least value is a
     # bound below, by at most its rounding (2^-23 of the spread).

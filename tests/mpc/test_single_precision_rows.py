@@ -1,0 +1,136 @@
+"""Single-precision products with every pixel row (_layout.SingleRows):
+their error bound against the double product, the exact recomputation of
+the rows near a decision, the fallbacks, and the dual method's results
+equal in both precisions."""
+
+import numpy as np
+import pytest
+
+from dmdctrl.mpc import _layout
+from mpc_helpers import controllers, random_system
+
+GAMMA = lambda r: (r + 4) * 2.0 ** -24 / (1 - (r + 4) * 2.0 ** -24)
+
+
+def _rows(seed=0, r=12, p=300):
+    """A C (p, r) whose rows span twelve orders of magnitude, its C'."""
+    rng = np.random.default_rng(seed)
+    C = rng.standard_normal((p, r)) * np.logspace(-6, 6, p)[:, None]
+    return C, np.ascontiguousarray(C.T)
+
+
+def test_products_are_within_their_bound_and_it_is_gamma_r_times_the_norms():
+    C, C_rows = _rows()
+    single = _layout.SingleRows(C_rows)
+    rng = np.random.default_rng(1)
+    states = rng.standard_normal((7, C.shape[1])) * np.logspace(-8, 8, 7)[:, None]
+    outputs, error = single.outputs(states)
+    exact = states @ C_rows
+    bound = error.table()
+    assert outputs.dtype == np.float32
+    assert np.all(np.abs(outputs.astype(float) - exact) <= bound)
+    # The bound is gamma_{r+4} ||C_i|| ||x_k|| (Cauchy-Schwarz), not more.
+    expected = GAMMA(C.shape[1]) * np.outer(np.linalg.norm(states, axis=1),
+                                             np.linalg.norm(C, axis=1))
+    np.testing.assert_allclose(bound, expected, rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(error.at(np.array([3, 6]), np.array([0, 299])),
+                               bound[[3, 6], [0, 299]], rtol=0)
+    np.testing.assert_allclose(error.stage_largest(), bound.max(axis=1), rtol=0)
+
+
+def test_small_or_out_of_range_rows_and_states_stay_double(monkeypatch):
+    C, C_rows = _rows()
+    assert _layout.SingleRows.of(C_rows) is None           # below 2^21 entries
+    monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
+    assert _layout.SingleRows.of(C_rows) is not None
+    assert _layout.SingleRows.of(C_rows * 1e30) is None    # beyond its range
+    single = _layout.SingleRows(C_rows)
+    for states in (np.full((2, C.shape[1]), 1e30),
+                   np.full((2, C.shape[1]), np.nan)):
+        assert single.outputs(states) is None
+        y_low, y_high = -np.ones(C.shape[0]), np.ones(C.shape[0])
+        outputs, excess, error = _layout._checked_stage_excess(
+            states, C, single, y_low, y_high, 1e-6)
+        expected = _layout._stage_excess(states, C_rows, y_low, y_high)
+        assert error is None
+        np.testing.assert_array_equal(outputs, expected[0])
+        np.testing.assert_array_equal(excess, expected[1])
+
+
+@pytest.mark.parametrize("infinite", [False, True])
+def test_rows_near_a_bound_are_exact_and_every_decision_is_the_exact_one(
+        infinite):
+    # Bounds placed at the outputs plus offsets from 1e-13 to 1e-2 (inside,
+    # on and beyond the bound): every row within its error bound and the
+    # band of its bound has its double value (to double round-off of the
+    # extended-precision one), and every comparison with a threshold in
+    # [-band, band] is the exact one's but where double round-off decides.
+    C, C_rows = _rows(2, r=10, p=400)
+    single = _layout.SingleRows(C_rows)
+    rng = np.random.default_rng(3)
+    N, p, band = 5, C.shape[0], 1e-7
+    states = rng.standard_normal((N, C.shape[1]))
+    exact_outputs = states @ C_rows
+    offsets = rng.choice([-1.0, 1.0], p) * np.logspace(-13, -2, p)
+    y_high = exact_outputs[2] + offsets
+    y_low = exact_outputs[3] - offsets[::-1]
+    if infinite:
+        y_high[::5], y_low[1::5] = np.inf, -np.inf
+    outputs, excess, error = _layout._checked_stage_excess(
+        states, C, single, y_low, y_high, band)
+    wide = states.astype(np.longdouble) @ C_rows.astype(np.longdouble)
+    exact = np.concatenate([wide - y_high, y_low - wide], axis=1)
+    exact = exact.astype(np.float64)
+    finite = np.isfinite(exact)
+    # Double round-off of a row's value: a relative 1e-14 of |C_i| . |x_k|.
+    round_off = 1e-14 * np.tile(np.abs(states) @ np.abs(C_rows), 2)
+    np.testing.assert_array_equal(np.isfinite(excess), finite)
+    bound = np.tile(error.table(), 2)
+    difference = np.abs(excess - np.where(finite, exact, 0.0))
+    assert np.all(difference[finite] <= bound[finite] + round_off[finite])
+    near = finite & (np.abs(exact) <= band + bound)
+    assert near.sum() > 50
+    assert np.all(difference[near] <= round_off[near])
+    for threshold in (-band, -band / 2, 0.0, band / 3, band):
+        tie = np.abs(exact - threshold) <= round_off
+        decided = finite & ~tie
+        np.testing.assert_array_equal(excess[decided] > threshold,
+                                      exact[decided] > threshold)
+        np.testing.assert_array_equal(excess[decided] < threshold,
+                                      exact[decided] < threshold)
+
+
+def _hot_loop(precision, monkeypatch, steps=5):
+    """A hot-started dual-method loop's records in one precision."""
+    if precision == "single":
+        monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    mpc, = controllers(system, reference, {"method": "dual_active_set"},
+                       horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+    records = []
+    for _ in range(steps):
+        u = mpc.control(system.C @ x)
+        records.append(mpc.last)
+        x = system.A @ x + system.B @ u
+    monkeypatch.undo()
+    return records
+
+
+def test_the_dual_methods_steps_are_those_of_double_precision(monkeypatch):
+    """Objective, maxima and slack of each step exact in single precision
+    (the slack total from the saturated rows' sums, the maxima recomputed):
+    those of the double products to round-off; the same inputs."""
+    double = _hot_loop("double", monkeypatch)
+    single = _hot_loop("single", monkeypatch)
+    assert any(record.relaxed for record in double)
+    for ours, peer in zip(single, double):
+        assert ours.status == peer.status == "DUAL_ACTIVE_SET"
+        assert ours.objective == pytest.approx(peer.objective, rel=1e-12)
+        assert ours.max_violation == pytest.approx(peer.max_violation,
+                                                   rel=1e-11, abs=1e-14)
+        assert ours.slack == pytest.approx(peer.slack, rel=1e-11, abs=1e-14)
+        assert ours.relaxed == peer.relaxed
+        np.testing.assert_allclose(ours.inputs, peer.inputs, atol=1e-10)
