@@ -528,11 +528,12 @@ class _DualActiveSetQP:
         return last[1].copy()
 
     def prepare(self):
-        """Form the model's tables now (the Markov parameters' and the
-        spread over the input box) and the basis with every input free:
-        the first hot or large-image step would (at 65,536 pixels about
-        0.5 s; the basis, where a step without sets starts, 1.6-2 ms at
-        N q = 360)."""
+        """Form the model's tables now (the Markov parameters', the spread
+        over the input box, the single-precision rows) and the basis with
+        every input free: the first hot or large-image step would (at
+        65,536 pixels about 0.5 s and 0.1 s for the single rows; the
+        basis, where a step without sets starts, 1.6-2 ms at N q = 360)."""
+        self._single_rows()
         c = self.cond
         if np.isfinite(c.du_min).all() and np.isfinite(c.du_max).all():
             self._box_spread(c.du_max - c.du_min)
