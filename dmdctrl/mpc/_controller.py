@@ -15,8 +15,9 @@ from ..systems import dense_model
 from ._active_set import _CONDENSED_LIMIT, _ActiveSetPredictor
 from ._dual_active_set import _DualActiveSetQP
 from ._interior_point import _InteriorPointQP
-from ._layout import (RowThreads, _all_rows_product, _block_matrix,
-                      _check_horizon, _stage_layout)
+from ._layout import (RowThreads, SingleRows, _all_rows_product,
+                      _any_above, _block_matrix, _check_horizon,
+                      _checked_stage_excess, _largest_excess, _stage_layout)
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
@@ -271,6 +272,9 @@ class MPC:
         # Least-squares map from outputs to states (U_r' for an orthonormal
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)
+        # C in single precision for a large image's products (made on first
+        # use, shared with the dual QPs' tables).
+        self._single = None
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
@@ -501,7 +505,8 @@ class MPC:
                .digest())
         store = getattr(self, "_dual_store", None)
         if store is None or store[0] != key or store[1] is not predictor.C:
-            store = self._dual_store = (key, predictor.C, {}, {})
+            store = self._dual_store = (key, predictor.C, {},
+                                        {"single": self._single_rows()})
         return _DualActiveSetQP(
             predictor, self.tolerance,
             max_iterations=60 * self.horizon * self.n_inputs + 1000,
@@ -750,18 +755,56 @@ class MPC:
                                          candidates=candidates)
         return polished
 
+    def _single_rows(self):
+        """The model's :class:`~._layout.SingleRows` (None: a small image,
+        whose products stay double), formed once per model."""
+        if self._single is None or self._single[0] is not self.C:
+            self._single = (self.C, SingleRows.of(self.C))
+        return self._single[1]
+
+    def _initial_violation(self, x0, y0=None):
+        """The largest bound violation of the outputs `y0` (default ``C
+        x0``: in single precision for a large image, its largest rows
+        recomputed, exact)."""
+        single = self._single_rows()
+        if y0 is None and single is None:
+            y0 = _all_rows_product(self.C, x0, self._row_threads.threads)
+        if y0 is not None:
+            return float(np.maximum(np.maximum(y0 - self.y_max,
+                                               self.y_min - y0),
+                                    0).max(initial=0.0))
+        states = x0[None, :]
+        _, excess, error = _checked_stage_excess(
+            states, self.C, single, self.y_min, self.y_max, 0.0,
+            self._row_threads.threads)
+        return _largest_excess(excess, error, states, self.C, self.y_min,
+                               self.y_max)
+
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
-        tolerances) whatever ``u_0`` is: the hard QP has no solution."""
-        free = _all_rows_product(self.C, self.A @ dx0 + self._residual,
-                                 self._row_threads.threads)
+        tolerances) whatever ``u_0`` is: the hard QP has no solution.
+
+        The free outputs ``C x_1`` of a large image are a single-precision
+        product, its rows near the margin exact
+        (:func:`~._layout._checked_stage_excess`) and those the reach may
+        decide recomputed (:func:`~._layout._any_above`): the test is the
+        exact one."""
+        state = self.A @ dx0 + self._residual
         margin = 1e3 * self.tolerance
-        y_s = self.target.y
-        y_low, y_high = self._y_bounds
+        y_s, p = self.target.y, self.n_outputs
+        y_low, y_high = self._y_bounds[0] - y_s, self._y_bounds[1] - y_s
         u_s, (u_low, u_high) = self.target.u, self._u_bounds
+        single = self._single_rows()
+        if single is None:
+            free = _all_rows_product(self.C, state, self._row_threads.threads)
+            excess, bound = np.concatenate([free - y_high, y_low - free]), None
+        else:
+            _, excess, error = _checked_stage_excess(
+                state[None, :], self.C, single, y_low, y_high, margin,
+                self._row_threads.threads)
+            excess, bound = excess[0], np.tile(error.table()[0], 2)
         if (np.all(u_low <= u_s) and np.all(u_s <= u_high)
-                and np.all(free <= y_high - y_s + margin)
-                and np.all(free >= y_low - y_s - margin)):
+                and not (excess > margin).any()):
             # u_0 = u_s is in the box, so the reach's least value is <= 0
             # and its largest >= 0: no output can miss its bound whatever
             # u_0 is.  The usual case; it needs no reach (this check runs
@@ -770,8 +813,18 @@ class MPC:
             return False
         if self._reach is None:
             self._reach = self._first_stage_reach(u_low - u_s, u_high - u_s)
-        return bool(np.any(free + self._reach[0] > y_high - y_s + margin)
-                    or np.any(free + self._reach[1] < y_low - y_s - margin))
+        # Row i misses its bound whatever u_0 does when its excess plus the
+        # reach's least part (upper rows) or less its largest (lower rows)
+        # still exceeds the margin.
+        shift = np.concatenate([self._reach[0], -self._reach[1]])
+
+        def exact(index):
+            pixel = index % p
+            outputs = self.C[pixel] @ state
+            return shift[index] + np.where(index < p, outputs - y_high[pixel],
+                                           y_low[pixel] - outputs)
+
+        return _any_above(excess + shift, bound, margin, exact)
 
     def _piqp_step(self, dx0, b, initial_cost):
         """The step solved by PIQP on the working set, then polished."""
@@ -849,10 +902,7 @@ class MPC:
         # The certified step's excess of every row, for the back-off check.
         self._certified_excess = None
         x0, initial_cost = self._initial(y, x0)
-        if y0 is None:
-            y0 = _all_rows_product(self.C, x0, self._row_threads.threads)
-        initial = float(np.maximum(np.maximum(y0 - self.y_max, self.y_min - y0),
-                                   0).max(initial=0.0))
+        initial = self._initial_violation(x0, y0)
         dx0 = x0 - self.target.x
         if self._interior is not None:
             step = self._interior_point_step(dx0)

@@ -32,9 +32,9 @@ import scipy.linalg
 
 from . import _penalty_newton
 from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
-                      _checked_stage_excess, _gathered_outputs, _mask_rows,
-                      _most_violated_rows, _row_blocks, _stage_counts,
-                      _stage_excess)
+                      _checked_stage_excess, _gathered_outputs,
+                      _largest_excess, _mask_rows, _most_violated_rows,
+                      _row_blocks, _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -427,9 +427,10 @@ class _DualActiveSetQP:
 
     def _single_rows(self):
         """The model's :class:`~._layout.SingleRows` (None: a small image,
-        its products in double precision), formed once per model."""
+        its products in double precision), formed once per model (the
+        controller's, when it gave them in :attr:`tables`)."""
         if "single" not in self.tables:
-            self.tables["single"] = SingleRows.of(self.cond._C_rows)
+            self.tables["single"] = SingleRows.of(self.cond.C)
         return self.tables["single"]
 
     def _row_normals(self, stage, index, sign, base):
@@ -1864,8 +1865,11 @@ class _SolveState:
         else:
             # Single precision: the maxima and the total exact (the rows'
             # decisions already are, :meth:`_DualActiveSetQP._checked`).
-            largest = self._exact_largest(excess, error, X)
-            most_slack = self._exact_largest(excess, error, X, saturated)
+            states = X.reshape(qp.N, qp.r)
+            largest = _largest_excess(excess, error, states, c.C, c.y_min,
+                                      c.y_max)
+            most_slack = _largest_excess(excess, error, states, c.C, c.y_min,
+                                         c.y_max, saturated)
             total = self._exact_slack_total(excess, X)
         relaxed = most_slack > qp.tolerance
         if saturated.any():
@@ -1886,31 +1890,6 @@ class _SolveState:
         upper = column < p
         return np.where(upper, outputs - c.y_max[pixel],
                         c.y_min[pixel] - outputs)
-
-    def _exact_largest(self, excess, error, X, rows=None):
-        """The exact ``max(0, excess)`` over every row (or the mask `rows`)
-        from single-precision excess within `error`
-        (:class:`~._layout.SingleError`) of its rows: only the rows that may
-        be the largest are recomputed -- found by each stage's largest
-        bound, then by their own."""
-        p = self.p
-        largest = float(np.max(excess, where=True if rows is None else rows,
-                               initial=0.0))
-        if largest <= 0.0:
-            # Every row at or below 0 is so exactly (it is near its bound
-            # and exact, or farther from it than its error).
-            return 0.0
-        widest = error.stage_largest()
-        candidate = excess >= (largest - widest.max() - widest)[:, None]
-        if rows is not None:
-            candidate &= rows
-        stage, column = _mask_rows(candidate)
-        values = excess[stage, column]
-        bound = error.at(stage, column % p)
-        floor = float(np.max(values - bound))
-        keep = values + bound >= floor
-        exact = self._exact_excess(stage[keep], column[keep], X)
-        return max(float(exact.max(initial=0.0)), 0.0)
 
     def _exact_slack_total(self, excess, X):
         """``sum max(0, excess)`` over the saturated rows, exactly: their

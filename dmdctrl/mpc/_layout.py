@@ -126,7 +126,8 @@ def _row_blocks(count, row_bytes):
 
 class SingleRows:
     """``C'`` (r, p) in single precision, for the products with every
-    pixel row of a large image, with a bound on each product's error.
+    pixel row of a large image (of `C`, p x r), with a bound on each
+    product's error.
 
     Rounding ``C`` and the states ``x_k`` to single precision and summing
     the ``r`` products in it in any order (BLAS' blocking and FMA
@@ -142,23 +143,22 @@ class SingleRows:
     (:func:`_checked_stage_excess` recomputes those).
     """
 
-    def __init__(self, C_rows):
-        r = C_rows.shape[0]
-        self.double = C_rows                 # (kept: the range's fallback)
-        self.rows = C_rows.astype(np.float32)
-        self.norms = (np.sqrt(np.einsum("ij,ij->j", C_rows, C_rows))
-                      + _UNDERFLOW)
+    def __init__(self, C):
+        r = C.shape[1]
+        self.double = C                      # (kept: the range's fallback)
+        self.rows = np.ascontiguousarray(C.T, dtype=np.float32)
+        self.norms = np.sqrt(np.einsum("ij,ij->i", C, C)) + _UNDERFLOW
         terms = r + 4
         self.gamma = terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
         self.largest = float(self.norms.max(initial=0.0))
 
     @classmethod
-    def of(cls, C_rows):
-        """The single rows of a large `C_rows`, or None (small: the double
+    def of(cls, C):
+        """The single rows of a large `C`, or None (small: the double
         product is fast; or beyond single precision's range)."""
-        if C_rows.size < _SINGLE_PRODUCT:
+        if C.size < _SINGLE_PRODUCT:
             return None
-        rows = cls(C_rows)
+        rows = cls(C)
         return rows if rows.largest < _SINGLE_RANGE else None
 
     def outputs(self, states, threads=None):
@@ -230,7 +230,7 @@ def _checked_stage_excess(states, C, single, y_low, y_high, band,
     """
     pair = single.outputs(states, threads)
     if pair is None:
-        return (*_stage_excess(states, single.double, y_low, y_high,
+        return (*_stage_excess(states, single.double.T, y_low, y_high,
                                threads), None)
     outputs, error = pair
     N, p = outputs.shape
@@ -250,6 +250,50 @@ def _checked_stage_excess(states, C, single, y_low, y_high, band,
     excess[stage, pixel] = exact - y_high[pixel]
     excess[stage, p + pixel] = y_low[pixel] - exact
     return outputs, excess, error
+
+
+def _largest_excess(excess, error, states, C, y_low, y_high, rows=None):
+    """The exact ``max(0, excess)`` over every row (or the mask `rows`) of
+    a check by :func:`_checked_stage_excess` (`error` its
+    :class:`SingleError`; None: exact already) of the `states`.
+
+    Only the rows that may be the largest are recomputed from `C`: those
+    within their stages' largest bound and the largest row's of the
+    largest value, then within their own bounds of it.  A row at or below
+    0 is so exactly (near its bound, it was recomputed; else it is farther
+    from it than its error)."""
+    largest = float(np.max(excess, where=True if rows is None else rows,
+                           initial=0.0))
+    if error is None or largest <= 0.0:
+        return max(largest, 0.0)
+    p = excess.shape[1] // 2
+    widest = error.stage_largest()
+    candidate = excess >= (largest - widest.max() - widest)[:, None]
+    if rows is not None:
+        candidate &= rows
+    stage, column = _mask_rows(candidate)
+    values = excess[stage, column]
+    bound = error.at(stage, column % p)
+    keep = values + bound >= float(np.max(values - bound))
+    stage, column = stage[keep], column[keep]
+    pixel = column % p
+    outputs = _gathered_outputs(C, stage, pixel, states)
+    exact = np.where(column < p, outputs - y_high[pixel],
+                     y_low[pixel] - outputs)
+    return max(float(exact.max(initial=0.0)), 0.0)
+
+
+def _any_above(values, bound, limit, exact):
+    """Whether any of `values` exceeds `limit`, exactly: each value is
+    within `bound` of its exact one (None: exact already), and
+    ``exact(index)`` gives the exact values of the entries `index` -- asked
+    only for the entries the bounds leave undecided."""
+    if bound is None:
+        return bool((values > limit).any())
+    if (values - bound > limit).any():
+        return True
+    near = np.flatnonzero(values + bound > limit)
+    return bool(near.size) and bool((exact(near) > limit).any())
 
 
 def _stage_excess(states, C_rows, y_low, y_high, threads=None):

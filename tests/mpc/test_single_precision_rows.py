@@ -21,7 +21,7 @@ def _rows(seed=0, r=12, p=300):
 
 def test_products_are_within_their_bound_and_it_is_gamma_r_times_the_norms():
     C, C_rows = _rows()
-    single = _layout.SingleRows(C_rows)
+    single = _layout.SingleRows(C)
     rng = np.random.default_rng(1)
     states = rng.standard_normal((7, C.shape[1])) * np.logspace(-8, 8, 7)[:, None]
     outputs, error = single.outputs(states)
@@ -40,11 +40,11 @@ def test_products_are_within_their_bound_and_it_is_gamma_r_times_the_norms():
 
 def test_small_or_out_of_range_rows_and_states_stay_double(monkeypatch):
     C, C_rows = _rows()
-    assert _layout.SingleRows.of(C_rows) is None           # below 2^21 entries
+    assert _layout.SingleRows.of(C) is None           # below 2^21 entries
     monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
-    assert _layout.SingleRows.of(C_rows) is not None
-    assert _layout.SingleRows.of(C_rows * 1e30) is None    # beyond its range
-    single = _layout.SingleRows(C_rows)
+    assert _layout.SingleRows.of(C) is not None
+    assert _layout.SingleRows.of(C * 1e30) is None    # beyond its range
+    single = _layout.SingleRows(C)
     for states in (np.full((2, C.shape[1]), 1e30),
                    np.full((2, C.shape[1]), np.nan)):
         assert single.outputs(states) is None
@@ -66,7 +66,7 @@ def test_rows_near_a_bound_are_exact_and_every_decision_is_the_exact_one(
     # extended-precision one), and every comparison with a threshold in
     # [-band, band] is the exact one's but where double round-off decides.
     C, C_rows = _rows(2, r=10, p=400)
-    single = _layout.SingleRows(C_rows)
+    single = _layout.SingleRows(C)
     rng = np.random.default_rng(3)
     N, p, band = 5, C.shape[0], 1e-7
     states = rng.standard_normal((N, C.shape[1]))
