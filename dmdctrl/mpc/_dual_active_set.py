@@ -33,8 +33,8 @@ import scipy.linalg
 from . import _penalty_newton
 from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
                       _checked_stage_excess, _gathered_outputs,
-                      _largest_excess, _mask_rows, _most_violated_rows,
-                      _row_blocks, _stage_counts, _stage_excess)
+                      _largest_excess, _mask_rows, _most_of, _row_blocks,
+                      _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -516,17 +516,18 @@ class _DualActiveSetQP:
 
     def _box_spread(self, width):
         """The rows' spread over an input box of `width`, (N, p): half of
-        ``sum_d |G_d| width_{k-d}`` (a copy).  The last width's is kept
+        ``sum_d |G_d| width_{k-d}`` (read-only, shared: no copy of 5 MB a
+        step at 65,536 pixels).  The last width's is kept
         (in :attr:`tables`): the QP's own box has the same width every step
         and every target (a target or an offset-free re-centring moves
         it)."""
         last = self.tables.get("spread")
         if last is None or not np.array_equal(last[0], width):
-            last = self.tables["spread"] = (
-                width.copy(), _table_times(
-                    _stacked_widths(width, self.N, self.q),
-                    self._markov_gains()["absolute"]) / 2)
-        return last[1].copy()
+            spread = _table_times(_stacked_widths(width, self.N, self.q),
+                                  self._markov_gains()["absolute"]) / 2
+            spread.setflags(write=False)
+            last = self.tables["spread"] = (width.copy(), spread)
+        return last[1]
 
     def prepare(self):
         """Form the model's tables now (the Markov parameters', the spread
@@ -1288,7 +1289,7 @@ class _RowRanges:
         else:
             self.centre, self.error = pair
             self.error_table = self.error.table()
-            self.spread += self.error_table
+            self.spread = self.spread + self.error_table
 
     def narrow(self, lower, upper):
         """Move to the box ``[lower, upper]`` inside the current one."""
@@ -1308,10 +1309,11 @@ class _RowRanges:
             if self.error_table is not None:
                 self.spread += self.error_table
         elif 2 * columns.size > shrink.shape[1]:
-            self.spread += _table_times(shrink, absolute) / 2
+            # (Not in place: the spread may be the box's, kept.)
+            self.spread = self.spread + _table_times(shrink, absolute) / 2
         elif columns.size:
-            self.spread += _table_times(shrink[:, columns], absolute,
-                                        columns) / 2
+            self.spread = self.spread + _table_times(shrink[:, columns],
+                                                     absolute, columns) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
         # (Not in place: a single-precision centre becomes double.)
         self.centre = self.centre + _all_rows_product(
@@ -1338,17 +1340,28 @@ class _RowRanges:
         excess exceeds `tol` (violated everywhere), and the others whose
         largest exceeds ``-tol`` -- :meth:`ranges` compared, by fewer passes
         over the rows: the value at the centre against ``spread + tol``,
-        and its magnitude (a row with no bound is -inf: neither)."""
+        and its magnitude (a row with no bound is -inf: neither).
+
+        Stage by stage into two reused rows: an (N, p) temporary is
+        written to fresh pages every time, and at 65,536 pixels the masks
+        took 7.1 ms from whole tables against 1.4 ms by stages (micro-
+        benchmark; 2.3 ms in a hot step, where the allocator reused
+        some)."""
         c, p = self.qp.cond, self.qp.p
         shape = (self.centre.shape[0], 2 * p)
         certain, undecided = np.empty(shape, bool), np.empty(shape, bool)
-        limit = self.spread + tol
+        value, limit = np.empty(p), np.empty(p)
         with np.errstate(invalid="ignore"):      # inf - inf: no bound
-            for side, value in ((slice(None, p), self.centre - c.y_max),
-                                (slice(p, None), c.y_min - self.centre)):
-                np.greater(value, limit, out=certain[:, side])
-                np.less_equal(np.abs(value, out=value), limit,
-                              out=undecided[:, side])
+            for k in range(shape[0]):
+                np.add(self.spread[k], tol, out=limit)
+                for side, bound, sign in ((slice(None, p), c.y_max, 1.0),
+                                          (slice(p, None), c.y_min, -1.0)):
+                    np.subtract(self.centre[k], bound, out=value)
+                    if sign < 0:
+                        np.negative(value, out=value)
+                    np.greater(value, limit, out=certain[k, side])
+                    np.abs(value, out=value)
+                    np.less_equal(value, limit, out=undecided[k, side])
         return certain, undecided
 
 
@@ -1826,11 +1839,15 @@ class _SolveState:
         the pool.  False when no row is violated."""
         qp, tol, p = self.qp, self.qp.tolerance, self.p
         _, excess, _ = self.rows_at_v()
-        # A saturated row is "violated" when it is back inside its bound.
-        violation = np.negative(excess, where=self.saturated, out=excess.copy())
-        violation[self.in_set | ~self.finite | self.locked] = -np.inf
-        stage, index = _most_violated_rows(violation, p,
-                                           min(_POOL_PER_STAGE, p), tol)
+        # A saturated row is "violated" when it is back inside its bound;
+        # only those rows' values are read (no copy of every row's).
+        wrong = np.where(self.saturated, excess < -tol, excess > tol)
+        wrong &= self.finite
+        wrong &= ~(self.in_set | self.locked)
+        flat = np.flatnonzero(wrong)
+        values = excess.ravel()[flat]
+        values[self.saturated.ravel()[flat]] *= -1.0
+        stage, index = _most_of(flat, values, p, min(_POOL_PER_STAGE, p))
         if not stage.size:
             self.pool = None
             return False

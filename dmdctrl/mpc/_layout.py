@@ -238,9 +238,15 @@ def _checked_stage_excess(states, C, single, y_low, y_high, band,
     outputs = outputs.astype(np.float64)
     np.subtract(outputs, y_high, out=excess[:, :p])
     np.subtract(y_low, outputs, out=excess[:, p:])
+    # Stage by stage through one reused row (a fresh (N, 2 p) temporary
+    # faults in its pages every time: 6.0 against 1.1 ms at 65,536 pixels).
     # (inf - inf is nan for an infinite bound on both sides: never near.)
-    stage, column = _mask_rows(
-        np.abs(excess) <= (error.stage_largest() + band)[:, None])
+    coarse = error.stage_largest() + band
+    magnitude = np.empty(2 * p)
+    near = [np.flatnonzero(np.abs(excess[k], out=magnitude) <= coarse[k])
+            for k in range(N)]
+    stage = np.repeat(np.arange(N), [part.size for part in near])
+    column = np.concatenate(near)
     pixel = column % p
     near = np.abs(excess[stage, column]) <= error.at(stage, pixel) + band
     flat = np.unique(stage[near] * p + pixel[near])
@@ -338,8 +344,14 @@ def _most_violated_rows(violation, p, count, tol, per_side=True):
     than computing the values.
     """
     flat = np.flatnonzero(violation > tol)
+    return _most_of(flat, violation.ravel()[flat], p, count, per_side)
+
+
+def _most_of(flat, values, p, count, per_side=True):
+    """:func:`_most_violated_rows` of the rows at the flat indices `flat`
+    (ascending) of an (N, 2 p) table, whose violations are `values`."""
     group = flat // (p if per_side else 2 * p)     # stage * 2 + side, stage
-    order = np.lexsort((-violation.ravel()[flat], group))
+    order = np.lexsort((-values, group))
     flat, group = flat[order], group[order]
     rank = np.arange(flat.size) - np.searchsorted(group, group)
     return np.divmod(flat[rank < count], 2 * p)
