@@ -802,7 +802,8 @@ class MPC:
             _, excess, error = _checked_stage_excess(
                 state[None, :], self.C, single, y_low, y_high, margin,
                 self._row_threads.threads)
-            excess, bound = excess[0], np.tile(error.table()[0], 2)
+            excess = excess[0]
+            bound = None if error is None else np.tile(error.table()[0], 2)
         if (np.all(u_low <= u_s) and np.all(u_s <= u_high)
                 and not (excess > margin).any()):
             # u_0 = u_s is in the box, so the reach's least value is <= 0

@@ -415,7 +415,7 @@ class _DualActiveSetQP:
             return excess, outputs.T, None
         outputs, excess, error = _checked_stage_excess(
             states, c.C, single, c.y_min, c.y_max,
-            _EXACT_BAND * self.tolerance, c.row_threads.threads)
+            _EXACT_BAND * self.tolerance, c.row_threads.threads, c._C_rows)
         return excess, outputs.T, error
 
     def _finite_bounds(self):

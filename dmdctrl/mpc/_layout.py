@@ -38,6 +38,12 @@ _UNDERFLOW = 2.0 ** -60
 #: (beyond: the double product).
 _SINGLE_RANGE = 2.0 ** 100
 
+#: Share of a check's rows near their bounds from which it is done in
+#: double precision instead of recomputing them (a gathered row costs
+#: several times its share of the product: the 65,536-pixel zero field,
+#: every pixel on its lower bound, took 22 ms of gathers against 7 ms).
+_NEAR_SHARE = 1 / 8
+
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
@@ -145,7 +151,6 @@ class SingleRows:
 
     def __init__(self, C):
         r = C.shape[1]
-        self.double = C                      # (kept: the range's fallback)
         self.rows = np.ascontiguousarray(C.T, dtype=np.float32)
         self.norms = np.sqrt(np.einsum("ij,ij->i", C, C)) + _UNDERFLOW
         terms = r + 4
@@ -214,13 +219,15 @@ def _gathered_outputs(C, stage, pixel, states):
 
 
 def _checked_stage_excess(states, C, single, y_low, y_high, band,
-                          threads=None):
+                          threads=None, C_rows=None):
     """:func:`_stage_excess` by the `single` rows' product (C's rows in
     single precision, :class:`SingleRows`), every output within its error
     bound and `band` of a bound recomputed exactly from `C` (gathered):
     returns ``(outputs, excess, error)``, `error` the
     :class:`SingleError` of the rest (None: every row exact, by the
-    double product, when a bound leaves single precision's range).
+    double product with `C_rows` (``C'`` contiguous, default ``C.T``),
+    when a bound leaves single precision's range or more than
+    :data:`_NEAR_SHARE` of the outputs lie near their bounds).
 
     Any comparison of an excess with a threshold in ``[-band, band]`` is
     then that of the exact excess: a row left in single precision is
@@ -229,9 +236,9 @@ def _checked_stage_excess(states, C, single, y_low, y_high, band,
     own (two passes over the rows, not an (N, p) table of bounds).
     """
     pair = single.outputs(states, threads)
+    C_rows = C.T if C_rows is None else C_rows
     if pair is None:
-        return (*_stage_excess(states, single.double.T, y_low, y_high,
-                               threads), None)
+        return (*_stage_excess(states, C_rows, y_low, y_high, threads), None)
     outputs, error = pair
     N, p = outputs.shape
     excess = np.empty((N, 2 * p))
@@ -245,10 +252,14 @@ def _checked_stage_excess(states, C, single, y_low, y_high, band,
     magnitude = np.empty(2 * p)
     near = [np.flatnonzero(np.abs(excess[k], out=magnitude) <= coarse[k])
             for k in range(N)]
-    stage = np.repeat(np.arange(N), [part.size for part in near])
+    counts = [part.size for part in near]
+    if sum(counts) > _NEAR_SHARE * excess.size:
+        return (*_stage_excess(states, C_rows, y_low, y_high, threads), None)
+    stage = np.repeat(np.arange(N), counts)
     column = np.concatenate(near)
     pixel = column % p
     near = np.abs(excess[stage, column]) <= error.at(stage, pixel) + band
+    # (Each output once, whichever side is near: sorted, stage-major.)
     flat = np.unique(stage[near] * p + pixel[near])
     stage, pixel = np.divmod(flat, p)
     exact = _gathered_outputs(C, stage, pixel, states)

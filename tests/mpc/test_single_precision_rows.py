@@ -59,12 +59,15 @@ def test_small_or_out_of_range_rows_and_states_stay_double(monkeypatch):
 
 @pytest.mark.parametrize("infinite", [False, True])
 def test_rows_near_a_bound_are_exact_and_every_decision_is_the_exact_one(
-        infinite):
+        infinite, monkeypatch):
     # Bounds placed at the outputs plus offsets from 1e-13 to 1e-2 (inside,
     # on and beyond the bound): every row within its error bound and the
     # band of its bound has its double value (to double round-off of the
     # extended-precision one), and every comparison with a threshold in
     # [-band, band] is the exact one's but where double round-off decides.
+    # (Rows of twelve orders of magnitude: by the largest row's bound most
+    # are near; recomputed all the same, not by the double product.)
+    monkeypatch.setattr(_layout, "_NEAR_SHARE", 1.0)
     C, C_rows = _rows(2, r=10, p=400)
     single = _layout.SingleRows(C)
     rng = np.random.default_rng(3)
@@ -134,3 +137,20 @@ def test_the_dual_methods_steps_are_those_of_double_precision(monkeypatch):
         assert ours.slack == pytest.approx(peer.slack, rel=1e-11, abs=1e-14)
         assert ours.relaxed == peer.relaxed
         np.testing.assert_allclose(ours.inputs, peer.inputs, atol=1e-10)
+
+
+def test_a_check_with_most_rows_near_their_bounds_is_the_double_product():
+    # Every output on its bound (a plate at ambient on its lower bound):
+    # recomputing them would cost more than the double product, which is
+    # the check (no error bound).
+    C, C_rows = _rows(4, r=10, p=400)
+    single = _layout.SingleRows(C)
+    states = np.random.default_rng(5).standard_normal((3, C.shape[1]))
+    outputs = states @ C_rows
+    y_low, y_high = outputs[0].copy(), outputs[0] + 1.0
+    checked = _layout._checked_stage_excess(states, C, single, y_low, y_high,
+                                            1e-9, C_rows=C_rows)
+    expected = _layout._stage_excess(states, C_rows, y_low, y_high)
+    assert checked[2] is None
+    np.testing.assert_array_equal(checked[0], expected[0])
+    np.testing.assert_array_equal(checked[1], expected[1])
