@@ -69,6 +69,21 @@ whole step on two threads was no faster at 65,536 pixels (69 ms) and twice
 as slow at 10,000 (46 against 21 ms).  To keep
 every product on one thread, run the caller itself on one
 (``OPENBLAS_NUM_THREADS=1`` or ``threadpoolctl.threadpool_limits(1)``).
+
+Single precision
+----------------
+From the same size on, these products but the projection (the checks, the
+box centres, the initial and the first stage's free outputs) multiply
+``C`` rounded to single precision, half the bytes and flops (a check of
+the 10 stages at 65,536 pixels 3.5 ms against 7.4 on two threads), with
+the rigorous bound ``gamma_{r+4} ||C_i|| ||x_k||`` on each output's
+error: every row within its bound of a decision is recomputed in double
+precision, ranges widen by the bound, and the reported maxima and
+objective are exact, so every step is the one the double products give
+(to round-off).  It costs a single-precision copy of ``C`` (54 MB at
+65,536 pixels and ``r = 205``), formed at :meth:`MPC.set_target`.  See
+the theory page, "Large images: the products with every row in single
+precision".
 """
 
 from ._controller import MPC
