@@ -136,7 +136,48 @@ def test_the_dual_methods_steps_are_those_of_double_precision(monkeypatch):
                                                    rel=1e-11, abs=1e-14)
         assert ours.slack == pytest.approx(peer.slack, rel=1e-11, abs=1e-14)
         assert ours.relaxed == peer.relaxed
+        assert ours.initial_violation == pytest.approx(
+            peer.initial_violation, rel=1e-12, abs=1e-14)
         np.testing.assert_allclose(ours.inputs, peer.inputs, atol=1e-10)
+
+
+def test_the_first_stage_test_is_that_of_double_precision(monkeypatch):
+    # MPC._first_stage_infeasible (hot or not: whatever u_0 does, some
+    # output of x_1 misses its bound) in single precision, on states from
+    # far inside to far beyond the bounds, equals the double test.
+    system = random_system(12, p=400)
+    rng = np.random.default_rng(6)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    options = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+    double, = controllers(system, reference, {}, **options)
+    monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
+    single, = controllers(system, reference, {}, **options)
+    assert single._single_rows() is not None and double._single is None
+    direction = np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    answers = []
+    for scale in np.linspace(0.0, 60.0, 61):
+        dx0 = scale * direction - double.target.x
+        answers.append(double._first_stage_infeasible(dx0))
+        assert single._first_stage_infeasible(dx0) == answers[-1]
+    assert any(answers) and not all(answers)
+
+
+def test_any_above_asks_only_for_the_undecided_entries():
+    values = np.array([0.0, 0.5, 0.95, 1.04, 2.0])
+    bound = np.full(5, 0.1)
+    asked = []
+
+    def exact(index):
+        asked.append(index.tolist())
+        return np.array([0.0, 0.5, 1.0, 1.05, 2.0])[index]
+
+    assert _layout._any_above(values, bound, 1.5, exact)      # 2.0 - 0.1
+    assert asked == []
+    assert not _layout._any_above(values[:4], bound[:4], 1.06, exact)
+    assert asked == [[3]]                           # 1.04 + 0.1 > 1.06
+    assert _layout._any_above(values[:4], bound[:4], 1.0, exact)
+    assert asked[-1] == [2, 3]                      # 1.05 > 1.0
+    assert not _layout._any_above(values, None, 2.0, exact)
 
 
 def test_a_check_with_most_rows_near_their_bounds_is_the_double_product():
