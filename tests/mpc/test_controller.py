@@ -126,6 +126,36 @@ def test_reset_forgets_the_working_set_and_the_prediction(system, reference):
     assert mpc.last.status == "PIQP_SOLVED" and mpc.last.solves >= 1
 
 
+def test_a_dropped_filter_or_image_iosystem_is_freed_without_the_collector(
+        system, reference):
+    # As the controllers below: no reference cycle in the Kalman filter or
+    # in the I/O system wrapping a controller (its update function's state).
+    import gc
+    import weakref
+
+    def filtered():
+        kalman = dc.KalmanFilter(system, disturbance="input")
+        kalman.update(system.C @ np.ones(4), np.zeros(system.ninputs))
+        return kalman
+
+    def wrapped():
+        return dc.create_image_mpc_iosystem(
+            system, reference, horizon=6, u_min=-1.0, u_max=1.0, y_min=-0.5,
+            y_max=0.8)
+
+    for make in (filtered, wrapped):
+        made = make()
+        alive = weakref.ref(made)
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            del made
+            assert alive() is None
+        finally:
+            if enabled:
+                gc.enable()
+
+
 @pytest.mark.parametrize("options", [{}, {"method": "dual_active_set"},
                                      {"method": "interior_point"},
                                      {"disturbance": "input"}])
