@@ -22,9 +22,10 @@ _THREADED_PRODUCT = 2 ** 21
 #: Bytes of one block of gathered table rows (:func:`_row_blocks`).
 _GATHER_BYTES = 2 ** 20
 
-#: Entries of ``C`` (p r) from which the dual active-set method multiplies
-#: every pixel row in single precision (:class:`SingleRows`): the size of
-#: the products that run threaded.
+#: Entries of ``C`` (p r) from which the products with every pixel row
+#: but the projection (the dual method's checks and box centres, the
+#: controller's initial and free outputs) are in single precision
+#: (:class:`SingleRows`): the size of the products that run threaded.
 _SINGLE_PRODUCT = _THREADED_PRODUCT
 
 #: Unit round-off of single precision.
