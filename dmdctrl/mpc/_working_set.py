@@ -77,7 +77,9 @@ class _OutputBoundQP:
         # lower-side rows.  Rows with an infinite bound never bind.
         self.finite = np.concatenate([np.isfinite(y_max), np.isfinite(y_min)])
         self.bound = np.concatenate([y_max, -y_min])
-        self.signed_C = np.vstack([self.C, -self.C])
+        # (No stacked [C; -C]: a row's signed output row is gathered with its
+        # sign, and [C; -C] was 214 MB per engine at 65,536 pixels, two
+        # engines a target, 50 ms of copies in each set_target.)
         self.members = np.zeros((self.n_stages, 2 * self.n_outputs), dtype=bool)
         if not lazy:
             self.members[:] = self.finite
@@ -178,12 +180,12 @@ class _OutputBoundQP:
         h_u = np.ones(total)
         for j in range(self.n_stages):
             rows = np.flatnonzero(members[j])
-            for ids, offset in ((rows[rows < p], 0),
-                                (rows[rows >= p], capacity[0])):
+            for ids, offset, side in ((rows[rows < p], 0, 1.0),
+                                      (rows[rows >= p], capacity[0], -1.0)):
                 slots = j * per_stage + offset + np.arange(ids.size)
                 flip = (np.ones(ids.size) if linear is None
                         else np.where(linear[j, ids], -1.0, 1.0))
-                data[slots, :r] = flip[:, None] * self.signed_C[ids]
+                data[slots, :r] = (side * flip)[:, None] * self.C[ids % p]
                 h_u[slots] = flip * self.bound[ids]
                 if soft:
                     data[slots, r] = -1.0
@@ -203,7 +205,8 @@ class _OutputBoundQP:
         then cost a cost vector, not thousands of slacks.
         """
         c = self.c.copy()
-        weights = linear.astype(float) @ self.signed_C          # (stages, r)
+        p = self.n_outputs
+        weights = (linear[:, :p].astype(float) - linear[:, p:]) @ self.C
         c[self.state_columns[:, None] + np.arange(self.C.shape[1])] += (
             self.penalty * weights)
         return c, -self.penalty * float(self.bound @ linear.sum(axis=0))
