@@ -328,15 +328,18 @@ class _ActiveSetPredictor:
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, du_min, du_max, y_min, y_max,
-                 residual, tolerance, backend=None, row_threads=None):
+                 residual, tolerance, backend=None, row_threads=None,
+                 C_rows=None):
         r, q, N = A.shape[0], B.shape[1], horizon
         if backend not in (None, "riccati", "dense"):
             raise ValueError(f"backend must be None, 'riccati' or 'dense', "
                              f"got {backend!r}")
         self.r, self.q, self.N, self.C = r, q, N, C
         # C' contiguous: the all-rows check X' C' is a plain (N x r)(r x p)
-        # product (half the time of the transposed operand's).
-        self._C_rows = np.ascontiguousarray(C.T)
+        # product (half the time of the transposed operand's); `C_rows`, if
+        # given, is it (the controller's, shared across targets: at 65,536
+        # pixels a 107 MB copy a target).
+        self._C_rows = np.ascontiguousarray(C.T) if C_rows is None else C_rows
         self.row_threads = RowThreads() if row_threads is None else row_threads
         self.du_min, self.du_max = np.tile(du_min, N), np.tile(du_max, N)
         self.y_min, self.y_max = y_min, y_max

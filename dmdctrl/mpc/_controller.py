@@ -272,9 +272,9 @@ class MPC:
         # Least-squares map from outputs to states (U_r' for an orthonormal
         # basis): x_0 = C^+ y.
         self._output_pinv = np.linalg.pinv(C)
-        # C in single precision for a large image's products (made on first
-        # use, shared with the dual QPs' tables).
-        self._single = None
+        # C' and C in single precision for a large image's products (made
+        # on first use, shared with the predictor and the QPs).
+        self._single = self._C_rows = None
         self.target = self.y_ref = self.last = None
         self._bound_scale = self._reference_scale = None
         self._tracking = self._predictor = self._dual = self._hot = None
@@ -469,7 +469,7 @@ class MPC:
                 self.A, self.B, self.C, self.Q, self.QN, self.R, self.horizon,
                 self._u_bounds[0] - u_s, self._u_bounds[1] - u_s, y_low - y_s,
                 y_high - y_s, self._residual, self.tolerance,
-                row_threads=self._row_threads)
+                row_threads=self._row_threads, C_rows=self._pixel_rows())
             self._predictor.prepare_cold_start(previous)
         self._hot = None
         if dual:
@@ -490,7 +490,8 @@ class MPC:
         """An interior-point QP for the model and weights."""
         return _InteriorPointQP(self.A, self.B, self.C, self.Q, self.QN,
                                 self.R, self.horizon, self.tolerance,
-                                row_threads=self._row_threads)
+                                row_threads=self._row_threads,
+                                C_rows=self._pixel_rows())
 
     def _new_dual(self):
         """A dual active-set QP on the predictor."""
@@ -754,6 +755,15 @@ class MPC:
             self._predictor.predict_from(inputs, outputs,
                                          candidates=candidates)
         return polished
+
+    def _pixel_rows(self):
+        """``C'`` contiguous (r, p), the layout of the products with every
+        pixel row, formed once per model and shared by the predictor and
+        the QPs (each made its own: a 107 MB copy per target at 65,536
+        pixels)."""
+        if self._C_rows is None or self._C_rows[0] is not self.C:
+            self._C_rows = (self.C, np.ascontiguousarray(self.C.T))
+        return self._C_rows[1]
 
     def _single_rows(self):
         """The model's :class:`~._layout.SingleRows` (None: a small image,

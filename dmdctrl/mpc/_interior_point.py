@@ -246,15 +246,16 @@ class _InteriorPointQP:
     """
 
     def __init__(self, A, B, C, Q, QN, R, horizon, tolerance,
-                 max_iterations=150, row_threads=None):
+                 max_iterations=150, row_threads=None, C_rows=None):
         self.A, self.B, self.C = A, B, C
         self.r, self.q, self.N = A.shape[0], B.shape[1], horizon
         self.p = C.shape[0]
         self.Q, self.QN, self.R = Q, QN, R
         self.tolerance = tolerance
         self.max_iterations = max_iterations
-        # C' contiguous: the all-rows products X C' are plain products.
-        self._C_rows = np.ascontiguousarray(C.T)
+        # C' contiguous: the all-rows products X C' are plain products
+        # (`C_rows`, if given: the controller's, shared).
+        self._C_rows = np.ascontiguousarray(C.T) if C_rows is None else C_rows
         self.row_threads = RowThreads() if row_threads is None else row_threads
         self._state_weights = np.array([2.0 * Q] * (horizon - 1) + [2.0 * QN])
         self._input_weight = 2.0 * R
