@@ -17,7 +17,8 @@ from ._dual_active_set import _DualActiveSetQP
 from ._interior_point import _InteriorPointQP
 from ._layout import (RowThreads, SingleRows, _all_rows_product,
                       _any_above, _block_matrix, _check_horizon,
-                      _checked_stage_excess, _largest_excess, _stage_layout)
+                      _checked_stage_excess, _largest_excess, _row_excess,
+                      _stage_layout)
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
@@ -801,7 +802,7 @@ class MPC:
         exact one."""
         state = self.A @ dx0 + self._residual
         margin = 1e3 * self.tolerance
-        y_s, p = self.target.y, self.n_outputs
+        y_s = self.target.y
         y_low, y_high = self._y_bounds[0] - y_s, self._y_bounds[1] - y_s
         u_s, (u_low, u_high) = self.target.u, self._u_bounds
         single = self._single_rows()
@@ -830,10 +831,9 @@ class MPC:
         shift = np.concatenate([self._reach[0], -self._reach[1]])
 
         def exact(index):
-            pixel = index % p
-            outputs = self.C[pixel] @ state
-            return shift[index] + np.where(index < p, outputs - y_high[pixel],
-                                           y_low[pixel] - outputs)
+            return shift[index] + _row_excess(
+                self.C, np.zeros_like(index), index, state[None, :], y_low,
+                y_high)
 
         return _any_above(excess + shift, bound, margin, exact)
 

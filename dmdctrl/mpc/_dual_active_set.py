@@ -34,7 +34,7 @@ from . import _penalty_newton
 from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
                       _checked_stage_excess, _gathered_outputs,
                       _largest_excess, _mask_rows, _most_of, _row_blocks,
-                      _stage_counts, _stage_excess)
+                      _row_excess, _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -1574,7 +1574,10 @@ class _SolveState:
             stage, index = _mask_rows(self.finite & ~self.in_set & (excess > tol))
             # (Their values at the free response exactly, by gathers: the
             # sum decides, and these rows are a part of all.)
-            at_base = self._exact_excess(stage, index, self.base)
+            c = qp.cond
+            at_base = _row_excess(c.C, stage, index,
+                                  self.base.reshape(self.N, qp.r), c.y_min,
+                                  c.y_max)
             sure = at_base + qp._least(stage, index) > tol
             certain = np.zeros_like(self.saturated)
             certain[stage[sure], index[sure]] = True
@@ -1898,16 +1901,6 @@ class _SolveState:
             rows=np.count_nonzero(self.in_set), iterations=iterations,
             checks=checks)
 
-    def _exact_excess(self, stage, column, X):
-        """The exact excess of the rows (stage, column), gathered (rows of
-        a stage-major mask)."""
-        qp, c, p = self.qp, self.qp.cond, self.p
-        pixel = column % p
-        outputs = _gathered_outputs(c.C, stage, pixel, X.reshape(qp.N, qp.r))
-        upper = column < p
-        return np.where(upper, outputs - c.y_max[pixel],
-                        c.y_min[pixel] - outputs)
-
     def _exact_slack_total(self, excess, X):
         """``sum max(0, excess)`` over the saturated rows, exactly: their
         excess summed as their signed output rows' sums (those of the
@@ -1922,5 +1915,7 @@ class _SolveState:
         total -= sum(float(np.dot(row, bounds)) for row in saturated)
         stage, column = _mask_rows(saturated & (excess < 0.0))
         if stage.size:
-            total -= float(self._exact_excess(stage, column, X).sum())
+            c = qp.cond
+            total -= float(_row_excess(c.C, stage, column, X.reshape(N, r),
+                                       c.y_min, c.y_max).sum())
         return total

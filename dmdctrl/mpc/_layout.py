@@ -219,6 +219,17 @@ def _gathered_outputs(C, stage, pixel, states):
     return values
 
 
+def _row_excess(C, stage, column, states, y_low, y_high):
+    """The exact excess ``s C_i x_k - b_i`` of the rows (stage, column) of
+    an (N, 2 p) table (:func:`_stage_excess`'s layout), stage-major, by
+    gathered rows of `C` (:func:`_gathered_outputs`)."""
+    p = C.shape[0]
+    pixel = column % p
+    outputs = _gathered_outputs(C, stage, pixel, states)
+    return np.where(column < p, outputs - y_high[pixel],
+                    y_low[pixel] - outputs)
+
+
 def _checked_stage_excess(states, C, single, y_low, y_high, band,
                           threads=None, C_rows=None):
     """:func:`_stage_excess` by the `single` rows' product (C's rows in
@@ -293,11 +304,7 @@ def _largest_excess(excess, error, states, C, y_low, y_high, rows=None):
     values = excess[stage, column]
     bound = error.at(stage, column % p)
     keep = values + bound >= float(np.max(values - bound))
-    stage, column = stage[keep], column[keep]
-    pixel = column % p
-    outputs = _gathered_outputs(C, stage, pixel, states)
-    exact = np.where(column < p, outputs - y_high[pixel],
-                     y_low[pixel] - outputs)
+    exact = _row_excess(C, stage[keep], column[keep], states, y_low, y_high)
     return max(float(exact.max(initial=0.0)), 0.0)
 
 
