@@ -33,8 +33,9 @@ import scipy.linalg
 from . import _penalty_newton
 from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
                       _checked_stage_excess, _gathered_outputs,
-                      _largest_excess, _mask_rows, _most_of, _row_blocks,
-                      _row_excess, _stage_counts, _stage_excess)
+                      _largest_excess, _mask_rows, _masked_total, _most_of,
+                      _row_blocks, _row_excess, _stage_counts,
+                      _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -1354,11 +1355,11 @@ class _RowRanges:
         with np.errstate(invalid="ignore"):      # inf - inf: no bound
             for k in range(shape[0]):
                 np.add(self.spread[k], tol, out=limit)
-                for side, bound, sign in ((slice(None, p), c.y_max, 1.0),
-                                          (slice(p, None), c.y_min, -1.0)):
-                    np.subtract(self.centre[k], bound, out=value)
-                    if sign < 0:
-                        np.negative(value, out=value)
+                centre = self.centre[k]
+                for side, minuend, subtrahend in (
+                        (slice(None, p), centre, c.y_max),
+                        (slice(p, None), c.y_min, centre)):
+                    np.subtract(minuend, subtrahend, out=value)
                     np.greater(value, limit, out=certain[k, side])
                     np.abs(value, out=value)
                     np.less_equal(value, limit, out=undecided[k, side])
@@ -1420,14 +1421,21 @@ class _SolveState:
         return self._wrong(excess, self.N) > self.many_rows
 
     def _wrong(self, excess, stages):
-        """The rows of the first `stages` of `excess` on the wrong side: a
-        saturated one back inside its bound, another beyond it."""
+        """How many rows of the first `stages` are on the wrong side
+        (:meth:`_wrong_rows`)."""
+        return np.count_nonzero(self._wrong_rows(excess, stages))
+
+    def _wrong_rows(self, excess, stages):
+        """The mask of the rows of the first `stages` of `excess` on the
+        wrong side: a saturated one back inside its bound, another beyond
+        it."""
         tol = self.qp.tolerance
         saturated = self.saturated[:stages]
         # (Not np.where on the masks: twice as long at 65,536 pixels.)
-        wrong = ((saturated & (excess < -tol))
-                 | (~saturated & (excess > tol))) & self.finite[:stages]
-        return np.count_nonzero(wrong)
+        wrong = saturated & (excess < -tol)
+        wrong |= ~saturated & (excess > tol)
+        wrong &= self.finite[:stages]
+        return wrong
 
     @property
     def many_rows(self):
@@ -1840,12 +1848,11 @@ class _SolveState:
     def fill_pool(self):
         """Check every row; the most violated of each stage and side form
         the pool.  False when no row is violated."""
-        qp, tol, p = self.qp, self.qp.tolerance, self.p
+        qp, p = self.qp, self.p
         _, excess, _ = self.rows_at_v()
         # A saturated row is "violated" when it is back inside its bound;
         # only those rows' values are read (no copy of every row's).
-        wrong = np.where(self.saturated, excess < -tol, excess > tol)
-        wrong &= self.finite
+        wrong = self._wrong_rows(excess, self.N)
         wrong &= ~(self.in_set | self.locked)
         flat = np.flatnonzero(wrong)
         values = excess.ravel()[flat]
@@ -1911,8 +1918,7 @@ class _SolveState:
         qp, N, r = self.qp, self.N, self.qp.r
         saturated = self.saturated
         total = float(np.sum(qp._cached_sums(saturated) * X.reshape(N, r)))
-        bounds = qp._finite_bounds()
-        total -= sum(float(np.dot(row, bounds)) for row in saturated)
+        total -= _masked_total(saturated, qp._finite_bounds())
         stage, column = _mask_rows(saturated & (excess < 0.0))
         if stage.size:
             c = qp.cond

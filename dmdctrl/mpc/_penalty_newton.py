@@ -26,6 +26,8 @@ here decides the answer: the dual method's optimality test does.
 import numpy as np
 import scipy.linalg
 
+from ._layout import _masked_total
+
 #: Most projected Newton steps of the warm start (0: no warm start).
 ROUNDS = 15
 
@@ -88,9 +90,8 @@ class RowSubset:
             weights = qp._mask_sums(certain)
         self.certain = certain
         self.linear = np.asarray(weights, dtype=float).ravel()   # (N r,)
-        # (Each stage's certain bounds gathered: half the time of np.where
-        # over the (N, 2 p) mask; an infinite bound is never certain.)
-        self.constant = -float(sum(bound[row].sum() for row in certain))
+        # (An infinite bound is never certain.)
+        self.constant = -_masked_total(certain, qp._finite_bounds())
         self.N, self.r = qp.N, qp.r
 
     def violated_at(self, X):

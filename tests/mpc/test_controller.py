@@ -126,13 +126,28 @@ def test_reset_forgets_the_working_set_and_the_prediction(system, reference):
     assert mpc.last.status == "PIQP_SOLVED" and mpc.last.solves >= 1
 
 
+def _assert_freed_without_the_collector(make):
+    """What ``make()`` returns, its only reference dropped, is freed at once
+    with the cyclic garbage collector off (no reference cycle holds it)."""
+    import gc
+    import weakref
+
+    made = make()
+    alive = weakref.ref(made)
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        del made
+        assert alive() is None
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def test_a_dropped_filter_or_image_iosystem_is_freed_without_the_collector(
         system, reference):
     # As the controllers below: no reference cycle in the Kalman filter or
     # in the I/O system wrapping a controller (its update function's state).
-    import gc
-    import weakref
-
     def filtered():
         kalman = dc.KalmanFilter(system, disturbance="input")
         kalman.update(system.C @ np.ones(4), np.zeros(system.ninputs))
@@ -144,16 +159,7 @@ def test_a_dropped_filter_or_image_iosystem_is_freed_without_the_collector(
             y_max=0.8)
 
     for make in (filtered, wrapped):
-        made = make()
-        alive = weakref.ref(made)
-        enabled = gc.isenabled()
-        gc.disable()
-        try:
-            del made
-            assert alive() is None
-        finally:
-            if enabled:
-                gc.enable()
+        _assert_freed_without_the_collector(make)
 
 
 @pytest.mark.parametrize("options", [{}, {"method": "dual_active_set"},
@@ -165,20 +171,12 @@ def test_a_dropped_controller_is_freed_without_the_cycle_collector(
     # target's controller: the last reference gone, the controller is
     # freed at once (its arrays not left to a collection inside a later
     # controller's step), with the collector off.
-    import gc
-    import weakref
+    def used():
+        mpc = dc.MPC(system, horizon=6, u_min=-1.0, u_max=1.0, y_min=-0.5,
+                     y_max=0.8, **options)
+        mpc.set_target(reference)
+        for scale in (3.0, 1.1):
+            mpc.control(mpc.C @ (scale * mpc.target.x))
+        return mpc
 
-    mpc = dc.MPC(system, horizon=6, u_min=-1.0, u_max=1.0, y_min=-0.5,
-                 y_max=0.8, **options)
-    mpc.set_target(reference)
-    for scale in (3.0, 1.1):
-        mpc.control(mpc.C @ (scale * mpc.target.x))
-    alive = weakref.ref(mpc)
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        del mpc
-        assert alive() is None
-    finally:
-        if enabled:
-            gc.enable()
+    _assert_freed_without_the_collector(used)
