@@ -31,8 +31,8 @@ import numpy as np
 import scipy.linalg
 
 from . import _penalty_newton
-from ._layout import (_SINGLE_UNIT, SingleRows, _all_rows_product,
-                      _checked_stage_excess, _gathered_outputs,
+from ._layout import (_SINGLE_RANGE, _SINGLE_UNIT, SingleRows,
+                      _all_rows_product, _checked_stage_excess, _gathered_outputs,
                       _largest_excess, _mask_rows, _masked_total, _most_of,
                       _row_blocks, _row_excess, _stage_counts,
                       _stage_excess)
@@ -49,10 +49,11 @@ _SUMS_UPDATES = 32
 #: Recent row masks whose sums are kept for updates.
 _SUMS_KEPT = 3
 
-#: Fraction of the rows below which a pinning test's undecided rows are
-#: followed by gathers of their own entries instead of updating the
-#: whole tables of centres and spreads (one product each).
-_GATHERED_ROWS = 1 / 8
+#: Cost of a gathered entry of the ``|G|`` table against one read by a
+#: product, by which a pinning test's undecided rows are followed by
+#: gathers of their own entries instead of updating the whole tables of
+#: centres and spreads (:meth:`_UndecidedRows._gathers_cheaper`).
+_GATHER_COST = 4
 
 #: Pixel blocks of the first pinning round's price bound
 #: (:func:`_gain_tables`): the block holds the least power of two of
@@ -63,6 +64,10 @@ _PIXEL_BLOCKS = 2048
 #: single precision: a block is converted, or summed in single precision
 #: with the error bound of this many terms).
 _TABLE_BLOCK = 4096
+
+#: Largest ``|G|`` table (bytes) also kept column by column (the
+#: columns of a few inputs' delays read contiguously).
+_COLUMN_TABLE_BYTES = 2 ** 26
 
 #: Most inputs held or released by updating the factorisation when a
 #: warm start is made dual feasible (more: the sets are factored afresh;
@@ -493,7 +498,9 @@ class _DualActiveSetQP:
         row ranges and the pinning test multiply with, formed once per
         model and weights (:attr:`tables`): 'absolute' ``|G_d|`` as
         (p, N q) -- pixel-major, so that the rows of some pixels are read
-        contiguously --, 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
+        contiguously --, up to :data:`_COLUMN_TABLE_BYTES` also as
+        'columns' (N q, p) -- so that the columns of some inputs' delays
+        are --, 'markov' ``A^d B`` as (r, N q) (``G`` itself is never
         stored: ``C`` times it), and the positive and negative parts of
         the Hessian ``H``.
 
@@ -976,13 +983,18 @@ def _gain_tables(C, markov, block):
       last one shorter), the least ``min(0, G)`` of each column,
       (ceil(p / block), N q), double.  A sum of rows' ``min(0, G)`` is no
       less than their blocks' entries summed: images' pixels are numbered
-      row by row, and neighbours' Markov parameters are close.
+      row by row, and neighbours' Markov parameters are close;
+    - 'largest': the largest entry of 'absolute' (the range test of
+      :func:`_table_bound`);
+    - 'columns': 'absolute' column-major (N q, p), when single precision
+      and at most :data:`_COLUMN_TABLE_BYTES` (at 65,536 pixels and
+      N q = 360 it is 94 MB: not kept).
     """
     p = C.shape[0]
     table = np.empty((p, markov.shape[1]), dtype=np.float32)
     block_negative = np.empty((-(-p // block), markov.shape[1]))
     largest = float(np.finfo(np.float32).max)
-    single = True
+    single, most = True, 0.0
     for start in range(0, p, _TABLE_BLOCK):
         gains = C[start:start + _TABLE_BLOCK] @ markov
         # Whole blocks by the least of their pixels at each offset (a
@@ -999,7 +1011,8 @@ def _gain_tables(C, markov, block):
             block_negative[first + whole] = np.minimum(
                 gains[whole * block:].min(axis=0), 0.0)
         exact = np.abs(gains)
-        single = single and exact.max(initial=0.0) < largest
+        most = max(most, float(exact.max(initial=0.0)))
+        single = single and most < largest
         if single:
             rounded = exact.astype(np.float32)
             # Up to the next float where rounding went below: for these
@@ -1011,22 +1024,79 @@ def _gain_tables(C, markov, block):
             table[start:start + _TABLE_BLOCK] = rounded
     if not single:
         table = np.abs(C @ markov)
-    return {"absolute": table, "block_negative": block_negative}
+    gains = {"absolute": table, "block_negative": block_negative,
+             "largest": most}
+    if table.dtype == np.float32 and table.nbytes <= _COLUMN_TABLE_BYTES:
+        gains["columns"] = np.ascontiguousarray(table.T)
+    return gains
 
 
-def _table_times(left, table, columns=None):
-    """``left @ table[:, columns].T`` in double precision, (rows of
-    `left`, p), the single-precision `table` converted block by block
-    (a block of pixels at a time: no double copy of the table)."""
+def _table_times(left, table):
+    """``left @ table.T`` in double precision, (rows of `left`, p), a
+    single-precision `table` converted block by block (a block of pixels
+    at a time: no double copy of the table)."""
     p = table.shape[0]
     out = np.empty((left.shape[0], p))
     for start in range(0, p, _TABLE_BLOCK):
         part = table[start:start + _TABLE_BLOCK]
-        if columns is not None:
-            part = part[:, columns]
         out[:, start:start + _TABLE_BLOCK] = left @ part.astype(
             np.float64, copy=False).T
     return out
+
+
+def _table_bound(weights, gains, up=True, columns=None, threads=None):
+    """A bound from above (`up`) or below on ``weights @ table.T``,
+    (rows of `weights`, p), for nonnegative `weights` and the
+    nonnegative ``|G|`` table of `gains` (:func:`_gain_tables`: its
+    'absolute' and 'largest' entry), by one single-precision product
+    (with `columns`, of those columns only: the weights are zero in the
+    others).
+
+    With the weights rounded to single precision, a sum of ``K``
+    nonnegative products is within ``gamma_{K+1}`` of its exact value
+    relative to itself, in any order (BLAS' blocking and FMA included;
+    ``gamma_n = n u / (1 - n u)``, u = 2^-24), plus ``2^-150 (1 + g)`` a
+    term for underflow (g the largest entry).  So ``1 + 2 gamma_{K+2}``
+    times the computed sum (one more term for the double product's
+    rounding), plus ``K 2^-149 (1 + g)``, bounds it
+    from above, ``1 - 2 gamma_{K+2}`` times it less those from below (at
+    K = 360 a relative 8.6e-5: a spread that much wider leaves a row
+    undecided that sat within it of a decision).  A column whose weights
+    are all zero adds nothing, so the column-major copy of the table
+    (its 'columns', when kept) serves a subset by contiguous rows: the
+    spreads' updates from a 10,000-pixel hot start took 11-12 ms by
+    converting the pixel-major table's blocks to double, and 1.6-3 ms so.
+    A double table (entries beyond single precision) or a product that
+    could leave single precision's range is the double product.  On
+    `threads` when large (:func:`~._layout._all_rows_product`).
+    """
+    table = gains["absolute"]
+    K = table.shape[1]
+    largest = float(weights.max(initial=0.0))
+    if (table.dtype != np.float32 or not largest < _SINGLE_RANGE
+            or largest * K * gains["largest"] >= _SINGLE_RANGE):
+        return _table_times(weights, table)
+    if columns is not None and "columns" in gains:
+        K = columns.size
+        single = _all_rows_product(weights[:, columns].astype(np.float32),
+                                   gains["columns"][columns], threads)
+    else:
+        single = _all_rows_product(weights.astype(np.float32), table.T,
+                                   threads)
+    terms = K + 2
+    gamma = 2 * terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
+    # (A weight below single precision's range is lost by at most
+    # 2^-150, times an entry.)
+    underflow = K * 2.0 ** -149 * (1.0 + gains["largest"])
+    # (In double precision: a Python float times a float32 array stays
+    # float32 and would round the bound.)
+    bound = np.multiply(single, 1.0 + gamma if up else 1.0 - gamma,
+                        dtype=np.float64)
+    if up:
+        bound += underflow
+        return bound
+    bound -= underflow
+    return np.maximum(bound, 0.0, out=bound)
 
 
 def _stacked_widths(width, N, q):
@@ -1169,15 +1239,8 @@ class _UndecidedRows:
         shrink = _stacked_widths((upper - lower) - (parts.upper - parts.lower),
                                  N, q)
         widths = _stacked_widths(upper - lower, N, q)
-        if self.whole:
-            # Their own entries of |G| (a gather each) against the whole
-            # table's update (a product, about eight times cheaper an entry):
-            # the columns either of the inputs just fixed or, afresh, of the
-            # inputs still free (a hot start fixes 345 of 360 at once).
-            changed = np.count_nonzero(shrink.any(axis=0))
-            needed = min(changed, np.count_nonzero(widths.any(axis=0)))
-            if self.stage.size * needed < _GATHERED_ROWS * N * p * changed:
-                self.whole = False
+        if self.whole and self._gathers_cheaper(shrink, widths):
+            self.whole = False
         if self.whole:
             parts.narrow(lower, upper)
             self.centre = parts.centre[self.stage, self.pixel]
@@ -1187,6 +1250,27 @@ class _UndecidedRows:
             self._move_centres(lower, upper)
             parts.lower, parts.upper = lower.copy(), upper.copy()
         return self._leave(self.spread)
+
+    def _gathers_cheaper(self, shrink, widths):
+        """True when their own entries of ``|G|`` (a gather each, per
+        stage those of the inputs just fixed or, afresh, of those still
+        free) cost less than the whole tables' update: a product with the
+        table's columns of those inputs (:func:`_table_bound`; all of
+        them without the column-major copy) and one with ``C`` for the
+        centres.  A gathered entry costs about four of a product's (at
+        10,000 pixels from a hot start the first narrowing's 0.8-2.3
+        million entries took 5.8-10 ms gathered, 3-5 ms as the tables'
+        update, and later ones' thousands 0.2-0.8 ms against 1-1.4 ms)."""
+        qp = self.qp
+        bounds = np.searchsorted(self.stage, np.arange(qp.N + 1))
+        needed = np.minimum(np.count_nonzero(shrink, axis=1),
+                            np.count_nonzero(widths, axis=1))
+        gathered = int(np.diff(bounds) @ needed)
+        columns = min(np.count_nonzero(shrink.any(axis=0)),
+                      np.count_nonzero(widths.any(axis=0)))
+        if "columns" not in self.gains:
+            columns = shrink.shape[1]
+        return _GATHER_COST * gathered < qp.p * (columns + qp.r)
 
     def _move_centres(self, lower, upper):
         """Their values at the centre of the box ``[lower, upper]`` (from
@@ -1301,20 +1385,23 @@ class _RowRanges:
         widths = _stacked_widths(upper - lower, N, qp.q)
         columns = np.flatnonzero(shrink.any(axis=0))
         free = np.flatnonzero(widths.any(axis=0))
-        absolute = qp._markov_gains()["absolute"]                 # (p, N q)
+        gains = qp._markov_gains()
+        # Bounds of single-precision products (:func:`_table_bound`), so
+        # the spreads stay outer bounds: afresh from above, a shrink from
+        # below.
         if free.size < columns.size:
-            # Afresh over the columns of the inputs still free when they are
-            # fewer than those just fixed (a hot start's first round fixes
-            # most inputs: at 10,000 pixels 150 columns of 360, not 345).
-            self.spread = _table_times(widths[:, free], absolute, free) / 2
+            # Afresh over the inputs still free when they are fewer than
+            # those just fixed (a hot start's first round fixes most
+            # inputs: at 10,000 pixels 150 columns of 360, not 345).
+            self.spread = _table_bound(widths, gains, columns=free,
+                                       threads=c.row_threads.threads) / 2
             if self.error_table is not None:
                 self.spread += self.error_table
-        elif 2 * columns.size > shrink.shape[1]:
-            # (Not in place: the spread may be the box's, kept.)
-            self.spread = self.spread + _table_times(shrink, absolute) / 2
         elif columns.size:
-            self.spread = self.spread + _table_times(shrink[:, columns],
-                                                     absolute, columns) / 2
+            # (Not in place: the spread may be the box's, kept.)
+            self.spread = self.spread - _table_bound(
+                -shrink, gains, up=False, columns=columns,
+                threads=c.row_threads.threads) / 2
         move = ((lower + upper) - (self.lower + self.upper)) / 2
         # (Not in place: a single-precision centre becomes double.)
         self.centre = self.centre + _all_rows_product(

@@ -334,9 +334,9 @@ def test_first_rounds_prices_bound_the_exact_ones(blocks, monkeypatch):
 
 
 @pytest.mark.parametrize("blocks", [1, 2048])
-@pytest.mark.parametrize("gathered", [0.0, 1 / 8, 2.0])
+@pytest.mark.parametrize("gather_cost", [np.inf, 4.0, 0.0])
 @pytest.mark.parametrize("scale", [10.0, 20.0])
-def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
+def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gather_cost,
                                                          blocks, monkeypatch,
                                                          precision):
     """Every pinned input is at its bound in the independent optimum, and
@@ -344,8 +344,9 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gathered,
     undecided rows followed through whole tables, gathers, or the default
     switch between them give the same rows; a first round priced by one or
     200 pixel blocks pins what the exact prices from the first round pin."""
-    monkeypatch.setattr(_dual_active_set, "_GATHERED_ROWS", gathered)
-    if gathered > 1:
+    # Whole tables throughout, the default switch, gathers throughout.
+    monkeypatch.setattr(_dual_active_set, "_GATHER_COST", gather_cost)
+    if gather_cost == 0:
         # Gathers of a few rows at a time (_layout._row_blocks).
         monkeypatch.setattr(_layout, "_GATHER_BYTES", 100)
     qp, base, g = _hot_qp(scale=scale)

@@ -195,3 +195,66 @@ def test_a_check_with_most_rows_near_their_bounds_is_the_double_product():
     assert checked[2] is None
     np.testing.assert_array_equal(checked[0], expected[0])
     np.testing.assert_array_equal(checked[1], expected[1])
+
+
+def _gain_table(seed=0, p=500, columns=36):
+    """The pinning test's |G| gains (_gain_tables) of a random C and Markov
+    table spanning twenty orders of magnitude, with the column-major copy."""
+    from dmdctrl.mpc import _dual_active_set
+    rng = np.random.default_rng(seed)
+    C = rng.standard_normal((p, 6)) * np.logspace(-10, 10, p)[:, None]
+    markov = rng.standard_normal((6, columns))
+    return _dual_active_set._gain_tables(C, markov, 4)
+
+
+@pytest.mark.parametrize("subset", [False, True])
+def test_table_bounds_hold_from_above_and_below_and_are_tight(subset):
+    """_table_bound's single-precision product bounds the exact (extended
+    precision) product of the table's entries from the side asked, within
+    2 gamma_{K+2} of it relative (plus underflow); zero weights outside a column
+    subset add nothing, so the subset's product equals the full one's."""
+    from dmdctrl.mpc import _dual_active_set
+    gains = _gain_table()
+    table = gains["absolute"]
+    assert table.dtype == np.float32 and "columns" in gains
+    rng = np.random.default_rng(3)
+    # (Row 0 underflows single precision.)
+    weights = rng.random((7, table.shape[1])) * np.logspace(-42, 5, 7)[:, None]
+    columns = None
+    if subset:
+        columns = np.flatnonzero(rng.random(table.shape[1]) < 0.3)
+        outside = np.ones(table.shape[1], bool)
+        outside[columns] = False
+        weights[:, outside] = 0.0
+    exact = (weights.astype(np.longdouble)
+             @ table.astype(np.longdouble).T)
+    K = table.shape[1] if columns is None else columns.size
+    gamma = 2 * (K + 2) * 2.0 ** -24 / (1 - (K + 2) * 2.0 ** -24)
+    above = _dual_active_set._table_bound(weights, gains, columns=columns)
+    below = _dual_active_set._table_bound(weights, gains, up=False,
+                                          columns=columns)
+    assert above.dtype == below.dtype == np.float64
+    assert np.all(above >= exact) and np.all(below <= exact)
+    assert np.all(below >= 0)
+    slack = 2 * gamma * exact + K * 2.0 ** -148 * (1 + gains["largest"])
+    assert np.all(above - exact <= slack) and np.all(exact - below <= slack)
+    # The bounds are needed: the single product itself misses the exact one
+    # on both sides.
+    plain = (weights.astype(np.float32) @ table.T).astype(np.longdouble)
+    assert np.any(plain < exact) and np.any(plain > exact)
+
+
+def test_table_bounds_beyond_single_range_or_of_a_double_table_are_double():
+    from dmdctrl.mpc import _dual_active_set
+    gains = _gain_table()
+    table = gains["absolute"]
+    weights = np.full((2, table.shape[1]), 1e35)
+    expected = weights @ table.astype(float).T
+    for up in (True, False):
+        np.testing.assert_allclose(
+            _dual_active_set._table_bound(weights, gains, up=up), expected,
+            rtol=1e-12)
+    double = dict(gains, absolute=table.astype(float))
+    weights = np.ones((2, table.shape[1]))
+    np.testing.assert_allclose(_dual_active_set._table_bound(weights, double),
+                               weights @ table.astype(float).T, rtol=1e-12)
