@@ -32,10 +32,10 @@ import scipy.linalg
 
 from . import _penalty_newton
 from ._layout import (_SINGLE_RANGE, _SINGLE_UNIT, SingleRows,
-                      _all_rows_product, _checked_stage_excess, _gathered_outputs,
-                      _largest_excess, _mask_rows, _masked_total, _most_of,
-                      _row_blocks, _row_excess, _stage_counts,
-                      _stage_excess)
+                      _all_rows_product, _checked_stage_excess,
+                      _gathered_outputs, _largest_excess, _mask_rows,
+                      _masked_total, _most_of, _row_blocks, _row_excess,
+                      _stage_counts, _stage_excess)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -1235,7 +1235,7 @@ class _UndecidedRows:
         rows it decides leave.  Returns the (stage, column) of those now
         violated everywhere."""
         qp, parts = self.qp, self.parts
-        N, p, q = qp.N, qp.p, qp.q
+        N, q = qp.N, qp.q
         shrink = _stacked_widths((upper - lower) - (parts.upper - parts.lower),
                                  N, q)
         widths = _stacked_widths(upper - lower, N, q)
