@@ -524,15 +524,17 @@ class _DualActiveSetQP:
 
     def _box_spread(self, width):
         """The rows' spread over an input box of `width`, (N, p): half of
-        ``sum_d |G_d| width_{k-d}`` (read-only, shared: no copy of 5 MB a
-        step at 65,536 pixels).  The last width's is kept
+        ``sum_d |G_d| width_{k-d}``, bounded from above as every spread
+        (:func:`_table_bound`; read-only, shared: no copy of 5 MB a step
+        at 65,536 pixels).  The last width's is kept
         (in :attr:`tables`): the QP's own box has the same width every step
         and every target (a target or an offset-free re-centring moves
         it)."""
         last = self.tables.get("spread")
         if last is None or not np.array_equal(last[0], width):
-            spread = _table_times(_stacked_widths(width, self.N, self.q),
-                                  self._markov_gains()["absolute"]) / 2
+            spread = _table_bound(_stacked_widths(width, self.N, self.q),
+                                  self._markov_gains(),
+                                  threads=self.cond.row_threads.threads) / 2
             spread.setflags(write=False)
             last = self.tables["spread"] = (width.copy(), spread)
         return last[1]

@@ -172,3 +172,12 @@ def dense_state_weight(condensed):
 
     N = condensed.N
     return scipy.linalg.block_diag(*([condensed.Q] * (N - 1) + [condensed._QN]))
+
+
+def spread_slack(terms):
+    """Relative amount by which a pinning range's spread may exceed the
+    exact one: the single-precision |G| table rounded up (2^-23 an entry,
+    twice for slack) and the bound of its single-precision product of
+    `terms` terms (_dual_active_set._table_bound: 2 gamma_{K+2})."""
+    n = terms + 2
+    return 2.0 ** -22 + 2 * n * 2.0 ** -24 / (1 - n * 2.0 ** -24)

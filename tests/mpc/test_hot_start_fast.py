@@ -9,7 +9,7 @@ import pytest
 
 from dmdctrl.mpc import _dual_active_set, _layout, _penalty_newton
 from mpc_helpers import (CLARABEL, controllers, dense_state_weight,
-                         hot_start_against, random_system)
+                         hot_start_against, random_system, spread_slack)
 
 DUAL = {"method": "dual_active_set"}
 ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
@@ -90,13 +90,13 @@ def _dense_penalty_solution(qp, base, g, rho):
     return v.value, problem.value
 
 
-def assert_outer_range(least, most, exact_least, exact_most, centre=0.0):
+def assert_outer_range(least, most, exact_least, exact_most, terms,
+                       centre=0.0):
     """The ranges contain the exact ones and exceed them by at most the
-    single-precision |G| table's rounding (a relative 2^-23 of the
-    spread, each entry rounded up) and `centre` (:func:`_centre_error`),
-    to double round-off."""
+    single-precision bounds of the spread (:func:`spread_slack` of its
+    `terms`) and `centre` (:func:`_centre_error`), to double round-off."""
     spread = (exact_most - exact_least) / 2
-    slack = 2.0 ** -22 * spread + centre + 1e-11
+    slack = spread_slack(terms) * spread + centre + 1e-11
     assert np.all(least <= exact_least + 1e-11)
     assert np.all(most >= exact_most - 1e-11)
     assert np.all(least >= exact_least - slack)
@@ -113,32 +113,47 @@ def test_excess_range_equals_the_dense_box_extremes(precision):
     normals, offsets = _normals(qp), _offsets(qp, base)
     dense_least = offsets + np.minimum(normals * lower, normals * upper).sum(axis=2)
     dense_most = offsets + np.maximum(normals * lower, normals * upper).sum(axis=2)
-    assert_outer_range(least, most, dense_least, dense_most,
+    assert_outer_range(least, most, dense_least, dense_most, qp.nv,
                        _centre_error(qp, base, lower, upper, precision))
 
 
-def test_narrowed_ranges_equal_ranges_of_the_narrowed_box(precision):
+@pytest.mark.parametrize("last_share", [0.6, 1.0])
+def test_narrowed_ranges_equal_ranges_of_the_narrowed_box(precision,
+                                                          last_share):
+    """Ranges narrowed in place (by shrinks bounded from below, the last
+    round afresh over the inputs left free, or none left) contain the
+    narrowed box's exact ranges, and the narrowed spreads exceed the exact
+    ones by at most their single-precision bounds: 2 gamma_{K+2} of the
+    first box's spread a narrowing (the shrinks' sum is at most it), plus
+    the table's rounding."""
     qp, base, _ = _hot_qp()
     rng = np.random.default_rng(4)
     lower, upper = qp.cond.du_min.copy(), qp.cond.du_max.copy()
     ranges = _dual_active_set._RowRanges(qp, base, lower, upper)
-    # (The last round fixes most inputs: the spreads afresh over the few
-    # still free.)
-    for share in (0.2, 0.2, 0.2, 0.9):
+    first_spread = ranges.spread.copy()
+    shares = (0.2, 0.2, 0.2, last_share)
+    for share in shares:
         fixed = rng.random(qp.nv) < share
         at_upper = rng.random(qp.nv) < 0.5
         lower[fixed & at_upper] = upper[fixed & at_upper]
         upper[fixed & ~at_upper] = lower[fixed & ~at_upper]
         ranges.narrow(lower, upper)
-    # (Both from the same single-precision table: equal to round-off; with
-    # single-precision centres, each within its error bound, which both
-    # spreads hold.)
+    assert (np.count_nonzero(lower < upper) > 0) == (last_share < 1)
+    normals, offsets = _normals(qp), _offsets(qp, base)
+    exact_least = offsets + np.minimum(normals * lower,
+                                       normals * upper).sum(axis=2)
+    exact_most = offsets + np.maximum(normals * lower,
+                                      normals * upper).sum(axis=2)
+    least, most = ranges.ranges()
     first = _centre_error(qp, base, qp.cond.du_min, qp.cond.du_max, precision)
     last = _centre_error(qp, base, lower, upper, precision)
-    for narrowed, fresh in zip(ranges.ranges(),
-                               qp._excess_range(base, lower, upper)):
-        assert np.all(np.abs(narrowed - fresh)
-                      <= 1e-11 * (1 + np.abs(fresh)) + first + last)
+    slack = (spread_slack(qp.nv) * len(shares)
+             * np.concatenate([first_spread, first_spread], axis=1)
+             + first + last + 1e-11)
+    assert np.all(least <= exact_least + first + last + 1e-11)
+    assert np.all(most >= exact_most - first - last - 1e-11)
+    assert np.all(exact_least - least <= slack)
+    assert np.all(most - exact_most <= slack)
 
 
 def test_row_subset_penalty_equals_every_row_inside_the_box():

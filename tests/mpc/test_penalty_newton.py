@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dmdctrl.mpc import _dual_active_set, _penalty_newton
-from mpc_helpers import controllers, hot_start_against, random_system
+from mpc_helpers import (controllers, hot_start_against, random_system,
+                         spread_slack)
 
 DUAL = {"method": "dual_active_set"}
 ALL_ROWS = {"constraints": "all", "active_set_prediction": False}
@@ -129,8 +130,8 @@ def test_any_saturated_guess_is_corrected(monkeypatch, seed):
 def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     """The hot start's lock: least row values over the box from |C A^d B|
     equal those from the formed gains C_i Gamma_k (a box that differs per
-    stage and input), to the table's single-precision rounding, from
-    below."""
+    stage and input), to the single-precision table's and product's
+    bounds, from below."""
     system, reference, x = _hot_case()
     dual, = controllers(system, reference, DUAL, **OPTIONS)
     dual.control(system.C @ x)
@@ -145,11 +146,13 @@ def test_excess_range_from_markov_parameters_equals_the_formed_gains():
     at_base = np.concatenate([at_base.T - qp.cond.y_max,
                               qp.cond.y_min - at_base.T], axis=1)
     exact = at_base[stage, index] + qp._least(stage, index)
-    # The table is single precision, rounded up: the least value is a
-    # bound below, by at most its rounding (2^-23 of the spread).
+    # The table is single precision, rounded up, and its product a bound:
+    # the least value is a bound below, by at most those
+    # (:func:`spread_slack` of the spread).
     spread = (most - least)[stage, index] / 2
     assert np.all(least[stage, index] <= exact + 1e-12)
-    assert np.all(least[stage, index] >= exact - 2.0 ** -22 * spread - 1e-12)
+    assert np.all(least[stage, index]
+                  >= exact - spread_slack(qp.nv) * spread - 1e-12)
     qp.cond.du_max = np.full(qp.nv, np.inf)
     assert qp._excess_range(base) is None
 
