@@ -22,9 +22,8 @@ import scipy.sparse as sp
 
 from ._linalg import _dirichlet_laplacian_eigenvalues, _dst2, _dst_matrix
 from ._validation import (as_pair, boundary_values, check_real, grid_size,
-                          integer_argument, positive_float, real_array,
-                          signal_names, source_field, system_name,
-                          window_slice)
+                          positive_float, real_array, signal_names,
+                          source_field, system_name, window_slice)
 from .modal import SymmetricModalSystem
 from .units import celsius_to_scaled, scaled_to_celsius  # noqa: F401 (re-exported)
 

@@ -584,7 +584,7 @@ class _DualActiveSetQP:
             pinned inputs fixed (None for an infinite input bound: nothing
             pinned).
         """
-        c, p, N, q, tol = self.cond, self.p, self.N, self.q, self.tolerance
+        c, tol = self.cond, self.tolerance
         side = np.zeros(self.nv, dtype=np.int8)
         lower, upper = c.du_min.copy(), c.du_max.copy()
         if not (np.isfinite(lower).all() and np.isfinite(upper).all()):

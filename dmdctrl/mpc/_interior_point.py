@@ -465,7 +465,7 @@ class _InteriorPointQP:
     def _solve(self, dx0, du_min, du_max, y_low, y_high, residual, penalty,
                unavoidable, members=None, start=None, max_iterations=None,
                accuracy=_ACCURACY):
-        N, p = self.N, self.p
+        p = self.p
         soft = penalty is not None
         if not soft and unavoidable.any():
             stage, index = np.divmod(np.flatnonzero(unavoidable)[0], 2 * p)

@@ -244,7 +244,6 @@ def _search(qp, base, g, rho, v, d, current, rows, lower, upper):
     :data:`STEPS` ascending, in chunks of `_CHUNK` points (the whole grid
     at once by default); with smaller chunks the search stops once a whole
     chunk lies above the best.  None when nothing is below `current`."""
-    c = qp.cond
     best, value = None, current
     for start in range(0, STEPS.size, _CHUNK):
         W = np.clip(v[:, None] + STEPS[None, start:start + _CHUNK] * d[:, None],
