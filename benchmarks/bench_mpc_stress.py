@@ -70,6 +70,11 @@ in the statuses.
 ``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
 the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
 
+The machine's own speed is printed before the scenarios and after them
+(:func:`machine_speed`: the kernels the large steps are made of, timed on
+seeded data).  On a shared machine it drifts by 30-50 % within an hour;
+two runs' step times compare only as far as their kernels' times agree.
+
 Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
 """
 
@@ -244,6 +249,43 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
           f"{', '.join(statuses)}")
 
 
+def machine_speed(repeats=25, warm=5):
+    """Median times (ms) of the kernels a large step is made of, on seeded
+    data: a matrix-vector product with the 65,536 x 205 ``C'`` in double
+    precision (the projection ``C^+ y``), one with 10 states in single
+    precision (a check's outputs), and a gather of 20,000 of its rows --
+    one thread each, as the step's; each run `warm` times first (its
+    output's pages faulted in)."""
+    from dmdctrl._threads import limited_blas
+    rng = np.random.default_rng(0)
+    rows = rng.standard_normal((205, 65536))
+    single = rows.astype(np.float32)
+    y = rng.standard_normal(65536)
+    states = rng.standard_normal((10, 205)).astype(np.float32)
+    index = np.sort(rng.choice(65536, 20000, replace=False))
+    table = np.ascontiguousarray(single.T)
+    kernels = {"C'y (double)": lambda: rows @ y,
+               "X C' (single, 10 states)": lambda: states @ single,
+               "gather 20,000 rows": lambda: table[index]}
+    times = {}
+    with limited_blas(1):
+        for name, kernel in kernels.items():
+            for _ in range(warm):
+                kernel()
+            runs = []
+            for _ in range(repeats):
+                start = time.perf_counter()
+                kernel()
+                runs.append(time.perf_counter() - start)
+            times[name] = 1e3 * float(np.median(runs))
+    return times
+
+
+def print_machine_speed(when):
+    print(f"machine speed ({when}): " + ", ".join(
+        f"{name} {ms:.2f} ms" for name, ms in machine_speed().items()))
+
+
 @contextlib.contextmanager
 def memory_cap(gigabytes):
     """The address-space cap (soft limit; 0: none added; None: lifted to
@@ -315,6 +357,7 @@ def main():
           f"scenario, method={args.method!r}, hot_start_method="
           f"{args.hot_start_method!r}; peer: PIQP with every output row "
           "(constraints='all')")
+    print_machine_speed("before")
     plant = dc.HeatPlant2D()
     model = reference_model(plant)
     gaussian = dc.gaussian_field()
@@ -357,6 +400,7 @@ def main():
                      large=True)
             scenario(label + " hot", big, big_model, args,
                      reference=big_target, x0=big_hot, large=True)
+    print_machine_speed("after")
 
 
 if __name__ == "__main__":
