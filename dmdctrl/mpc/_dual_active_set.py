@@ -1941,9 +1941,12 @@ class _SolveState:
         _, excess, _ = self.rows_at_v()
         # A saturated row is "violated" when it is back inside its bound;
         # only those rows' values are read (no copy of every row's).
-        wrong = self._wrong_rows(excess, self.N)
-        wrong &= ~(self.in_set | self.locked)
-        flat = np.flatnonzero(wrong)
+        if self._in_box():
+            flat = self._wrong_in_box(excess)
+        else:
+            wrong = self._wrong_rows(excess, self.N)
+            wrong &= ~(self.in_set | self.locked)
+            flat = np.flatnonzero(wrong)
         values = excess.ravel()[flat]
         values[self.saturated.ravel()[flat]] *= -1.0
         stage, index = _most_of(flat, values, p, min(_POOL_PER_STAGE, p))
@@ -1956,6 +1959,28 @@ class _SolveState:
                  for k, i, s_ in zip(stage, index, sign)]
         self.pool = (kinds, normals, rhs, np.zeros(stage.size, dtype=bool))
         return True
+
+    def _wrong_in_box(self, excess):
+        """The flat indices of the rows on the wrong side
+        (:meth:`_wrong_rows`, not in the set nor locked) with ``v`` in the
+        pinning test's box: only a row it left undecided or a saturated
+        row it did not lock can be (a row violated everywhere in the box
+        is locked, one satisfied everywhere is not violated), so only
+        theirs are read -- tens of rows at 65,536 pixels, not two passes
+        over 1.3 million."""
+        width = 2 * self.p
+        undecided = [k * width + index
+                     for k, _, _, _, index in self.row_subset.stages]
+        others = np.flatnonzero(self.saturated & ~self.locked)
+        flat = np.unique(np.concatenate(undecided + [others]))
+        tol = self.qp.tolerance
+        values = excess.ravel()[flat]
+        saturated = self.saturated.ravel()[flat]
+        wrong = np.where(saturated, values < -tol, values > tol)
+        # (`finite` is one row broadcast over the stages: indexed by column.)
+        wrong &= self.finite[0][flat % width]
+        wrong &= ~(self.in_set.ravel()[flat] | self.locked.ravel()[flat])
+        return flat[wrong]
 
     # -- the answer
     def warm_sets(self):
@@ -1982,10 +2007,17 @@ class _SolveState:
             # Single precision: the maxima and the total exact (the rows'
             # decisions already are, :meth:`_DualActiveSetQP._checked`).
             states = X.reshape(qp.N, qp.r)
-            largest = _largest_excess(excess, error, states, c.C, c.y_min,
-                                      c.y_max)
             most_slack = _largest_excess(excess, error, states, c.C, c.y_min,
                                          c.y_max, saturated)
+            if self._in_box():
+                # A row violated at v is locked (saturated) or one the
+                # pinning test left undecided (evaluated row by row): the
+                # largest violation needs no second pass over the rows.
+                largest = max(most_slack,
+                              self.row_subset.largest_excess(X), 0.0)
+            else:
+                largest = _largest_excess(excess, error, states, c.C,
+                                          c.y_min, c.y_max)
             total = self._exact_slack_total(excess, X)
         relaxed = most_slack > qp.tolerance
         if saturated.any():
@@ -2003,14 +2035,38 @@ class _SolveState:
         price, :meth:`_DualActiveSetQP._cached_sums`) times the states, less
         their bounds, and the saturated rows inside their bound (few, at
         the kink; exactly so, :meth:`_DualActiveSetQP._checked`) taken
-        out."""
+        out.
+
+        After a pinning test, with ``v`` in its box, the locked rows are
+        violated (their least excess over the box exceeds the tolerance):
+        their total is the guess's row subset's linear part at ``X`` (no
+        pass over the rows), and only the other saturated rows (tens at
+        65,536 pixels) are gathered."""
         qp, N, r = self.qp, self.N, self.qp.r
-        saturated = self.saturated
-        total = float(np.sum(qp._cached_sums(saturated) * X.reshape(N, r)))
+        saturated, states = self.saturated, X.reshape(N, r)
+        c = qp.cond
+        if self._in_box():
+            rows = self.row_subset
+            total = float(rows.linear @ X + rows.constant)
+            stage, column = _mask_rows(saturated & ~self.locked)
+            if stage.size:
+                total += float(np.maximum(_row_excess(
+                    c.C, stage, column, states, c.y_min, c.y_max), 0.0).sum())
+            return total
+        total = float(np.sum(qp._cached_sums(saturated) * states))
         total -= _masked_total(saturated, qp._finite_bounds())
         stage, column = _mask_rows(saturated & (excess < 0.0))
         if stage.size:
-            c = qp.cond
-            total -= float(_row_excess(c.C, stage, column, X.reshape(N, r),
-                                       c.y_min, c.y_max).sum())
+            total -= float(_row_excess(c.C, stage, column, states, c.y_min,
+                                       c.y_max).sum())
         return total
+
+    def _in_box(self):
+        """Whether ``v`` lies in the pinning test's box (its pinned inputs
+        fixed, the others within their bounds): then every row the test
+        decided is decided at ``v`` (False: no test, or ``v`` outside by
+        round-off)."""
+        if self.row_subset is None or self.box is None:
+            return False
+        lower, upper = self.box
+        return bool(np.all(lower <= self.v) and np.all(self.v <= upper))

@@ -109,6 +109,14 @@ class RowSubset:
                 sums[k] += rows[hit].sum(axis=0)
         return violated, sums.ravel()
 
+    def largest_excess(self, X):
+        """The largest excess of the rows evaluated row by row at the
+        states ``X`` (N r,) (-inf: none)."""
+        stages = X.reshape(self.N, self.r)
+        return max((float(np.max(rows @ stages[k] - bound[:, 0]))
+                    for k, rows, bound, _, _ in self.stages),
+                   default=-np.inf)
+
     def penalty(self, X, rho):
         """``rho * sum max(0, a_i' w - b_i)`` for the states ``X`` (N r, T)
         of points inside the box."""

@@ -403,6 +403,68 @@ def test_pinned_inputs_sit_at_their_bound_at_the_optimum(scale, gather_cost,
     np.testing.assert_allclose(solution.inputs.ravel(), v, atol=1e-6)
 
 
+@pytest.mark.parametrize("scale", [20.0, 40.0])
+def test_slack_total_after_pinning_is_every_saturated_rows_excess(
+        scale, monkeypatch, precision):
+    """The solve's slack total with v in the pinning test's box (the
+    locked rows' total from the row subset's linear part, the other
+    saturated rows gathered) equals the sum of max(0, excess) over the
+    saturated rows of the dense excess, and the total without the box's
+    shortcut; its largest violation and slack are the dense ones.  (From these hot starts the solve locks rows: at scale 10
+    it does not.)"""
+    qp, base, _ = _hot_qp(scale=scale)
+    seen = []
+    result = _dual_active_set._SolveState.result
+
+    def recording(self, dx0, iterations, checks):
+        X, _, _ = self.rows_at_v()
+        exact = _offsets(qp, self.base) + _normals(qp) @ self.v
+        # (An infinite bound's excess is -inf: never saturated.)
+        dense = float(np.maximum(exact, 0.0)[self.saturated].sum())
+        in_box = self._in_box()
+        ours = self._exact_slack_total(self.checked[2], X)
+        monkeypatch.setattr(type(self), "_in_box", lambda self: False)
+        without = self._exact_slack_total(self.checked[2], X)
+        monkeypatch.undo()
+        # In the box the rows on the wrong side are among the few it reads
+        # (at random points of the box, and at the optimum).
+        lower, upper = self.box
+        rng = np.random.default_rng(5)
+        optimum = self.v.copy()
+        for point in [optimum] + [rng.uniform(lower, upper) for _ in range(4)]:
+            self.v = point
+            excess = self.rows_at_v()[1]
+            full = self._wrong_rows(excess, self.N) & ~(self.in_set
+                                                         | self.locked)
+            np.testing.assert_array_equal(self._wrong_in_box(excess),
+                                          np.flatnonzero(full))
+            found.append(bool(full.any()))
+        self.v = optimum
+        self.rows_at_v()
+        solution = result(self, dx0, iterations, checks)
+        # The maxima too (in single precision: the largest violation from
+        # the saturated rows' and the undecided rows' own).
+        largest = max(float(exact.max()), 0.0)
+        most_slack = max(float(exact[self.saturated].max()), 0.0)
+        seen.append((in_box, ours, without, dense, largest, most_slack,
+                     solution))
+        return solution
+
+    found = []
+    monkeypatch.setattr(_dual_active_set._SolveState, "result", recording)
+    qp.forget()
+    assert qp.solve(qp.dx0, RHO, hot=True) is not None
+    (in_box, ours, without, dense, largest, most_slack, solution), = seen
+    # (The comparison has rows to find; at scale 40 the box decides every
+    # row.)
+    assert any(found) == (scale == 20.0)
+    assert in_box and dense > 0
+    assert ours == pytest.approx(dense, rel=1e-10)
+    assert ours == pytest.approx(without, rel=1e-10)
+    assert solution.max_violation == pytest.approx(largest, rel=1e-12)
+    assert solution.slack == pytest.approx(most_slack, rel=1e-12)
+
+
 def test_no_pinning_without_a_finite_box_or_penalty(precision):
     qp, base, g = _hot_qp()
     side, rows = qp._pinned(base, g, np.inf)
