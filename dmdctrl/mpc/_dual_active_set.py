@@ -1165,11 +1165,11 @@ class _UndecidedRows:
         self.sign = np.where(upper, 1.0, -1.0)
         self.bound = np.where(upper, c.y_max[self.pixel], -c.y_min[self.pixel])
         self.centre = parts.centre[self.stage, self.pixel].astype(np.float64)
-        self.spread = parts.spread[self.stage, self.pixel]
-        # The centres' error bound (single precision), part of the spreads:
-        # added again to a spread formed afresh.
+        # The centres' error bound (single precision), part of their
+        # spreads: added again to a spread formed afresh.
         self.error = (np.zeros(self.stage.size) if parts.error is None
                       else parts.error.at(self.stage, self.pixel))
+        self.spread = parts.spread[self.stage, self.pixel] + self.error
         self.whole = True            # parts' tables are kept up to date
         self.gains = qp._markov_gains()
         self.block = _pixel_block(p)
@@ -1246,7 +1246,7 @@ class _UndecidedRows:
         if self.whole:
             parts.narrow(lower, upper)
             self.centre = parts.centre[self.stage, self.pixel]
-            self.spread = parts.spread[self.stage, self.pixel]
+            self.spread = parts.spread[self.stage, self.pixel] + self.error
         else:
             self._narrow_spreads(shrink, widths)
             self._move_centres(lower, upper)
@@ -1356,9 +1356,12 @@ class _RowRanges:
 
     A large image's centres are a single-precision product
     (:class:`~._layout.SingleRows`, kept in single precision): their
-    error bound (`error`, its table `error_table`; None: exact) is part
-    of every spread, so the ranges stay outer bounds (a row is decided
-    only when it is decided whatever the error)."""
+    error bound (`error`, a :class:`~._layout.SingleError`; None: exact)
+    is added to every spread where it is read (:meth:`decided`,
+    :meth:`ranges`, the undecided rows' own), so the ranges stay outer
+    bounds (a row is decided only when it is decided whatever the error);
+    `spread` itself is the box's (no table of the bound: two passes over
+    the rows and 5 MB a step at 65,536 pixels)."""
 
     def __init__(self, qp, base, lower, upper):
         self.qp, self.base = qp, base
@@ -1372,11 +1375,9 @@ class _RowRanges:
         if pair is None:
             self.centre = _all_rows_product(states, c._C_rows,      # (N, p)
                                             c.row_threads.threads)
-            self.error = self.error_table = None
+            self.error = None
         else:
             self.centre, self.error = pair
-            self.error_table = self.error.table()
-            self.spread = self.spread + self.error_table
 
     def narrow(self, lower, upper):
         """Move to the box ``[lower, upper]`` inside the current one."""
@@ -1397,8 +1398,6 @@ class _RowRanges:
             # inputs: at 10,000 pixels 150 columns of 360, not 345).
             self.spread = _table_bound(widths, gains, columns=free,
                                        threads=c.row_threads.threads) / 2
-            if self.error_table is not None:
-                self.spread += self.error_table
         elif columns.size:
             # (Not in place: the spread may be the box's, kept.)
             self.spread = self.spread - _table_bound(
@@ -1419,10 +1418,12 @@ class _RowRanges:
         with np.errstate(invalid="ignore"):      # inf - inf: no bound
             np.subtract(self.centre, c.y_max, out=most[:, :p])
             np.subtract(c.y_min, self.centre, out=most[:, p:])
-        np.subtract(most[:, :p], self.spread, out=least[:, :p])
-        np.subtract(most[:, p:], self.spread, out=least[:, p:])
-        most[:, :p] += self.spread
-        most[:, p:] += self.spread
+        spread = (self.spread if self.error is None
+                  else self.spread + self.error.table())
+        np.subtract(most[:, :p], spread, out=least[:, :p])
+        np.subtract(most[:, p:], spread, out=least[:, p:])
+        most[:, :p] += spread
+        most[:, p:] += spread
         return least, most
 
     def decided(self, tol):
@@ -1443,7 +1444,14 @@ class _RowRanges:
         value, limit = np.empty(p), np.empty(p)
         with np.errstate(invalid="ignore"):      # inf - inf: no bound
             for k in range(shape[0]):
-                np.add(self.spread[k], tol, out=limit)
+                if self.error is None:
+                    np.add(self.spread[k], tol, out=limit)
+                else:
+                    # (The centres' bound, stage k's row of the table.)
+                    np.multiply(self.error.pixel, self.error.stage[k],
+                                out=limit)
+                    limit += self.spread[k]
+                    limit += tol
                 centre = self.centre[k]
                 for side, minuend, subtrahend in (
                         (slice(None, p), centre, c.y_max),
