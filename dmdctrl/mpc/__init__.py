@@ -83,7 +83,11 @@ objective are exact, so every step is the one the double products give
 (to round-off).  It costs a single-precision copy of ``C`` (54 MB at
 65,536 pixels and ``r = 205``), formed at :meth:`MPC.set_target`.  See
 the theory page, "Large images: the products with every row in single
-precision".
+precision".  At every size the hot-start test's spreads (sums of the
+pixels' absolute Markov parameters, single precision already) are
+single-precision products bounded from the side that keeps them outer
+bounds, so that test stays exact; up to 64 MB that table is also kept
+column by column (14 MB at 10,000 pixels, 37 MB at 25,600).
 """
 
 from ._controller import MPC
