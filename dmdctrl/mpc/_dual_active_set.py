@@ -69,6 +69,12 @@ _TABLE_BLOCK = 4096
 #: columns of a few inputs' delays read contiguously).
 _COLUMN_TABLE_BYTES = 2 ** 26
 
+#: Share of the table's columns below which a product with some of them
+#: gathers theirs (:func:`_table_bound`; above, the whole table with zero
+#: weights is cheaper: at 10,000 pixels 40 / 150 / 300 of 360 columns
+#: took 0.17 / 0.69 / 2.03 ms gathered, 1.5-1.8 ms whole).
+_COLUMN_SHARE = 0.6
+
 #: Most inputs held or released by updating the factorisation when a
 #: warm start is made dual feasible (more: the sets are factored afresh;
 #: measured on seven reference hot starts, 2 took the fewest pivots).
@@ -1078,7 +1084,8 @@ def _table_bound(weights, gains, up=True, columns=None, threads=None):
     if (table.dtype != np.float32 or not largest < _SINGLE_RANGE
             or largest * K * gains["largest"] >= _SINGLE_RANGE):
         return _table_times(weights, table)
-    if columns is not None and "columns" in gains:
+    if (columns is not None and "columns" in gains
+            and columns.size < _COLUMN_SHARE * K):
         K = columns.size
         single = _all_rows_product(weights[:, columns].astype(np.float32),
                                    gains["columns"][columns], threads)
