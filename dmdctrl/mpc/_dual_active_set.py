@@ -993,7 +993,9 @@ def _gain_tables(C, markov, block):
       less than their blocks' entries summed: images' pixels are numbered
       row by row, and neighbours' Markov parameters are close;
     - 'largest': the largest entry of 'absolute' (the range test of
-      :func:`_table_bound`);
+      :func:`_table_bound`), 'row_sum' the largest sum of a row's
+      (:meth:`_SolveState._in_box`: how far a row moves when the inputs
+      leave a box by round-off);
     - 'columns': 'absolute' column-major (N q, p), when single precision
       and at most :data:`_COLUMN_TABLE_BYTES` (at 65,536 pixels and
       N q = 360 it is 94 MB: not kept).
@@ -1002,7 +1004,7 @@ def _gain_tables(C, markov, block):
     table = np.empty((p, markov.shape[1]), dtype=np.float32)
     block_negative = np.empty((-(-p // block), markov.shape[1]))
     largest = float(np.finfo(np.float32).max)
-    single, most = True, 0.0
+    single, most, row_sum = True, 0.0, 0.0
     for start in range(0, p, _TABLE_BLOCK):
         gains = C[start:start + _TABLE_BLOCK] @ markov
         # Whole blocks by the least of their pixels at each offset (a
@@ -1020,6 +1022,7 @@ def _gain_tables(C, markov, block):
                 gains[whole * block:].min(axis=0), 0.0)
         exact = np.abs(gains)
         most = max(most, float(exact.max(initial=0.0)))
+        row_sum = max(row_sum, float(exact.sum(axis=1).max(initial=0.0)))
         single = single and most < largest
         if single:
             rounded = exact.astype(np.float32)
@@ -1033,7 +1036,7 @@ def _gain_tables(C, markov, block):
     if not single:
         table = np.abs(C @ markov)
     gains = {"absolute": table, "block_negative": block_negative,
-             "largest": most}
+             "largest": most, "row_sum": row_sum}
     if table.dtype == np.float32 and table.nbytes <= _COLUMN_TABLE_BYTES:
         gains["columns"] = np.ascontiguousarray(table.T)
     return gains
@@ -1951,18 +1954,25 @@ class _SolveState:
 
     def fill_pool(self):
         """Check every row; the most violated of each stage and side form
-        the pool.  False when no row is violated."""
+        the pool.  False when no row is violated.
+
+        With ``v`` in the pinning test's box only the rows it left
+        undecided and the saturated rows it did not lock can be on the
+        wrong side (:meth:`_wrong_in_box`): their values alone are formed,
+        exactly, with no product with every row (the result forms that
+        once, for its maxima)."""
         qp, p = self.qp, self.p
-        _, excess, _ = self.rows_at_v()
-        # A saturated row is "violated" when it is back inside its bound;
-        # only those rows' values are read (no copy of every row's).
-        if self._in_box():
-            flat = self._wrong_in_box(excess)
+        if self._in_box(round_off=True):
+            flat, values = self._wrong_in_box()
         else:
+            _, excess, _ = self.rows_at_v()
+            # A saturated row is "violated" when it is back inside its
+            # bound; only those rows' values are read (no copy of every
+            # row's).
             wrong = self._wrong_rows(excess, self.N)
             wrong &= ~(self.in_set | self.locked)
             flat = np.flatnonzero(wrong)
-        values = excess.ravel()[flat]
+            values = excess.ravel()[flat]
         values[self.saturated.ravel()[flat]] *= -1.0
         stage, index = _most_of(flat, values, p, min(_POOL_PER_STAGE, p))
         if not stage.size:
@@ -1975,27 +1985,44 @@ class _SolveState:
         self.pool = (kinds, normals, rhs, np.zeros(stage.size, dtype=bool))
         return True
 
-    def _wrong_in_box(self, excess):
-        """The flat indices of the rows on the wrong side
+    def _wrong_in_box(self):
+        """The flat indices and exact excess of the rows on the wrong side
         (:meth:`_wrong_rows`, not in the set nor locked) with ``v`` in the
         pinning test's box: only a row it left undecided or a saturated
         row it did not lock can be (a row violated everywhere in the box
         is locked, one satisfied everywhere is not violated), so only
-        theirs are read -- tens of rows at 65,536 pixels, not two passes
-        over 1.3 million."""
-        width = 2 * self.p
-        undecided = [k * width + index
-                     for k, _, _, _, index in self.row_subset.stages]
+        theirs are formed -- by their own output rows, tens to a few
+        thousand, not a product with 1.3 million at 65,536 pixels."""
+        qp, width, tol = self.qp, 2 * self.p, self.qp.tolerance
+        c = qp.cond
+        states = (self.base + c.Gamma @ self.v).reshape(self.N, qp.r)
+        flat, values = [], []
+        for k, rows, bound, _, index in self.row_subset.stages:
+            flat.append(k * width + index)
+            values.append(rows @ states[k] - bound[:, 0])
         others = np.flatnonzero(self.saturated & ~self.locked)
-        flat = np.unique(np.concatenate(undecided + [others]))
-        tol = self.qp.tolerance
-        values = excess.ravel()[flat]
+        if others.size:
+            # (A saturated row it did not lock and also left undecided is
+            # formed once: both ascending, membership by a search.)
+            undecided = (np.concatenate(flat) if flat
+                         else np.zeros(1, dtype=np.intp) - 1)
+            at = np.minimum(np.searchsorted(undecided, others),
+                            undecided.size - 1)
+            others = others[undecided[at] != others]
+            stage, column = np.divmod(others, width)
+            flat.append(others)
+            values.append(_row_excess(c.C, stage, column, states, c.y_min,
+                                      c.y_max))
+        if not flat:
+            return np.zeros(0, dtype=np.intp), np.zeros(0)
+        flat, values = np.concatenate(flat), np.concatenate(values)
         saturated = self.saturated.ravel()[flat]
         wrong = np.where(saturated, values < -tol, values > tol)
         # (`finite` is one row broadcast over the stages: indexed by column.)
         wrong &= self.finite[0][flat % width]
         wrong &= ~(self.in_set.ravel()[flat] | self.locked.ravel()[flat])
-        return flat[wrong]
+        order = np.argsort(flat[wrong], kind="stable")
+        return flat[wrong][order], values[wrong][order]
 
     # -- the answer
     def warm_sets(self):
@@ -2076,12 +2103,25 @@ class _SolveState:
                                        c.y_max).sum())
         return total
 
-    def _in_box(self):
+    def _in_box(self, round_off=False):
         """Whether ``v`` lies in the pinning test's box (its pinned inputs
         fixed, the others within their bounds): then every row the test
-        decided is decided at ``v`` (False: no test, or ``v`` outside by
-        round-off)."""
+        decided is decided at ``v`` (False: no test, or ``v`` outside).
+
+        With `round_off`, also a ``v`` beyond the free inputs' bounds by
+        so little that no row moves by half the tolerance (the largest
+        row sum of ``|G|`` times the excursion): a row violated everywhere
+        in the box stays violated by more than it, one satisfied
+        everywhere does not exceed it, so the rows on the wrong side are
+        still among the undecided and unlocked ones.  (After pivots the
+        dual method's free inputs end up to 6e-15 beyond a bound, at
+        10,000 pixels in most of the later hot steps' checks.)"""
         if self.row_subset is None or self.box is None:
             return False
         lower, upper = self.box
-        return bool(np.all(lower <= self.v) and np.all(self.v <= upper))
+        outside = max(float(np.max(lower - self.v, initial=0.0)),
+                      float(np.max(self.v - upper, initial=0.0)))
+        if outside == 0.0:
+            return True
+        return (round_off and outside * self.qp._markov_gains()["row_sum"]
+                <= self.qp.tolerance / 2)

@@ -431,13 +431,33 @@ def test_slack_total_after_pinning_is_every_saturated_rows_excess(
         lower, upper = self.box
         rng = np.random.default_rng(5)
         optimum = self.v.copy()
-        for point in [optimum] + [rng.uniform(lower, upper) for _ in range(4)]:
+        points = [optimum] + [rng.uniform(lower, upper) for _ in range(4)]
+        free = np.flatnonzero(lower < upper)
+        # (At scale 20 two inputs stay free, at 40 none.)
+        assert (free.size > 0) == (scale == 20.0)
+        if free.size:
+            # A free input beyond its bound by round-off (as the dual
+            # method's iterates end up: the check still reads only those
+            # rows) and by much more (every row read).
+            beyond = optimum.copy()
+            beyond[free[0]] = np.nextafter(upper[free[0]], np.inf)
+            self.v = beyond
+            assert self._in_box(round_off=True) and not self._in_box()
+            self.v = optimum.copy()
+            self.v[free[0]] = upper[free[0]] + 1e-3
+            assert not self._in_box(round_off=True)
+            points.append(beyond)
+        for point in points:
             self.v = point
             excess = self.rows_at_v()[1]
             full = self._wrong_rows(excess, self.N) & ~(self.in_set
                                                          | self.locked)
-            np.testing.assert_array_equal(self._wrong_in_box(excess),
-                                          np.flatnonzero(full))
+            flat, values = self._wrong_in_box()
+            np.testing.assert_array_equal(flat, np.flatnonzero(full))
+            at_point = (_offsets(qp, self.base)
+                        + _normals(qp) @ point).ravel()
+            np.testing.assert_allclose(values, at_point[flat], rtol=1e-12,
+                                       atol=1e-12)
             found.append(bool(full.any()))
         self.v = optimum
         self.rows_at_v()
