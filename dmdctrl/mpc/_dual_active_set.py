@@ -35,7 +35,8 @@ from ._layout import (_SINGLE_RANGE, _SINGLE_UNIT, SingleRows,
                       _all_rows_product, _checked_stage_excess,
                       _gathered_outputs, _largest_excess, _mask_rows,
                       _masked_total, _most_of, _row_blocks, _row_excess,
-                      _stage_counts, _stage_excess)
+                      _signed_row_sums, _stage_counts, _stage_excess,
+                      _wrong_side)
 from ._penalty_newton import penalty_newton_guess
 from ._working_set import first_stage_reach
 
@@ -653,8 +654,8 @@ class _DualActiveSetQP:
         p = self.p
         if 16 * np.count_nonzero(mask) > self.N * p:
             # (No index arrays of half a million rows.)
-            return _all_rows_product(mask[:, :p].astype(float) - mask[:, p:],
-                                     self.cond.C, self.cond.row_threads.threads)
+            return _signed_row_sums(mask, self.cond.C,
+                                    self.cond.row_threads.threads)
         return self._row_sums(*_mask_rows(mask))
 
     def _row_sums(self, stage, column, weight=None):
@@ -1536,13 +1537,8 @@ class _SolveState:
         """The mask of the rows of the first `stages` of `excess` on the
         wrong side: a saturated one back inside its bound, another beyond
         it."""
-        tol = self.qp.tolerance
-        saturated = self.saturated[:stages]
-        # (Not np.where on the masks: twice as long at 65,536 pixels.)
-        wrong = saturated & (excess < -tol)
-        wrong |= ~saturated & (excess > tol)
-        wrong &= self.finite[:stages]
-        return wrong
+        return _wrong_side(excess, self.saturated[:stages],
+                           self.finite[:stages], self.qp.tolerance)
 
     @property
     def many_rows(self):
@@ -1993,7 +1989,7 @@ class _SolveState:
         is locked, one satisfied everywhere is not violated), so only
         theirs are formed -- by their own output rows, tens to a few
         thousand, not a product with 1.3 million at 65,536 pixels."""
-        qp, width, tol = self.qp, 2 * self.p, self.qp.tolerance
+        qp, width = self.qp, 2 * self.p
         c = qp.cond
         states = (self.base + c.Gamma @ self.v).reshape(self.N, qp.r)
         flat, values = [], []
@@ -2016,10 +2012,9 @@ class _SolveState:
         if not flat:
             return np.zeros(0, dtype=np.intp), np.zeros(0)
         flat, values = np.concatenate(flat), np.concatenate(values)
-        saturated = self.saturated.ravel()[flat]
-        wrong = np.where(saturated, values < -tol, values > tol)
         # (`finite` is one row broadcast over the stages: indexed by column.)
-        wrong &= self.finite[0][flat % width]
+        wrong = _wrong_side(values, self.saturated.ravel()[flat],
+                            self.finite[0][flat % width], qp.tolerance)
         wrong &= ~(self.in_set.ravel()[flat] | self.locked.ravel()[flat])
         order = np.argsort(flat[wrong], kind="stable")
         return flat[wrong][order], values[wrong][order]

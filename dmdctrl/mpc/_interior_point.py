@@ -36,7 +36,8 @@ import dataclasses
 
 import numpy as np
 
-from ._layout import RowThreads, _all_rows_product, _stage_cost, _stage_excess
+from ._layout import (RowThreads, _all_rows_product, _signed_row_sums,
+                      _stage_cost, _stage_excess)
 from ._results import MPCError, MPCInfeasibleError
 from ._riccati import RiccatiFactor
 from ._working_set import first_stage_reach
@@ -506,9 +507,7 @@ class _InteriorPointQP:
         """Linear state terms ``rho sum_P a_i`` per stage (N, r)."""
         if penalty is None or not priced.any():
             return None
-        p = self.p
-        weights = priced[:, :p].astype(float) - priced[:, p:]
-        return penalty * (weights @ self.C)
+        return penalty * _signed_row_sums(priced, self.C)
 
     def _solution(self, dx0, iterate, rows, priced, outputs, excess, penalty,
                   iterations):

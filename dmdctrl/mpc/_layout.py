@@ -345,6 +345,28 @@ def _mask_rows(mask):
     return np.divmod(np.flatnonzero(mask), mask.shape[1])
 
 
+def _signed_row_sums(mask, C, threads=None):
+    """``sum s_i C_i`` over the set rows of each stage of an (N, 2 p) row
+    mask (``s = +1`` on the upper side, ``-1`` on the lower), (N, r): one
+    product with every pixel row (on `threads` when large,
+    :func:`_all_rows_product`)."""
+    p = C.shape[0]
+    return _all_rows_product(mask[:, :p].astype(float) - mask[:, p:], C,
+                             threads)
+
+
+def _wrong_side(excess, saturated, finite, tol):
+    """The rows of the dual method on the wrong side of their bound: a
+    saturated one back inside it (excess below ``-tol``), another beyond
+    it (above ``tol``); rows with an infinite bound never.  Elementwise
+    on masks of any shape (not ``np.where`` on them: twice as long at
+    65,536 pixels)."""
+    wrong = saturated & (excess < -tol)
+    wrong |= ~saturated & (excess > tol)
+    wrong &= finite
+    return wrong
+
+
 def _masked_total(mask, values):
     """``sum values[i]`` over the set entries of an (N, 2 p) row mask, for
     `values` of a row each (2 p,), finite (0 where the mask is never set,

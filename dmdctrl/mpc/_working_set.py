@@ -11,6 +11,7 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
+from ._layout import _signed_row_sums
 from ._results import MPCError, MPCInfeasibleError, QPSolution, SoftenedSolution, SparseQP
 
 #: PIQP KKT backends by the name :class:`~dmdctrl.mpc.MPC` accepts.
@@ -205,8 +206,7 @@ class _OutputBoundQP:
         then cost a cost vector, not thousands of slacks.
         """
         c = self.c.copy()
-        p = self.n_outputs
-        weights = (linear[:, :p].astype(float) - linear[:, p:]) @ self.C
+        weights = _signed_row_sums(linear, self.C)               # (stages, r)
         c[self.state_columns[:, None] + np.arange(self.C.shape[1])] += (
             self.penalty * weights)
         return c, -self.penalty * float(self.bound @ linear.sum(axis=0))
