@@ -317,6 +317,7 @@ class _DualActiveSetQP:
         # The problem the sets are the optimum of: (dx0, rho), or None.
         self._solved = None
         self._locked_last = 0           # the rows its solve locked
+        self._last_inputs = None        # its optimal inputs (N q,)
 
     # ----------------------------------------------------- factorisation
     def _basis(self, want, required=None):
@@ -393,6 +394,7 @@ class _DualActiveSetQP:
         self._warm_rows = [(int(k), int(i), 1.0) for k, i in rows if k < N]
         self._saturated = saturated
         self._solved = None
+        self._last_inputs = None
 
     # -------------------------------------------------------------- rows
     def _excess(self, X):
@@ -745,7 +747,18 @@ class _DualActiveSetQP:
         and guesses without counting them first (a check of every row
         fewer: 13 ms at 65,536 pixels).  Fewer locked rows (the reference
         plate's hot start) are counted: forcing the lock there as the plate
-        leaves its bound cost 300-900 pivots a step."""
+        leaves its bound cost 300-900 pivots a step.
+
+        Such a step's guess factors sets of its own, so the last sets are
+        not made dual feasible first: the guess starts from the last
+        optimum's inputs, shifted one stage (:meth:`_SolveState.warm_start`
+        with `inputs`), not from the exact solution of its shifted sets
+        (whose factorisation, 2.1 ms a step at 65,536 pixels, only gave that
+        start).  Measured alternately on the hot start, medians of 15
+        steps: 65,536 pixels 36.8-38.6 -> 34.9-35.8 ms, 25,600 pixels
+        16.8-17.5 -> 15.5-16.4 ms, the same pivots; 10,000 pixels
+        17.8-20.4 -> 14.7-15.8 ms, its later steps 175 pivots against
+        211.  Objectives equal to 9e-16."""
         self.reason = None
         try:
             return self._solve(dx0, rho, hot)
@@ -759,10 +772,11 @@ class _DualActiveSetQP:
         base = c.Phi @ dx0 + c.D
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
+        forced = s.soft and hot and self._locked_last > 10 * s.many_rows
         s.warm_start(self._warm_side, self._warm_rows, self._saturated,
-                     shift=not self._repeats(dx0, rho))
-        bulk = s.soft and ((hot and self._locked_last > 10 * s.many_rows)
-                           or s.many_violated())
+                     shift=not self._repeats(dx0, rho),
+                     inputs=self._last_inputs if forced else None)
+        bulk = forced or (s.soft and s.many_violated())
         self._locked_last = 0
         if bulk:
             changed = s.lock_certain()
@@ -776,6 +790,7 @@ class _DualActiveSetQP:
                 s.presaturate()
             elif changed:
                 s.lock_certain_factor()
+        s.factor_warm_sets()
         checks = 0
         iterations = 0
         while True:
@@ -801,6 +816,7 @@ class _DualActiveSetQP:
         solution = s.result(dx0, iterations, checks)
         self._warm_side, self._warm_rows = s.warm_sets()
         self._saturated = s.saturated.copy()
+        self._last_inputs = s.v.copy()
         self._solved = (np.array(dx0, dtype=float), rho)
         return solution
 
@@ -1494,6 +1510,8 @@ class _SolveState:
         self.box = None
         self._price = None
         self.is_exact, self.checked = False, None
+        # A warm start's sets not factored yet (warm_start with inputs).
+        self._unfactored = None
 
     def rows_at_v(self):
         """``(X, excess, outputs)`` at the current ``v``."""
@@ -1546,9 +1564,15 @@ class _SolveState:
         return 4 * _POOL_PER_STAGE * self.N
 
     # -- sets
-    def warm_start(self, side, rows, saturated, shift=True):
+    def warm_start(self, side, rows, saturated, shift=True, inputs=None):
         """The last solve's sets, shifted one stage (unless not `shift`:
-        the same step again), made dual feasible."""
+        the same step again), made dual feasible.
+
+        With the last optimum's `inputs` (N q,) the sets are kept but not
+        factored: ``v`` is those inputs, shifted likewise and clipped to
+        the box (the start of a guess, which factors sets of its own,
+        :meth:`presaturate`), and :meth:`factor_warm_sets` makes them dual
+        feasible if nothing has been factored by then."""
         q, N = self.qp.q, self.N
         side = side.reshape(N, q)
         lag = 1 if shift else 0
@@ -1565,7 +1589,31 @@ class _SolveState:
         kept = [(1, k - lag, i, sign) for k, i, sign in rows
                 if k >= lag and self.finite[0, i]
                 and (sign < 0) == bool(self.saturated[k - lag, i])]
-        self._dual_feasible(want, kept, guess_bounds=shift)
+        if inputs is None:
+            self._dual_feasible(want, kept, guess_bounds=shift)
+            return
+        self._unfactored = (want, kept, shift)
+        # What the pinning test and the guess read of the sets: the rows
+        # (in the set, priced by their multiplier) and a start.
+        self.kinds = list(kept)
+        self.in_set = np.zeros((N, 2 * self.p), dtype=bool)
+        for _, k, i, _ in kept:
+            self.in_set[k, i] = True
+        if shift:
+            inputs = inputs.reshape(N, q)
+            inputs = np.concatenate([inputs[1:], inputs[-1:]]).ravel()
+        self.v = np.clip(inputs, self.lower, self.upper)
+
+    def factor_warm_sets(self):
+        """Make the sets of a :meth:`warm_start` with inputs dual feasible,
+        its locked rows left out, unless they have been factored since (a
+        guess's sets replace them)."""
+        if self._unfactored is None:
+            return
+        want, kept, shift = self._unfactored
+        self._dual_feasible(
+            want, [kind for kind in kept if not self.locked[kind[1], kind[2]]],
+            guess_bounds=shift)
 
     def _dual_feasible(self, want, kept, guess_bounds=True):
         """Factor the inputs fixed in `want` and the pixel rows `kept`;
@@ -1704,6 +1752,9 @@ class _SolveState:
 
     def lock_certain_factor(self):
         """The sets made dual feasible after :meth:`lock_certain`."""
+        if self._unfactored is not None:
+            self.factor_warm_sets()
+            return
         rows = [kind for kind in self.kinds
                 if kind[0] == 1 and not self.locked[kind[1], kind[2]]]
         self._dual_feasible(self.wanted(), rows)
@@ -1726,6 +1777,7 @@ class _SolveState:
         """Factor a basis for the fixed inputs `want` and the general
         constraints `kinds` (the fixed inputs the basis lacks first, zero
         multipliers); a dependent constraint is skipped."""
+        self._unfactored = None
         mask, self.free, self.fixed, J0, self.H_fixed = self.qp._basis(
             want, self.pinned)
         self.fixed_pinned = self.pinned[self.fixed] != 0

@@ -595,6 +595,94 @@ def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
     assert len(counted) == len(solves) >= hot
 
 
+@pytest.mark.parametrize("shift", [True, False])
+def test_warm_start_with_inputs_defers_its_factor(shift):
+    """A warm start with the last inputs keeps the sets unfactored, ``v``
+    those inputs shifted one stage (not with `shift` False) and clipped to
+    the box; made dual feasible afterwards, its sets and ``v`` are those of
+    the warm start without inputs."""
+    qp, base, g = _hot_qp()
+    assert qp.solve(qp.dx0, RHO, hot=True) is not None
+    sets = (qp._warm_side, qp._warm_rows, qp._saturated)
+    assert sets[1] and sets[2].any()
+    inputs = np.random.default_rng(3).uniform(-0.5, 0.5, qp.nv)
+    State = _dual_active_set._SolveState
+    deferred = State(qp, base, g, RHO)
+    deferred.warm_start(*sets, shift=shift, inputs=inputs)
+    moved = inputs.reshape(qp.N, qp.q)
+    if shift:
+        moved = np.concatenate([moved[1:], moved[-1:]])
+    np.testing.assert_array_equal(
+        deferred.v, np.clip(moved.ravel(), qp.cond.du_min, qp.cond.du_max))
+    assert deferred._unfactored is not None
+    deferred.factor_warm_sets()
+    assert deferred._unfactored is None
+    plain = State(qp, base, g, RHO)
+    plain.warm_start(*sets, shift=shift)
+    np.testing.assert_allclose(deferred.v, plain.v, atol=1e-12)
+    assert deferred.kinds == plain.kinds
+    np.testing.assert_array_equal(deferred.in_set, plain.in_set)
+    np.testing.assert_array_equal(deferred.saturated, plain.saturated)
+
+
+def test_forced_hot_steps_guess_from_the_last_inputs(monkeypatch):
+    """A hot step that locks without counting does not factor the warm
+    sets first: its guess starts from the last optimum's inputs, shifted
+    one stage and clipped to the box.  Its steps equal those of the warm
+    start made dual feasible first (inputs 1e-9, objective 1e-12), and the
+    loop equals all-rows PIQP."""
+    monkeypatch.setattr(_dual_active_set, "_POOL_PER_STAGE", 1)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    State = _dual_active_set._SolveState
+    warm_start, factor = State.warm_start, State._dual_feasible
+    starts = []
+
+    def recorded(self, side, rows, saturated, shift=True, inputs=None):
+        warm_start(self, side, rows, saturated, shift=shift, inputs=inputs)
+        if inputs is not None:
+            N, q = self.N, self.qp.q
+            moved = inputs.reshape(N, q)
+            if shift:
+                moved = np.concatenate([moved[1:], moved[-1:]])
+            # Not factored, v the shifted inputs in the box.
+            assert self._unfactored is not None
+            np.testing.assert_array_equal(
+                self.v, np.clip(moved.ravel(), self.lower, self.upper))
+        starts.append(inputs is not None)
+
+    factored_before_lock = []
+    lock = State.lock_certain
+
+    def locking(self):
+        factored_before_lock.append(self._unfactored is None)
+        return lock(self)
+
+    monkeypatch.setattr(State, "warm_start", recorded)
+    monkeypatch.setattr(State, "lock_certain", locking)
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    guessed = hot_start_against(ours, peer, system, x, 6)
+    assert sum(starts) >= 2
+    assert factored_before_lock.count(False) == sum(starts)
+    # The same loop with every warm start factored first.
+    monkeypatch.setattr(State, "warm_start",
+                        lambda self, side, rows, saturated, shift=True,
+                        inputs=None: warm_start(self, side, rows, saturated,
+                                                shift=shift))
+    factored = []
+    monkeypatch.setattr(State, "_dual_feasible",
+                        lambda self, *args, **kwargs: factored.append(1)
+                        or factor(self, *args, **kwargs))
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    for (a, _), (b, _) in zip(guessed,
+                              hot_start_against(ours, peer, system, x, 6)):
+        np.testing.assert_allclose(a.inputs, b.inputs, atol=1e-9)
+        assert a.objective == pytest.approx(b.objective, rel=1e-12)
+    assert factored
+
+
 @pytest.mark.parametrize("many", [1, 500, 10 ** 9])
 def test_many_violated_from_the_first_stage_equals_the_full_count(many,
                                                                  monkeypatch):
