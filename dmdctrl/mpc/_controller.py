@@ -791,6 +791,32 @@ class MPC:
         return _largest_excess(excess, error, states, self.C, self.y_min,
                                self.y_max)
 
+    def _free_state(self, dx0):
+        """``x_1 - x_s`` with ``u_0 = u_s``: ``A dx_0`` plus the residual."""
+        return self.A @ dx0 + self._residual
+
+    def _prefetch_hot_outputs(self, x0, dx0, y0=None):
+        """After a hot step of the dual method (relaxed), the next step's
+        small products with every pixel row as one
+        (:meth:`~._layout.SingleRows.prefetch`, a large image): ``C x_0``
+        (the initial violation; not with `y0`), the free ``C x_1`` (the
+        first-stage test) and the input box's centre states (the pinning
+        test's first centres).  At 65,536 pixels the two one-state products
+        took 1.2-1.75 ms each; twelve states cost about what ten do.  A
+        step that turns out not to be hot has made one product of ten
+        states more."""
+        single = self._single_rows()
+        last = self.last
+        if (single is None or self._hot is None or last is None
+                or last.status != "DUAL_ACTIVE_SET" or not last.relaxed
+                or self._interior is not None or self._dual is not None):
+            return
+        states = [self._free_state(dx0)[None, :],
+                  self._hot.box_centre_states(self._hot.free_response(dx0))]
+        if y0 is None:
+            states.insert(0, x0[None, :])
+        single.prefetch(np.vstack(states), self._row_threads.threads)
+
     def _first_stage_infeasible(self, dx0):
         """True when some output of ``x_1`` misses its bound (by 1e3
         tolerances) whatever ``u_0`` is: the hard QP has no solution.
@@ -800,7 +826,7 @@ class MPC:
         (:func:`~._layout._checked_stage_excess`) and those the reach may
         decide recomputed (:func:`~._layout._any_above`): the test is the
         exact one."""
-        state = self.A @ dx0 + self._residual
+        state = self._free_state(dx0)
         margin = 1e3 * self.tolerance
         y_s = self.target.y
         y_low, y_high = self._y_bounds[0] - y_s, self._y_bounds[1] - y_s
@@ -913,8 +939,9 @@ class MPC:
         # The certified step's excess of every row, for the back-off check.
         self._certified_excess = None
         x0, initial_cost = self._initial(y, x0)
-        initial = self._initial_violation(x0, y0)
         dx0 = x0 - self.target.x
+        self._prefetch_hot_outputs(x0, dx0, y0)
+        initial = self._initial_violation(x0, y0)
         if self._interior is not None:
             step = self._interior_point_step(dx0)
         else:

@@ -767,9 +767,25 @@ class _DualActiveSetQP:
             self.forget()
             return None
 
+    def free_response(self, dx0):
+        """The stacked states ``Phi dx_0 + D`` with every input at its
+        target value (N r,)."""
+        c = self.cond
+        return c.Phi @ dx0 + c.D
+
+    def box_centre_states(self, base, lower=None, upper=None):
+        """The states (N, r) with the inputs at the centre of the box
+        ``[lower, upper]`` (default the input bounds') from the free
+        response `base`: the pinning test's first centres."""
+        c = self.cond
+        lower = c.du_min if lower is None else lower
+        upper = c.du_max if upper is None else upper
+        return (base + c.Gamma @ ((lower + upper) / 2)).reshape(self.N,
+                                                                self.r)
+
     def _solve(self, dx0, rho, hot=False):
         c = self.cond
-        base = c.Phi @ dx0 + c.D
+        base = self.free_response(dx0)
         g = c.G @ base
         s = _SolveState(self, base, g, rho)
         forced = s.soft and hot and self._locked_last > 10 * s.many_rows
@@ -1393,9 +1409,9 @@ class _RowRanges:
     def __init__(self, qp, base, lower, upper):
         self.qp, self.base = qp, base
         self.lower, self.upper = lower.copy(), upper.copy()
-        c, N, r = qp.cond, qp.N, qp.r
+        c = qp.cond
         self.spread = qp._box_spread(self.upper - self.lower)
-        states = (base + c.Gamma @ ((lower + upper) / 2)).reshape(N, r)
+        states = qp.box_centre_states(base, lower, upper)
         single = qp._single_rows()
         pair = (None if single is None
                 else single.outputs(states, c.row_threads.threads))

@@ -157,6 +157,8 @@ class SingleRows:
         terms = r + 4
         self.gamma = terms * _SINGLE_UNIT / (1.0 - terms * _SINGLE_UNIT)
         self.largest = float(self.norms.max(initial=0.0))
+        # The last prefetch: (states, outputs, error), or None.
+        self._prefetched = None
 
     @classmethod
     def of(cls, C):
@@ -171,7 +173,42 @@ class SingleRows:
         """``(outputs, error)`` of the states (N, r): ``x_k' C'`` in single
         precision (N, p, float32) and its :class:`SingleError`; None when a
         bound would leave single precision's range (then: the double
-        product)."""
+        product).
+
+        States equal to consecutive rows of the last :meth:`prefetch`'s
+        are not multiplied again: their rows of its product are returned
+        (read-only), with their own bounds."""
+        if self._prefetched is not None:
+            remembered, outputs, error = self._prefetched
+            count = states.shape[0]
+            for start in range(remembered.shape[0] - count + 1):
+                if np.array_equal(remembered[start:start + count], states):
+                    rows = slice(start, start + count)
+                    return outputs[rows], SingleError(error.stage[rows],
+                                                      error.pixel)
+        return self._product(states, threads)
+
+    def prefetch(self, states, threads=None):
+        """Multiply the `states` (M, r) now, for the :meth:`outputs` of
+        some of their rows that follow (until the next prefetch).
+
+        A step's products of a few states each (the controller's initial
+        outputs and free first-stage outputs, the pinning test's box
+        centres) are then one: a product with more states costs about the
+        same as with fewer at these sizes (single-precision ``X C'`` at
+        65,536 x 205 with 12 states as long as with 10; a separate
+        one-state product 1.2-1.75 ms).  A bound beyond single precision's
+        range prefetches nothing."""
+        pair = self._product(states, threads)
+        if pair is None:
+            self._prefetched = None
+            return
+        outputs, error = pair
+        outputs.flags.writeable = False
+        self._prefetched = (np.array(states, dtype=float), outputs, error)
+
+    def _product(self, states, threads):
+        """:meth:`outputs` formed (None: out of single range)."""
         scale = np.sqrt(np.einsum("ij,ij->i", states, states))
         if not (np.isfinite(scale).all()
                 and scale.max(initial=0.0) * self.largest < _SINGLE_RANGE):

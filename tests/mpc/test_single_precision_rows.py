@@ -6,7 +6,8 @@ equal in both precisions."""
 import numpy as np
 import pytest
 
-from dmdctrl.mpc import _layout
+from dmdctrl.mpc import _dual_active_set, _layout
+from dmdctrl.mpc._controller import MPC
 from mpc_helpers import controllers, random_system
 
 GAMMA = lambda r: (r + 4) * 2.0 ** -24 / (1 - (r + 4) * 2.0 ** -24)
@@ -36,6 +37,101 @@ def test_products_are_within_their_bound_and_it_is_gamma_r_times_the_norms():
     np.testing.assert_allclose(error.at(np.array([3, 6]), np.array([0, 299])),
                                bound[[3, 6], [0, 299]], rtol=0)
     np.testing.assert_allclose(error.stage_largest(), bound.max(axis=1), rtol=0)
+
+
+def test_prefetched_rows_are_returned_with_their_own_bounds():
+    """Consecutive rows of a prefetch come from its product (read-only),
+    within their own bounds, which are those of a product of theirs
+    alone; other states, and every state after a prefetch out of range,
+    are multiplied."""
+    C, C_rows = _rows()
+    single = _layout.SingleRows(C)
+    rng = np.random.default_rng(7)
+    states = rng.standard_normal((12, C.shape[1])) * np.logspace(-4, 4, 12)[:, None]
+    single.prefetch(states)
+    for start, count in ((0, 1), (1, 1), (2, 10), (0, 12), (11, 1)):
+        part = states[start:start + count].copy()
+        outputs, error = single.outputs(part)
+        assert not outputs.flags.writeable
+        alone = _layout.SingleRows(C).outputs(part)
+        np.testing.assert_allclose(error.table(), alone[1].table(),
+                                   rtol=1e-15)
+        assert np.all(np.abs(outputs.astype(float) - part @ C_rows)
+                      <= error.table())
+    for other in (states[:2] * (1 + 1e-15), states[[0, 2]],
+                  states[3:1:-1]):
+        outputs, error = single.outputs(other)
+        assert outputs.flags.writeable
+        assert np.all(np.abs(outputs.astype(float) - other @ C_rows)
+                      <= error.table())
+    single.prefetch(np.full((2, C.shape[1]), 1e30))
+    outputs, _ = single.outputs(states[:1])
+    assert outputs.flags.writeable
+
+
+def test_a_hot_steps_small_products_are_one_after_a_hot_step(monkeypatch):
+    """After a relaxed step of the dual method the working set's next step
+    multiplies x_0, its free x_1 and the box's centres in one product: the
+    initial violation, the first-stage test and the pinning test's first
+    centres multiply nothing; every step equals that of the loop without
+    the prefetch to round-off."""
+    monkeypatch.setattr(_layout, "_SINGLE_PRODUCT", 0)
+    # (Few rows count as many: the hot steps lock and pin at once.)
+    monkeypatch.setattr(_dual_active_set, "_POOL_PER_STAGE", 1)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x0 = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    options = dict(horizon=6, u_min=-0.3, u_max=0.3, y_min=-0.5, y_max=0.5)
+    inside, products = [None], []
+    product = _layout.SingleRows._product
+    monkeypatch.setattr(_layout.SingleRows, "_product",
+                        lambda self, states, threads: products.append(
+                            (inside[0], states.shape[0]))
+                        or product(self, states, threads))
+    for owner, name in ((MPC, "_initial_violation"),
+                        (MPC, "_first_stage_infeasible"),
+                        (_dual_active_set._RowRanges, "__init__")):
+        def counted(self, *args, _plain=getattr(owner, name), _name=name):
+            inside[0] = _name
+            try:
+                return _plain(self, *args)
+            finally:
+                inside[0] = None
+        monkeypatch.setattr(owner, name, counted)
+
+    def loop():
+        mpc, = controllers(system, reference, {}, **options)
+        records, steps, x = [], [], x0
+        for _ in range(5):
+            products.clear()
+            u = mpc.control(system.C @ x)
+            records.append(mpc.last)
+            steps.append(list(products))
+            x = system.A @ x + system.B @ u
+        return records, steps
+
+    prefetched, steps = loop()
+    after_hot = [k for k in range(1, 5) if prefetched[k - 1].relaxed
+                 and prefetched[k - 1].status == "DUAL_ACTIVE_SET"]
+    assert len(after_hot) >= 2
+    for k in after_hot:
+        assert steps[k][0] == (None, 6 + 2)
+        assert [owner for owner, _ in steps[k] if owner] == []
+    monkeypatch.setattr(MPC, "_prefetch_hot_outputs",
+                        lambda self, *args: None)
+    plain, plain_steps = loop()
+    for ours, peer in zip(prefetched, plain):
+        assert ours.status == peer.status
+        assert ours.objective == pytest.approx(peer.objective, rel=1e-12)
+        assert ours.max_violation == pytest.approx(peer.max_violation,
+                                                   rel=1e-12, abs=1e-14)
+        assert ours.initial_violation == pytest.approx(
+            peer.initial_violation, rel=1e-12, abs=1e-14)
+        np.testing.assert_allclose(ours.inputs, peer.inputs, atol=1e-10)
+    # Without it each of the three multiplies (the centres in the pinning).
+    assert {owner for owner, _ in plain_steps[after_hot[0]] if owner} == {
+        "_initial_violation", "_first_stage_infeasible", "__init__"}
 
 
 def test_small_or_out_of_range_rows_and_states_stay_double(monkeypatch):
