@@ -33,7 +33,8 @@ import scipy.linalg
 from . import _penalty_newton
 from ._layout import (_SINGLE_RANGE, _SINGLE_UNIT, SingleRows,
                       _all_rows_product, _checked_stage_excess,
-                      _gathered_outputs, _largest_excess, _mask_rows,
+                      _gathered_outputs, _largest_excess,
+                      _largest_masked_excess, _mask_rows,
                       _masked_total, _most_of, _row_blocks, _row_excess,
                       _signed_row_sums, _stage_counts, _stage_excess,
                       _wrong_side)
@@ -101,7 +102,7 @@ class DualSolution:
 
     inputs: np.ndarray        # (N, q)
     states: np.ndarray        # (N, r)
-    outputs: np.ndarray       # (p, N)
+    outputs: np.ndarray       # (p, N); None: relaxed after pinning
     objective: float
     max_violation: float
     slack: float
@@ -2093,6 +2094,15 @@ class _SolveState:
         return self.wanted(), [kind[1:] for kind in self.kinds if kind[0] == 1]
 
     def result(self, dx0, iterations, checks):
+        """The :class:`DualSolution` at ``v``: its objective, largest
+        violation and slack exact."""
+        if (self.locked.any() and self._in_box()
+                and not self._checked_at(self.v)):
+            return self._locked_result(dx0, iterations, checks)
+        return self._checked_result(dx0, iterations, checks)
+
+    def _checked_result(self, dx0, iterations, checks):
+        """:meth:`result` from a check of every row at ``v``."""
         qp, c = self.qp, self.qp.cond
         v = self.v
         X, excess, outputs = self.rows_at_v()     # the last check's
@@ -2131,6 +2141,40 @@ class _SolveState:
             inputs=v.reshape(qp.N, qp.q), states=X.reshape(qp.N, qp.r),
             outputs=outputs, objective=cost, max_violation=largest,
             slack=most_slack, relaxed=relaxed,
+            rows=np.count_nonzero(self.in_set), iterations=iterations,
+            checks=checks)
+
+    def _locked_result(self, dx0, iterations, checks):
+        """:meth:`result` with ``v`` in the pinning test's box and rows
+        locked: they are violated by more than the tolerance (the optimum
+        is relaxed, no prediction is made from its outputs: None), and the
+        largest slack is the saturated rows' largest excess, the locked
+        ones' from one product (:func:`~._layout._largest_masked_excess`)
+        and the others' gathered; no check of every row."""
+        qp, c = self.qp, self.qp.cond
+        N, r = self.N, qp.r
+        X = self.base + c.Gamma @ self.v
+        states = X.reshape(N, r)
+        single = qp._single_rows()
+        pair = (None if single is None
+                else single.outputs(states, c.row_threads.threads))
+        if pair is None:
+            pair = (_all_rows_product(states, c._C_rows,
+                                      c.row_threads.threads), None)
+        most_slack = _largest_masked_excess(*pair, self.locked, states, c.C,
+                                            c.y_min, c.y_max)
+        stage, column = _mask_rows(self.saturated & ~self.locked)
+        if stage.size:
+            most_slack = max(most_slack, float(_row_excess(
+                c.C, stage, column, states, c.y_min, c.y_max).max()))
+        cost = float(c._cost(dx0, states, self.v.reshape(N, qp.q)))
+        cost += self.rho * self._exact_slack_total(None, X)
+        return DualSolution(
+            inputs=self.v.reshape(N, qp.q), states=states, outputs=None,
+            objective=cost,
+            max_violation=max(most_slack, self.row_subset.largest_excess(X),
+                              0.0),
+            slack=most_slack, relaxed=True,
             rows=np.count_nonzero(self.in_set), iterations=iterations,
             checks=checks)
 

@@ -332,17 +332,70 @@ def _largest_excess(excess, error, states, C, y_low, y_high, rows=None):
                            initial=0.0))
     if error is None or largest <= 0.0:
         return max(largest, 0.0)
-    p = excess.shape[1] // 2
     widest = error.stage_largest()
     candidate = excess >= (largest - widest.max() - widest)[:, None]
     if rows is not None:
         candidate &= rows
     stage, column = _mask_rows(candidate)
-    values = excess[stage, column]
-    bound = error.at(stage, column % p)
+    return max(_exact_largest(stage, column, excess[stage, column], error,
+                              states, C, y_low, y_high), 0.0)
+
+
+def _exact_largest(stage, column, values, error, states, C, y_low, y_high):
+    """The exact largest excess of the rows (stage, column) of an (N, 2 p)
+    table whose single-precision `values` are within `error` (a
+    :class:`SingleError`) of it, every row that may be the largest among
+    them (within its bound of the largest lower bound) recomputed from
+    `C`; -inf for no rows."""
+    if not stage.size:
+        return -np.inf
+    bound = error.at(stage, column % C.shape[0])
     keep = values + bound >= float(np.max(values - bound))
-    exact = _row_excess(C, stage[keep], column[keep], states, y_low, y_high)
-    return max(float(exact.max(initial=0.0)), 0.0)
+    return float(_row_excess(C, stage[keep], column[keep], states, y_low,
+                             y_high).max())
+
+
+def _largest_masked_excess(outputs, error, mask, states, C, y_low, y_high):
+    """The exact largest excess over the rows of `mask` (N, 2 p) of the
+    outputs (N, p) of the `states` (single precision within `error`, a
+    :class:`SingleError`; None: exact), -inf for none.
+
+    Stage by stage through one reused row, with no (N, 2 p) table of the
+    excess (:func:`_largest_excess` reads a check's): the largest over the
+    mask, then the rows within the stages' bounds of it, then
+    :func:`_exact_largest`.  At 65,536 pixels the table and its pass took
+    about 2.7 ms a step beyond the product."""
+    N, p = outputs.shape
+    value = np.empty(p)
+    def excess(k, side):
+        if side == 0:
+            np.subtract(outputs[k], y_high, out=value)
+            return value, mask[k, :p]
+        np.subtract(y_low, outputs[k], out=value)
+        return value, mask[k, p:]
+
+    maxima = np.full((N, 2), -np.inf)
+    with np.errstate(invalid="ignore"):      # inf - inf: no bound
+        for k in range(N):
+            for side in range(2):
+                values, rows = excess(k, side)
+                maxima[k, side] = np.max(values, where=rows, initial=-np.inf)
+    largest = float(maxima.max(initial=-np.inf))
+    if error is None or largest == -np.inf:
+        return largest
+    widest = error.stage_largest()
+    threshold = largest - widest.max() - widest
+    stage, column, values = [], [], []
+    with np.errstate(invalid="ignore"):
+        for k, side in zip(*np.nonzero(maxima >= threshold[:, None])):
+            row, rows = excess(k, side)
+            index = np.flatnonzero(rows & (row >= threshold[k]))
+            stage.append(np.full(index.size, k))
+            column.append(index + side * p)
+            values.append(row[index])
+    return _exact_largest(np.concatenate(stage), np.concatenate(column),
+                          np.concatenate(values), error, states, C, y_low,
+                          y_high)
 
 
 def _any_above(values, bound, limit, exact):

@@ -595,6 +595,46 @@ def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
     assert len(counted) == len(solves) >= hot
 
 
+def test_locked_result_is_that_of_a_check_of_every_row(monkeypatch,
+                                                        precision):
+    """A result with v in the pinning test's box and rows locked (no check
+    of every row, no outputs) has the objective, largest violation and
+    slack of the result from a check of every row, and is relaxed."""
+    monkeypatch.setattr(_dual_active_set, "_POOL_PER_STAGE", 1)
+    State = _dual_active_set._SolveState
+    result, compared = State.result, []
+
+    def both(self, dx0, iterations, checks):
+        ours = result(self, dx0, iterations, checks)
+        if ours.outputs is None:
+            full = self._checked_result(dx0, iterations, checks)
+            assert full.relaxed and ours.relaxed
+            assert ours.objective == pytest.approx(full.objective, rel=1e-13)
+            assert ours.max_violation == pytest.approx(full.max_violation,
+                                                       rel=1e-13)
+            assert ours.slack == pytest.approx(full.slack, rel=1e-13)
+            np.testing.assert_array_equal(ours.inputs, full.inputs)
+            compared.append(ours.slack)
+            # Its most violated locked rows unlocked (still saturated): the
+            # same slack, from the other saturated rows.
+            X = (self.base + self.qp.cond.Gamma @ self.v).reshape(self.N, -1)
+            excess = np.where(self.locked, _offsets(self.qp, X.ravel()),
+                              -np.inf)
+            self.locked = self.locked & (excess < excess.max() - 1e-9)
+            unlocked = self._locked_result(dx0, iterations, checks)
+            assert unlocked.slack == pytest.approx(full.slack, rel=1e-13)
+        return ours
+
+    monkeypatch.setattr(State, "result", both)
+    system = random_system(11, p=400)
+    rng = np.random.default_rng(1)
+    reference = system.C @ rng.uniform(-0.2, 0.2, 4)
+    x = 40.0 * np.linalg.lstsq(system.C, np.ones(400), rcond=None)[0]
+    ours, peer = controllers(system, reference, {}, ALL_ROWS, **OPTIONS)
+    hot_start_against(ours, peer, system, x, 6)
+    assert len(compared) >= 2 and min(compared) > 0
+
+
 @pytest.mark.parametrize("shift", [True, False])
 def test_warm_start_with_inputs_defers_its_factor(shift):
     """A warm start with the last inputs keeps the sets unfactored, ``v``

@@ -134,6 +134,41 @@ def test_a_hot_steps_small_products_are_one_after_a_hot_step(monkeypatch):
         "_initial_violation", "_first_stage_infeasible", "__init__"}
 
 
+@pytest.mark.parametrize("precision", ["single", "double"])
+def test_largest_masked_excess_is_the_masks_exact_largest(precision):
+    """Over masks from none to every row, with infinite bounds and rows
+    whose excess ties with the largest to within the single-precision
+    bound: the exact largest of the dense excess (-inf for no row)."""
+    C, C_rows = _rows(6, r=10, p=400)
+    p = C.shape[0]
+    rng = np.random.default_rng(9)
+    states = rng.standard_normal((5, C.shape[1]))
+    exact = states @ C_rows
+    y_high, y_low = exact[1] - 0.5, exact[2] + 0.25
+    # Ties: rows of stage 3 whose excess is the largest's within 1e-9.
+    y_high[:40] = exact[3, :40] - 40.0 - rng.uniform(0, 1e-9, 40)
+    y_high[50:60], y_low[60:70] = np.inf, -np.inf
+    dense = np.concatenate([exact - y_high, y_low - exact], axis=1)
+    if precision == "single":
+        outputs, error = _layout.SingleRows(C).outputs(states)
+    else:
+        outputs, error = exact, None
+    for share in (0.0, 0.002, 0.3, 1.0):
+        mask = rng.random(dense.shape) < share
+        got = _layout._largest_masked_excess(outputs, error, mask, states, C,
+                                             y_low, y_high)
+        expected = float(np.max(dense, where=mask, initial=-np.inf))
+        if expected == -np.inf:
+            assert got == -np.inf
+        else:
+            assert got == pytest.approx(expected, rel=1e-15, abs=1e-15)
+    mask = np.zeros(dense.shape, dtype=bool)
+    mask[3, :40] = True
+    got = _layout._largest_masked_excess(outputs, error, mask, states, C,
+                                         y_low, y_high)
+    assert got == pytest.approx(dense[3, :40].max(), rel=1e-15)
+
+
 def test_small_or_out_of_range_rows_and_states_stay_double(monkeypatch):
     C, C_rows = _rows()
     assert _layout.SingleRows.of(C) is None           # below 2^21 entries
