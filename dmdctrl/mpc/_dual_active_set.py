@@ -695,7 +695,14 @@ class _DualActiveSetQP:
         counts = _stage_counts(rows)
         # An update pays when it needs no product with every row.
         limit = rows.size // 32
-        for index, (before, sums, updates, before_counts) in enumerate(
+        # (A stage changes by at least the change of its count: a lower
+        # bound on each candidate's changed rows, by which most are ruled
+        # out and the others compared in turn, until none can change fewer
+        # than the best so far.  The first candidate under the limit is not
+        # the best: at 65,536 pixels a hot step's certain rows are the last
+        # step's with 11,900 rows changed, shifted one stage with 2,500.)
+        candidates = []
+        for index, (before, _, updates, before_counts) in enumerate(
                 self._sums):
             if updates >= _SUMS_UPDATES:
                 continue
@@ -706,24 +713,32 @@ class _DualActiveSetQP:
                 if shift:
                     expected = np.append(before_counts[1:], before_counts[-1]
                                          if copy_last else 0)
-                # (A stage changes by at least the change of its count:
-                # most candidates are ruled out without comparing rows.)
-                if np.abs(counts - expected).sum() > limit:
-                    continue
-                mask, base = before, sums
-                if shift:
-                    last = before[-1:] if copy_last else np.zeros_like(before[:1])
-                    mask = np.concatenate([before[1:], last])
-                    base = np.concatenate([sums[1:], sums[-1:] if copy_last
-                                           else np.zeros_like(sums[:1])])
-                changed = rows != mask
-                if np.count_nonzero(changed) <= limit:
-                    stage, column = _mask_rows(changed)
-                    joining = rows[stage, column]
-                    result = base + self._row_sums(
-                        stage, column, np.where(joining, 1.0, -1.0))
-                    self._remember_sums(rows, result, updates + 1, index)
-                    return result
+                least = int(np.abs(counts - expected).sum())
+                if least <= limit:
+                    candidates.append((least, index, shift, copy_last))
+        best = None
+        for least, index, shift, copy_last in sorted(candidates):
+            if best is not None and least >= best[0]:
+                break
+            before, sums, updates, _ = self._sums[index]
+            mask, base = before, sums
+            if shift:
+                last = before[-1:] if copy_last else np.zeros_like(before[:1])
+                mask = np.concatenate([before[1:], last])
+                base = np.concatenate([sums[1:], sums[-1:] if copy_last
+                                       else np.zeros_like(sums[:1])])
+            changed = rows != mask
+            count = np.count_nonzero(changed)
+            if count <= limit and (best is None or count < best[0]):
+                best = (count, changed, base, updates, index)
+        if best is not None:
+            _, changed, base, updates, index = best
+            stage, column = _mask_rows(changed)
+            joining = rows[stage, column]
+            result = base + self._row_sums(stage, column,
+                                           np.where(joining, 1.0, -1.0))
+            self._remember_sums(rows, result, updates + 1, index)
+            return result
         result = self._mask_sums(rows)
         self._remember_sums(rows, result, 0)
         return result

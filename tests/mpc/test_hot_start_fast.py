@@ -561,6 +561,31 @@ def test_cached_sums_follow_the_rows_that_changed(monkeypatch):
     assert sum(summed) == 7
 
 
+def test_cached_sums_update_from_the_mask_nearest_the_rows(monkeypatch):
+    """Of the remembered masks, as they are and shifted one stage, the
+    update starts from the one with the fewest changed rows, not from the
+    first within the limit: a hot step's certain rows are the last step's
+    shifted with the last stage repeated, and a few rows changed."""
+    qp, _, _ = _hot_qp()
+    c, p, N = qp.cond, qp.p, qp.N
+    rng = np.random.default_rng(4)
+    # Stages alike but not equal: the unshifted mask is within the limit.
+    stage = rng.random(2 * p) < 0.5
+    before = np.array([stage ^ (rng.random(2 * p) < 0.01) for _ in range(N)])
+    qp._cached_sums(before)
+    rows = np.concatenate([before[1:], before[-1:]])
+    rows.flat[rng.choice(rows.size, 5, replace=False)] ^= True
+    assert np.count_nonzero(rows != before) <= rows.size // 32
+    summed = []
+    original = qp._row_sums
+    monkeypatch.setattr(qp, "_row_sums",
+                        lambda stage, column, *weight: summed.append(stage.size)
+                        or original(stage, column, *weight))
+    dense = (rows[:, :p].astype(float) - rows[:, p:]) @ c.C
+    np.testing.assert_allclose(qp._cached_sums(rows), dense, atol=1e-12)
+    assert summed == [5]
+
+
 def test_hot_steps_after_many_locked_rows_skip_the_count(monkeypatch):
     """A hot step after a solve that locked ten times the rows that count
     as many locks again without counting the violated rows (one check of
