@@ -87,7 +87,10 @@ precision".  At every size the hot-start test's spreads (sums of the
 pixels' absolute Markov parameters, single precision already) are
 single-precision products bounded from the side that keeps them outer
 bounds, so that test stays exact; up to 64 MB that table is also kept
-column by column (14 MB at 10,000 pixels, 37 MB at 25,600).
+column by column (14 MB at 10,000 pixels, 37 MB at 25,600).  After a hot
+step the next step's small products (the initial and free first-stage
+outputs, the test's first centres) are one single-precision product of
+``N + 2`` states, which costs what one of ``N`` does.
 """
 
 from ._controller import MPC
