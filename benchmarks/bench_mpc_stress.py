@@ -70,6 +70,13 @@ in the statuses.
 ``--only NAME[,NAME]`` runs only the scenarios whose name contains one of
 the given texts (e.g. ``--only hot`` or ``--only "nominal,10,000 px"``).
 
+``--repeats K`` runs each scenario K times (the loop once, its recorded
+measurements replayed on K - 1 fresh controllers: the same steps): the
+median column is the median of the K runs' medians, the worst the worst
+step of all, and the statuses give the medians' range.  On a machine
+whose speed drifts within minutes one run's median can be 50 % off
+another's.
+
 The machine's own speed is printed before the scenarios and after them
 (:func:`machine_speed`: the kernels the large steps are made of, timed on
 seeded data).  On a shared machine it drifts by 30-50 % within an hour;
@@ -80,6 +87,7 @@ Run: ``PYTHONPATH=. python benchmarks/bench_mpc_stress.py [--quick|--full]``
 
 import argparse
 import contextlib
+import re
 import resource
 import time
 import tracemalloc
@@ -158,6 +166,23 @@ def closed_loop_measurements(plant, mpc, steps, x0, noise):
     return measurements, np.array(times), infos
 
 
+def only_texts(only):
+    """The texts of ``--only``: split at commas, but not at a thousands
+    separator ("nominal,10,000 px hot" is "nominal" and "10,000 px hot")."""
+    return [text for text in re.split(r",(?!\d{3}(?:\D|$))", only) if text]
+
+
+def replayed_times(make, measurements):
+    """Step times of the recorded measurements replayed on a fresh MPC (the
+    same steps: the loop is deterministic)."""
+    mpc = make()
+    times = []
+    for y in measurements:
+        mpc.control(y)
+        times.append(mpc.last.solve_time)
+    return np.array(times)
+
+
 def peak_memory(make, measurements):
     """Largest traced allocation peak of one step, replayed on a fresh MPC."""
     mpc = make()
@@ -189,7 +214,7 @@ def agreement(make_peer, measurements, infos, which):
 
 def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
              noise=0.0, large=False):
-    if args.only and not any(text in name for text in args.only.split(",")):
+    if args.only and not any(text in name for text in only_texts(args.only)):
         return
     def make(**options):
         mpc = dc.MPC(model, horizon=horizon, **options)
@@ -201,6 +226,8 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
     try:
         measurements, times, infos = closed_loop_measurements(
             plant, make(**ours), args.steps, x0, noise)
+        runs = [times] + [replayed_times(lambda: make(**ours), measurements)
+                          for _ in range(args.repeats - 1)]
         peak = peak_memory(lambda: make(**ours), measurements)
     except MemoryError:
         print(f"{name:18s} MemoryError under the {args.memory_cap:g} GB cap "
@@ -238,14 +265,19 @@ def scenario(name, plant, model, args, *, reference, horizon=10, x0=None,
                 peer_failed = True
     statuses = sorted({info.status + ("/relaxed" if info.relaxed else "")
                        for info in infos})
+    medians = [float(np.median(run)) for run in runs]
+    median, worst = float(np.median(medians)), max(run.max() for run in runs)
+    if len(runs) > 1:
+        statuses.append(f"(medians {1e3 * min(medians):.2f}-"
+                        f"{1e3 * max(medians):.2f} ms in {len(runs)} runs)")
     if peer is not None and (peer[0] != "piqp" or peer_failed):
         statuses.append(f"(peer: {peer[0]}"
                         + (": MemoryError)" if peer_failed else ")"))
-    print(f"{name:18s} {1e3 * np.median(times):9.2f} {1e3 * times.max():9.1f} "
+    print(f"{name:18s} {1e3 * median:9.2f} {1e3 * worst:9.1f} "
           f"{peak:8.1f} {max(i.rows for i in infos):7d} "
           f"{max(i.solves for i in infos):6d} "
           f"{max(i.iterations for i in infos):6d} {difference:9.1e} "
-          f"{1e3 * peer_time:9.0f} {peer_time / np.median(times):8.0f}x  "
+          f"{1e3 * peer_time:9.0f} {peer_time / median:8.0f}x  "
           f"{', '.join(statuses)}")
 
 
@@ -335,10 +367,16 @@ def main():
                         help="comma-separated texts: run only the scenarios "
                         "whose name contains one of them (horizon 40 then "
                         "also with --quick)")
+    parser.add_argument("--repeats", type=int, default=1,
+                        help="runs of each scenario (the recorded "
+                        "measurements replayed on fresh controllers): the "
+                        "median of their medians, the worst of every step")
     parser.add_argument("--peer-cap", type=float, default=60.0,
                         help="skip the all-rows peer at a larger image when "
                         "its step would take longer (s, estimated)")
     args = parser.parse_args()
+    if args.repeats < 1:
+        parser.error(f"--repeats must be at least 1, got {args.repeats}")
     if 0 < args.memory_cap < 1:
         parser.error(f"--memory-cap must be 0 (none) or at least 1 GB, got "
                      f"{args.memory_cap:g}")
@@ -384,7 +422,7 @@ def main():
     for side in sides:
         label = f"{side * side:,} px"
         if args.only and not any(text in label for text in
-                                 args.only.split(",")):
+                                 only_texts(args.only)):
             continue                      # (the fit alone takes seconds)
         big = larger_plant(side)
         big_model = larger_model(big, side)
