@@ -17,8 +17,8 @@ from ._dual_active_set import _DualActiveSetQP
 from ._interior_point import _InteriorPointQP
 from ._layout import (RowThreads, SingleRows, _all_rows_product,
                       _any_above, _block_matrix, _check_horizon,
-                      _checked_stage_excess, _largest_excess, _row_excess,
-                      _stage_layout)
+                      _checked_stage_excess, _largest_masked_excess,
+                      _row_excess, _stage_layout)
 from ._margins import tightened_bounds
 from ._iosystem import mpc_iosystem
 from ._offset_free import OffsetFreeTracking, _model_view, offset_free_estimator
@@ -785,11 +785,16 @@ class MPC:
                                                self.y_min - y0),
                                     0).max(initial=0.0))
         states = x0[None, :]
-        _, excess, error = _checked_stage_excess(
-            states, self.C, single, self.y_min, self.y_max, 0.0,
-            self._row_threads.threads)
-        return _largest_excess(excess, error, states, self.C, self.y_min,
-                               self.y_max)
+        pair = single.outputs(states, self._row_threads.threads)
+        if pair is None:
+            # (Beyond single precision's range: the double product.)
+            return self._initial_violation(
+                x0, _all_rows_product(self.C, x0, self._row_threads.threads))
+        # (Its largest excess from the product directly: no table of every
+        # row's excess and no recomputation of the rows near a bound.)
+        every = np.ones((1, 2 * self.C.shape[0]), dtype=bool)
+        return max(_largest_masked_excess(*pair, every, states, self.C,
+                                          self.y_min, self.y_max), 0.0)
 
     def _free_state(self, dx0):
         """``x_1 - x_s`` with ``u_0 = u_s``: ``A dx_0`` plus the residual."""
