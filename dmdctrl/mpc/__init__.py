@@ -57,7 +57,7 @@ loaded BLAS libraries once, on first use, and each call then reads and sets
 their counts) and the caller's setting is restored on return.  ``blas_threads=None`` keeps the caller's
 setting (e.g. to manage threads around a whole loop).  Large one-off work
 (fits, Gramians) keeps all threads.  So do a step's products with every
-pixel row once ``C`` holds ``2^21`` entries (16 MB: 26,000 pixels at ``r =
+pixel row once ``C`` holds ``2^19`` entries (4 MB: 6,554 pixels at ``r =
 80``; the projection ``C^+ y``, the full checks, the dual method's box
 centres): they run on the threads the caller had when the call began.
 Each reads all of ``C`` (107 MB at 65,536 pixels and ``r = 205``: a check
@@ -72,7 +72,8 @@ every product on one thread, run the caller itself on one
 
 Single precision
 ----------------
-From the same size on, these products but the projection (the checks, the
+From ``2^21`` entries of ``C`` on (16 MB: 26,000 pixels at ``r = 80``),
+these products but the projection (the checks, the
 box centres, the initial and the first stage's free outputs) multiply
 ``C`` rounded to single precision, half the bytes and flops (a check of
 the 10 stages at 65,536 pixels 3.5 ms against 7.4 on two threads), with

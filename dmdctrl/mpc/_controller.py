@@ -132,7 +132,7 @@ class MPC:
     solver_settings, max_rounds, active_set_prediction, blas_threads : optional
         Fields of :class:`MPCSolverOptions` (defaults None, 50, True, 1:
         one BLAS thread inside the step but for its products with every
-        pixel row once ``C`` holds ``2^21`` entries, which use the caller's
+        pixel row once ``C`` holds ``2^19`` entries, which use the caller's
         threads; None keeps the caller's setting).
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
         Field of :class:`MPCSolverOptions` (default 'working_set'; the dual

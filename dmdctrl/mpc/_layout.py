@@ -15,9 +15,11 @@ from .._threads import limited_blas
 
 #: Entries of the operands (``C`` or ``C'``, p r) from which a product
 #: with every pixel row runs on the caller's BLAS threads
-#: (:class:`RowThreads`): ``2^21`` (16 MB) is 26,000 pixels at r = 80, 16,000
-#: at r = 128.
-_THREADED_PRODUCT = 2 ** 21
+#: (:class:`RowThreads`): ``2^19`` (4 MB) is 6,554 pixels at r = 80 (the
+#: 10,000-pixel products, 6.4 MB, on two threads: medians of alternate runs
+#: from the zero field 5.8-7.4 -> 4.8-5.0 ms, from a hot start 17.0-19.3 ->
+#: 16.1-18.1 ms; the reference plate's 0.8 MB stays on one).
+_THREADED_PRODUCT = 2 ** 19
 
 #: Bytes of one block of gathered table rows (:func:`_row_blocks`).
 _GATHER_BYTES = 2 ** 20
@@ -25,8 +27,10 @@ _GATHER_BYTES = 2 ** 20
 #: Entries of ``C`` (p r) from which the products with every pixel row
 #: but the projection (the dual method's checks and box centres, the
 #: controller's initial and free outputs) are in single precision
-#: (:class:`SingleRows`): the size of the products that run threaded.
-_SINGLE_PRODUCT = _THREADED_PRODUCT
+#: (:class:`SingleRows`): ``2^21`` (16 MB) is 26,000 pixels at r = 80, 16,000
+#: at r = 128 (at 10,000 pixels single precision was no faster: its rows
+#: near a bound are recomputed).
+_SINGLE_PRODUCT = 2 ** 21
 
 #: Unit round-off of single precision.
 _SINGLE_UNIT = 2.0 ** -24

@@ -158,7 +158,7 @@ class MPCSolverOptions:
     blas_threads : int or None, optional
         BLAS threads inside :meth:`MPC.control` and :meth:`MPC.set_target`
         (default 1; None keeps the caller's setting); products with every
-        pixel row run on the caller's threads once ``C`` holds ``2^21``
+        pixel row run on the caller's threads once ``C`` holds ``2^19``
         entries.  Why: the ``dmdctrl.mpc`` package docstring, "BLAS
         threads".
     method : {'working_set', 'dual_active_set', 'interior_point'}, optional
