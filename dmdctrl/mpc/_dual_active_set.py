@@ -307,6 +307,7 @@ class _DualActiveSetQP:
         # controller keeps them across targets while the model is the same.
         self.tables = {} if tables is None else tables
         self._sums = []        # recent row masks' sums (_cached_sums)
+        self._centre = None    # the last box's centre response
         self.forget()
         self.reason = None
 
@@ -796,8 +797,21 @@ class _DualActiveSetQP:
         c = self.cond
         lower = c.du_min if lower is None else lower
         upper = c.du_max if upper is None else upper
-        return (base + c.Gamma @ ((lower + upper) / 2)).reshape(self.N,
-                                                                self.r)
+        return (base + self._centre_response(lower, upper)).reshape(self.N,
+                                                                   self.r)
+
+    def _centre_response(self, lower, upper):
+        """``Gamma (lower + upper) / 2``, remembered for the last box (the
+        input bounds': the same every step of a target; each step forms
+        the centres twice, for the prefetch and the test, 0.25 ms each at
+        N q = 360 and r = 205)."""
+        c, last = self.cond, self._centre
+        if (last is None or last[0] is not c.Gamma
+                or not np.array_equal(last[1], lower)
+                or not np.array_equal(last[2], upper)):
+            last = self._centre = (c.Gamma, lower.copy(), upper.copy(),
+                                   c.Gamma @ ((lower + upper) / 2))
+        return last[3]
 
     def _solve(self, dx0, rho, hot=False):
         c = self.cond
@@ -1037,10 +1051,13 @@ def _gain_tables(C, markov, block):
       (an unstable model over a long horizon: its bounds would be
       infinite, and an infinite entry times a zero width is not a bound);
     - 'block_negative': over blocks of `block` consecutive pixels (the
-      last one shorter), the least ``min(0, G)`` of each column,
-      (ceil(p / block), N q), double.  A sum of rows' ``min(0, G)`` is no
-      less than their blocks' entries summed: images' pixels are numbered
-      row by row, and neighbours' Markov parameters are close;
+      last one shorter), the least ``min(0, G)`` of each column, a row per
+      column (N q, ceil(p / block)), double.  A sum of rows' ``min(0, G)``
+      is no less than their blocks' entries summed: images' pixels are
+      numbered row by row, and neighbours' Markov parameters are close.
+      (A row per column: its product with the blocks' counts of the N
+      stages took 0.52 against 0.93 ms the other way round at 2,048
+      blocks, 0.32 against 0.47 at 1,250);
     - 'largest': the largest entry of 'absolute' (the range test of
       :func:`_table_bound`), 'row_sum' the largest sum of a row's
       (:meth:`_SolveState._in_box`: how far a row moves when the inputs
@@ -1084,7 +1101,8 @@ def _gain_tables(C, markov, block):
             table[start:start + _TABLE_BLOCK] = rounded
     if not single:
         table = np.abs(C @ markov)
-    gains = {"absolute": table, "block_negative": block_negative,
+    gains = {"absolute": table,
+             "block_negative": np.ascontiguousarray(block_negative.T),
              "largest": most, "row_sum": row_sum}
     if table.dtype == np.float32 and table.nbytes <= _COLUMN_TABLE_BYTES:
         gains["columns"] = np.ascontiguousarray(table.T)
@@ -1232,7 +1250,7 @@ class _UndecidedRows:
         self.whole = True            # parts' tables are kept up to date
         self.gains = qp._markov_gains()
         self.block = _pixel_block(p)
-        self.blocks = self.gains["block_negative"].shape[0]
+        self.blocks = self.gains["block_negative"].shape[1]
         self.sums = None             # (signed, absolute) once formed
         if self.stage.size <= self.blocks:
             self.tighten()
@@ -1263,8 +1281,8 @@ class _UndecidedRows:
             counts = np.bincount(
                 self.stage * self.blocks + self.pixel // self.block,
                 minlength=N * self.blocks)
-            least = (counts.reshape(N, self.blocks).astype(float)
-                     @ self.gains["block_negative"])
+            least = (self.gains["block_negative"]
+                     @ counts.reshape(N, self.blocks).T.astype(float)).T
             lower = self.column >= qp.p
             if lower.any():
                 # (_row_sums signs a lower row -1: this adds -sum_L G.)

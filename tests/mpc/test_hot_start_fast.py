@@ -294,7 +294,8 @@ def test_block_table_is_the_least_negative_part_of_each_block(block,
     table = _dual_active_set._gain_tables(C, markov, block)["block_negative"]
     G = C @ markov
     np.testing.assert_array_equal(table, np.array(
-        [np.minimum(G[b:b + block], 0).min(axis=0) for b in range(0, 30, block)]))
+        [np.minimum(G[b:b + block], 0).min(axis=0)
+         for b in range(0, 30, block)]).T)
     assert _dual_active_set._pixel_block(30) == 1
     monkeypatch.setattr(_dual_active_set, "_PIXEL_BLOCKS", 4)
     assert _dual_active_set._pixel_block(30) == 8        # 4 blocks of <= 8
