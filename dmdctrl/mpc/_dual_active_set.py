@@ -771,11 +771,12 @@ class _DualActiveSetQP:
         optimum's inputs, shifted one stage (:meth:`_SolveState.warm_start`
         with `inputs`), not from the exact solution of its shifted sets
         (whose factorisation, 2.1 ms a step at 65,536 pixels, only gave that
-        start).  Measured alternately on the hot start, medians of 15
-        steps: 65,536 pixels 36.8-38.6 -> 34.9-35.8 ms, 25,600 pixels
-        16.8-17.5 -> 15.5-16.4 ms, the same pivots; 10,000 pixels
-        17.8-20.4 -> 14.7-15.8 ms, its later steps 175 pivots against
-        211.  Objectives equal to 9e-16."""
+        start).  Measured on the hot start, fresh controllers in one
+        process in alternating order, medians of 15 steps: 65,536 pixels
+        35.3-40.7 -> 33.6-37.5 ms, the same pivots; 10,000 pixels
+        17.1-20.8 -> 15.7-16.0 ms in one run, 16.9-17.5 -> 16.5-17.1 ms in
+        another, its later steps 175 pivots against 211.  Objectives equal
+        to 9e-16."""
         self.reason = None
         try:
             return self._solve(dx0, rho, hot)
