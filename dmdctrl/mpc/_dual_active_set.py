@@ -658,8 +658,9 @@ class _DualActiveSetQP:
         p = self.p
         if 16 * np.count_nonzero(mask) > self.N * p:
             # (No index arrays of half a million rows.)
-            return _signed_row_sums(mask, self.cond.C,
-                                    self.cond.row_threads.threads)
+            c = self.cond
+            return _signed_row_sums(mask, c.C, c.row_threads.threads,
+                                    C_rows=c._C_rows)
         return self._row_sums(*_mask_rows(mask))
 
     def _row_sums(self, stage, column, weight=None):

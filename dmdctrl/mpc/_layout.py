@@ -439,14 +439,21 @@ def _mask_rows(mask):
     return np.divmod(np.flatnonzero(mask), mask.shape[1])
 
 
-def _signed_row_sums(mask, C, threads=None):
+def _signed_row_sums(mask, C, threads=None, C_rows=None):
     """``sum s_i C_i`` over the set rows of each stage of an (N, 2 p) row
     mask (``s = +1`` on the upper side, ``-1`` on the lower), (N, r): one
     product with every pixel row (on `threads` when large,
-    :func:`_all_rows_product`)."""
+    :func:`_all_rows_product`).
+
+    With `C_rows` (``C'`` contiguous) it is ``C' W'``: OpenBLAS's product
+    with the N stages' rows on the left ran slower (at 65,536 pixels and
+    r = 205 on two threads 10.3 against 8.4 ms; at 10,000 pixels 0.59
+    against 0.33 ms)."""
     p = C.shape[0]
-    return _all_rows_product(mask[:, :p].astype(float) - mask[:, p:], C,
-                             threads)
+    signs = mask[:, :p].astype(float) - mask[:, p:]
+    if C_rows is None:
+        return _all_rows_product(signs, C, threads)
+    return np.ascontiguousarray(_all_rows_product(C_rows, signs.T, threads).T)
 
 
 def _wrong_side(excess, saturated, finite, tol):

@@ -7,7 +7,8 @@ import pytest
 
 import dmdctrl as dc
 from dmdctrl.mpc._dual_active_set import _Factor
-from dmdctrl.mpc._layout import _most_violated_rows, _stage_counts
+from dmdctrl.mpc._layout import (_most_violated_rows, _signed_row_sums,
+                                 _stage_counts)
 from mpc_helpers import (BOUNDED, controllers, cvxpy_sparse_qp, cvxpy_tracking,
                          held_on_bound, hot_start_against, input_offset_loop,
                          drifting_closed_loop, random_system)
@@ -79,6 +80,23 @@ def test_stage_counts_count_each_stages_rows():
     assert counts.tolist() == [int(row.sum()) for row in mask]
     assert counts[2] == 0 and counts.dtype == np.intp
     assert _stage_counts(np.zeros((0, 8), dtype=bool)).shape == (0,)
+
+
+def test_signed_row_sums_equal_the_loop_either_way_round():
+    # sum_i s_i C_i per stage (s = +1 upper, -1 lower), by the product with
+    # C and by the one with C' (C_rows), against a loop over the rows; a
+    # pixel set on both sides cancels.
+    rng = np.random.default_rng(4)
+    C = rng.standard_normal((30, 4))
+    mask = rng.random((3, 60)) < 0.4
+    mask[1, 5] = mask[1, 35] = True
+    expected = np.array([sum((1.0 if j < 30 else -1.0) * C[j % 30]
+                             for j in np.flatnonzero(row)) for row in mask])
+    np.testing.assert_allclose(_signed_row_sums(mask, C), expected,
+                               atol=1e-13)
+    transposed = _signed_row_sums(mask, C, C_rows=np.ascontiguousarray(C.T))
+    assert transposed.flags.c_contiguous
+    np.testing.assert_allclose(transposed, expected, atol=1e-13)
 
 
 @pytest.mark.parametrize("active", [0, 1, 5, 9])
