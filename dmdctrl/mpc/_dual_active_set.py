@@ -2097,9 +2097,9 @@ class _SolveState:
         c = qp.cond
         states = (self.base + c.Gamma @ self.v).reshape(self.N, qp.r)
         flat, values = [], []
-        for k, rows, bound, _, index in self.row_subset.stages:
+        for k, index, excess in self.row_subset.stage_excess(states):
             flat.append(k * width + index)
-            values.append(rows @ states[k] - bound[:, 0])
+            values.append(excess)
         others = np.flatnonzero(self.saturated & ~self.locked)
         if others.size:
             # (A saturated row it did not lock and also left undecided is
@@ -2198,12 +2198,10 @@ class _SolveState:
                                       c.row_threads.threads), None)
         most_slack = _largest_masked_excess(*pair, self.locked, states, c.C,
                                             c.y_min, c.y_max)
-        stage, column = _mask_rows(self.saturated & ~self.locked)
-        if stage.size:
-            most_slack = max(most_slack, float(_row_excess(
-                c.C, stage, column, states, c.y_min, c.y_max).max()))
+        others = self._unlocked_saturated_excess(states)
+        most_slack = max(most_slack, float(others.max(initial=-np.inf)))
         cost = float(c._cost(dx0, states, self.v.reshape(N, qp.q)))
-        cost += self.rho * self._exact_slack_total(None, X)
+        cost += self.rho * self._in_box_slack_total(X, others)
         return DualSolution(
             inputs=self.v.reshape(N, qp.q), states=states, outputs=None,
             objective=cost,
@@ -2230,13 +2228,8 @@ class _SolveState:
         saturated, states = self.saturated, X.reshape(N, r)
         c = qp.cond
         if self._in_box():
-            rows = self.row_subset
-            total = float(rows.linear @ X + rows.constant)
-            stage, column = _mask_rows(saturated & ~self.locked)
-            if stage.size:
-                total += float(np.maximum(_row_excess(
-                    c.C, stage, column, states, c.y_min, c.y_max), 0.0).sum())
-            return total
+            return self._in_box_slack_total(
+                X, self._unlocked_saturated_excess(states))
         total = float(np.sum(qp._cached_sums(saturated) * states))
         total -= _masked_total(saturated, qp._finite_bounds())
         stage, column = _mask_rows(saturated & (excess < 0.0))
@@ -2244,6 +2237,23 @@ class _SolveState:
             total -= float(_row_excess(c.C, stage, column, states, c.y_min,
                                        c.y_max).sum())
         return total
+
+    def _unlocked_saturated_excess(self, states):
+        """The exact excess at the `states` (N, r) of the saturated rows
+        the pinning test did not lock (tens at 65,536 pixels), gathered."""
+        c = self.qp.cond
+        stage, column = _mask_rows(self.saturated & ~self.locked)
+        if not stage.size:
+            return np.zeros(0)
+        return _row_excess(c.C, stage, column, states, c.y_min, c.y_max)
+
+    def _in_box_slack_total(self, X, others):
+        """:meth:`_exact_slack_total` with ``v`` in the pinning test's box:
+        the row subset's linear part at ``X`` for the locked rows, and the
+        positive part of the others' excess `others`."""
+        rows = self.row_subset
+        return (float(rows.linear @ X + rows.constant)
+                + float(np.maximum(others, 0.0).sum()))
 
     def _in_box(self, round_off=False):
         """Whether ``v`` lies in the pinning test's box (its pinned inputs

@@ -507,7 +507,8 @@ class _InteriorPointQP:
         """Linear state terms ``rho sum_P a_i`` per stage (N, r)."""
         if penalty is None or not priced.any():
             return None
-        return penalty * _signed_row_sums(priced, self.C)
+        return penalty * _signed_row_sums(priced, self.C,
+                                          C_rows=self._C_rows)
 
     def _solution(self, dx0, iterate, rows, priced, outputs, excess, penalty,
                   iterations):

@@ -371,6 +371,7 @@ def _largest_masked_excess(outputs, error, mask, states, C, y_low, y_high):
     about 2.7 ms a step beyond the product."""
     N, p = outputs.shape
     value = np.empty(p)
+
     def excess(k, side):
         if side == 0:
             np.subtract(outputs[k], y_high, out=value)

@@ -109,12 +109,19 @@ class RowSubset:
                 sums[k] += rows[hit].sum(axis=0)
         return violated, sums.ravel()
 
+    def stage_excess(self, X):
+        """``(k, index, excess)`` of each stage's rows evaluated row by
+        row, at the states ``X`` (N r, or (N, r)): their columns of the
+        (N, 2 p) table and exact excess."""
+        stages = X.reshape(self.N, self.r)
+        return [(k, index, rows @ stages[k] - bound[:, 0])
+                for k, rows, bound, _, index in self.stages]
+
     def largest_excess(self, X):
         """The largest excess of the rows evaluated row by row at the
         states ``X`` (N r,) (-inf: none)."""
-        stages = X.reshape(self.N, self.r)
-        return max((float(np.max(rows @ stages[k] - bound[:, 0]))
-                    for k, rows, bound, _, _ in self.stages),
+        return max((float(np.max(excess))
+                    for _, _, excess in self.stage_excess(X)),
                    default=-np.inf)
 
     def penalty(self, X, rho):
